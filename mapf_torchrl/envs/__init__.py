@@ -1,0 +1,41 @@
+"""The MAPF environment, its dynamics, rewards and instance sources."""
+
+from .dynamics import (
+    ACTION_DELTAS,
+    ACTION_NAMES,
+    NUM_ACTIONS,
+    decode_joint_action,
+    encode_joint_action,
+    num_joint_actions,
+    resolve_moves,
+)
+from .grid import Instance, bfs_distance_map, movingai_instance, read_map, read_scen, validate_instance
+from .instances import InstancePool, InstanceSource, RandomInstances, parse_ascii_map, seed_instance
+from .mapf_env import MAPFEnv
+from .rewards import HEURISTICS, RewardConfig, get_heuristic, register_heuristic
+
+__all__ = [
+    "ACTION_DELTAS",
+    "ACTION_NAMES",
+    "NUM_ACTIONS",
+    "HEURISTICS",
+    "Instance",
+    "InstancePool",
+    "InstanceSource",
+    "MAPFEnv",
+    "RandomInstances",
+    "RewardConfig",
+    "bfs_distance_map",
+    "decode_joint_action",
+    "encode_joint_action",
+    "get_heuristic",
+    "movingai_instance",
+    "num_joint_actions",
+    "parse_ascii_map",
+    "read_map",
+    "read_scen",
+    "register_heuristic",
+    "resolve_moves",
+    "seed_instance",
+    "validate_instance",
+]

@@ -1,0 +1,274 @@
+"""MAPF instances: validation, BFS distance fields, random generation, MovingAI files.
+
+A grid is a 2-D array with 0 = free and 1 = block; cells are ``(row, col)``.
+Every construction path (explicit, ``seed``, ``random``, ``movingai``) ends in
+:func:`validate_instance`, so one place says what a valid instance is.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections import deque
+from typing import Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+UNREACHABLE = 1 << 20  #: distance assigned to cells that cannot reach the source
+
+
+@dataclasses.dataclass(frozen=True)
+class Instance:
+    """A validated MAPF instance: ``grid`` (H, W) bool (True = block), ``starts``/``goals`` (n, 2) int64."""
+
+    grid: np.ndarray
+    starts: np.ndarray
+    goals: np.ndarray
+
+    @property
+    def num_agents(self) -> int:
+        return len(self.starts)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return tuple(self.grid.shape)
+
+
+def as_grid(grid) -> np.ndarray:
+    """A 0/1 array-like (nested lists or array) to a (H, W) bool array; ``ValueError`` if ragged or not 0/1."""
+    if isinstance(grid, (np.ndarray, torch.Tensor)):
+        arr = np.asarray(grid)
+    else:
+        rows = [list(r) for r in grid]
+        if not rows or any(len(r) != len(rows[0]) for r in rows):
+            raise ValueError("grid is ragged: every row must have the same number of columns")
+        arr = np.asarray(rows)
+    if arr.ndim != 2 or arr.size == 0:
+        raise ValueError(f"grid must be a non-empty 2-D array, got shape {arr.shape}")
+    if not np.isin(arr, (0, 1)).all():
+        raise ValueError("grid values must be 0 (free) or 1 (block)")
+    return arr.astype(bool)
+
+
+def _cells(cells, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(cells, dtype=np.int64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a sequence of (row, col) pairs") from None
+    if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) == 0:
+        raise ValueError(f"{name} must be a non-empty sequence of (row, col) pairs, got shape {arr.shape}")
+    return arr
+
+
+def bfs_distance_map(grid: np.ndarray, source: Sequence[int]) -> np.ndarray:
+    """4-connected shortest-path lengths from ``source`` to every cell ((H, W) int64, UNREACHABLE where none)."""
+    H, W = grid.shape
+    dist = np.full((H, W), UNREACHABLE, dtype=np.int64)
+    r0, c0 = int(source[0]), int(source[1])
+    dist[r0, c0] = 0
+    queue = deque([(r0, c0)])
+    while queue:
+        r, c = queue.popleft()
+        for dr, dc in ((-1, 0), (1, 0), (0, 1), (0, -1)):
+            nr, nc = r + dr, c + dc
+            if 0 <= nr < H and 0 <= nc < W and not grid[nr, nc] and dist[nr, nc] == UNREACHABLE:
+                dist[nr, nc] = dist[r, c] + 1
+                queue.append((nr, nc))
+    return dist
+
+
+def validate_instance(grid, starts, goals) -> Instance:
+    """Check an instance and return it normalised; one ``ValueError`` naming the first problem."""
+    g = as_grid(grid)
+    s, t = _cells(starts, "starts"), _cells(goals, "goals")
+    if len(s) != len(t):
+        raise ValueError(f"len(starts)={len(s)} but len(goals)={len(t)}: each agent needs one start and one goal")
+    free = int((~g).sum())
+    if len(s) > free:
+        raise ValueError(f"{len(s)} agents but only {free} free cells")
+    H, W = g.shape
+    for name, cells in (("start", s), ("goal", t)):
+        for i, (r, c) in enumerate(cells):
+            if not (0 <= r < H and 0 <= c < W):
+                raise ValueError(f"agent {i} {name} {(int(r), int(c))} is off the {H}x{W} grid")
+            if g[r, c]:
+                raise ValueError(f"agent {i} {name} {(int(r), int(c))} is on a block")
+        seen: dict[tuple[int, int], int] = {}
+        for i, cell in enumerate(map(tuple, cells.tolist())):
+            if cell in seen:
+                raise ValueError(f"duplicate {name}s: agents {seen[cell]} and {i} both use {cell}")
+            seen[cell] = i
+    for i, (start, goal) in enumerate(zip(s, t)):
+        if bfs_distance_map(g, goal)[start[0], start[1]] >= UNREACHABLE:
+            raise ValueError(f"agent {i}: goal {tuple(goal.tolist())} is unreachable from start {tuple(start.tolist())}")
+    return Instance(g, s, t)
+
+
+# --------------------------------------------------------------------------- batched torch helpers
+
+
+def _shift_min(d: torch.Tensor) -> torch.Tensor:
+    """Minimum over the 4 neighbours of every cell of ``d`` (..., H, W), padding with UNREACHABLE."""
+    p = F.pad(d, (1, 1, 1, 1), value=UNREACHABLE)
+    return torch.minimum(
+        torch.minimum(p[..., :-2, 1:-1], p[..., 2:, 1:-1]),
+        torch.minimum(p[..., 1:-1, :-2], p[..., 1:-1, 2:]),
+    )
+
+
+def bfs_distances(blocked: torch.Tensor, sources: torch.Tensor) -> torch.Tensor:
+    """Batched BFS distance fields.
+
+    Args:
+        blocked: ``(B, H, W)`` bool.
+        sources: ``(B, k, 2)`` long cells.
+
+    Returns:
+        ``(B, k, H, W)`` long distances from each source; UNREACHABLE where none.
+    """
+    B, k, _ = sources.shape
+    H, W = blocked.shape[-2:]
+    free = ~blocked.unsqueeze(1).expand(B, k, H, W)
+    d = torch.full((B, k, H * W), UNREACHABLE, dtype=torch.long, device=blocked.device)
+    d.scatter_(2, (sources[..., 0] * W + sources[..., 1]).unsqueeze(-1), 0)
+    d = d.view(B, k, H, W)
+    for _ in range(H * W):
+        nd = torch.where(free, torch.minimum(d, _shift_min(d) + 1), d)
+        if torch.equal(nd, d):
+            break
+        d = nd
+    return d
+
+
+def largest_component(free: torch.Tensor) -> torch.Tensor:
+    """Mask ``(B, H, W)`` of the largest 4-connected component of free cells in each grid."""
+    B, H, W = free.shape
+    ids = torch.arange(1, H * W + 1, device=free.device).view(1, H, W).expand(B, H, W)
+    labels = torch.where(free, ids, torch.zeros_like(ids))
+    for _ in range(H * W):
+        p = F.pad(labels, (1, 1, 1, 1))
+        neigh = torch.maximum(
+            torch.maximum(p[:, :-2, 1:-1], p[:, 2:, 1:-1]), torch.maximum(p[:, 1:-1, :-2], p[:, 1:-1, 2:])
+        )
+        new = torch.where(free, torch.maximum(labels, neigh), labels)
+        if torch.equal(new, labels):
+            break
+        labels = new
+    flat = labels.view(B, -1)
+    counts = torch.zeros(B, H * W + 1, dtype=torch.long, device=free.device)
+    counts.scatter_add_(1, flat, torch.ones_like(flat))
+    counts[:, 0] = 0
+    return labels == counts.argmax(1).view(B, 1, 1)
+
+
+def sample_random_instances(
+    count: int,
+    height: int,
+    width: int,
+    num_agents: int,
+    density: float,
+    generator: torch.Generator,
+    device: torch.device | str = "cpu",
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Sample ``count`` random walled instances in one vectorized pass.
+
+    Interior cells are blocks with probability ``density``; the outer ring is
+    always block. Starts and goals are ``2n`` distinct cells drawn uniformly from
+    the largest connected free component, so every goal is reachable from its
+    start and no agent starts on its own goal. Grids whose largest component is
+    smaller than ``2n`` cells are redrawn.
+
+    Returns:
+        ``blocked (count, H, W)`` bool, ``starts`` and ``goals`` ``(count, n, 2)`` long.
+    """
+    H, W, n = height, width, num_agents
+    blocked = torch.empty(count, H, W, dtype=torch.bool, device=device)
+    comp = torch.empty_like(blocked)
+    todo = torch.arange(count, device=device)
+    while len(todo):
+        b = torch.rand(len(todo), H, W, generator=generator, device=device) < density
+        b[:, 0, :] = b[:, -1, :] = b[:, :, 0] = b[:, :, -1] = True
+        c = largest_component(~b)
+        blocked[todo], comp[todo] = b, c
+        todo = todo[c.view(len(todo), -1).sum(1) < 2 * n]
+    scores = torch.rand(count, H * W, generator=generator, device=device)
+    scores = scores.masked_fill(~comp.view(count, -1), -1.0)
+    cells = scores.topk(2 * n, dim=1).indices
+    rc = torch.stack((cells // W, cells % W), dim=-1)
+    return blocked, rc[:, :n], rc[:, n:]
+
+
+# --------------------------------------------------------------------------- MovingAI benchmark files
+
+_MAP_FREE, _MAP_BLOCKED = set(".GS"), set("@OTW")
+
+
+def read_map(path: str | os.PathLike) -> np.ndarray:
+    """Read a MovingAI ``.map`` file into a (H, W) bool grid (True = block)."""
+    with open(path) as f:
+        lines = [line.rstrip("\r\n") for line in f]
+    header: dict[str, str] = {}
+    i = 0
+    while i < len(lines) and lines[i].strip() != "map":
+        parts = lines[i].split()
+        if len(parts) == 2:
+            header[parts[0]] = parts[1]
+        elif parts:
+            raise ValueError(f"{path}: malformed header line {i + 1}: {lines[i]!r}")
+        i += 1
+    try:
+        H, W = int(header["height"]), int(header["width"])
+    except (KeyError, ValueError):
+        raise ValueError(f"{path}: header needs integer 'height' and 'width' lines before 'map'") from None
+    rows = lines[i + 1 : i + 1 + H]
+    if i >= len(lines) or len(rows) != H:
+        raise ValueError(f"{path}: expected {H} map rows after 'map', found {len(rows)}")
+    grid = np.zeros((H, W), dtype=bool)
+    for r, row in enumerate(rows):
+        if len(row) != W:
+            raise ValueError(f"{path}: map row {r} has {len(row)} characters, expected {W}")
+        for c, ch in enumerate(row):
+            if ch in _MAP_BLOCKED:
+                grid[r, c] = True
+            elif ch not in _MAP_FREE:
+                raise ValueError(f"{path}: unknown map character {ch!r} at row {r}, column {c}")
+    return grid
+
+
+def read_scen(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a MovingAI ``.scen`` file into ``starts`` and ``goals`` (k, 2) as (row, col).
+
+    The file's x is the column and y the row. Its optimal_length column is the
+    8-connected octile distance, not a 4-connected reference, so it is ignored.
+    """
+    with open(path) as f:
+        lines = [line.rstrip("\r\n") for line in f if line.strip()]
+    if not lines or not lines[0].startswith("version"):
+        raise ValueError(f"{path}: a .scen file starts with a 'version' line")
+    starts, goals = [], []
+    for k, line in enumerate(lines[1:], start=2):
+        cols = line.split("\t")
+        if len(cols) != 9:
+            raise ValueError(f"{path}: line {k} has {len(cols)} tab-separated columns, expected 9")
+        try:
+            sx, sy, gx, gy = (int(v) for v in cols[4:8])
+        except ValueError:
+            raise ValueError(f"{path}: line {k}: start/goal coordinates must be integers") from None
+        starts.append((sy, sx))
+        goals.append((gy, gx))
+    if not starts:
+        raise ValueError(f"{path}: no agents in scenario")
+    return np.asarray(starts, dtype=np.int64), np.asarray(goals, dtype=np.int64)
+
+
+def movingai_instance(
+    map_path: str | os.PathLike, scen_path: str | os.PathLike, num_agents: int, first: int = 0
+) -> Instance:
+    """The instance made of agents ``first .. first + num_agents - 1`` of a scenario on its map."""
+    grid = read_map(map_path)
+    starts, goals = read_scen(scen_path)
+    if first < 0 or first + num_agents > len(starts):
+        raise ValueError(f"{scen_path}: asked for agents {first}..{first + num_agents - 1}, file has {len(starts)}")
+    return validate_instance(grid, starts[first : first + num_agents], goals[first : first + num_agents])

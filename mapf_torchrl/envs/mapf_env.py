@@ -1,0 +1,287 @@
+"""MAPFEnv: the seed's centralized MAPF task as a batched TorchRL environment."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from .dynamics import decode_joint_action, num_joint_actions, resolve_moves
+from .grid import validate_instance
+from .instances import InstancePool, InstanceSource, RandomInstances, movingai_pool
+from .rewards import RewardConfig, ShapingInputs, get_heuristic, reward_components
+
+#: Seed Table 1 values of the observation.
+FREE, BLOCK, GOAL, AGENT = 1.0, 2.0, 5.0, 100.0
+REWARD_KEYS = ("collision", "arrival", "step", "heuristic")
+DEFAULT_MAX_JOINT_ACTIONS = 5**6
+
+
+class MAPFEnv(EnvBase):
+    """Centralized multi-agent path finding on a 4-connected grid (seed §2–4).
+
+    One joint action per step moves all ``n`` agents under the classic MAPF
+    rules of :mod:`mapf_torchrl.envs.dynamics`. ``B`` instances step together
+    in one vectorized call; each batch element may hold a different instance
+    (random or MovingAI sources), redrawn on its reset.
+
+    Args:
+        grid: 2-D array-like, 0 = free, 1 = block (explicit instance).
+        starts: ``(row, col)`` per agent; agent ``i`` starts at ``starts[i]``.
+        goals: ``(row, col)`` per agent.
+        batch_size: ``()`` or ``(B,)``.
+        max_steps: episode length before ``truncated``.
+        heuristic: name in :data:`~mapf_torchrl.envs.rewards.HEURISTICS`.
+        heuristic_weight: scale of the shaping term.
+        gamma: discount used by the ``potential`` heuristic.
+        rewards: the seed's reward values.
+        max_joint_actions: refuse joint action spaces larger than this.
+        source: an :class:`InstanceSource` instead of ``grid/starts/goals``.
+        device: torch device of every tensor.
+        seed: seeds the env's ``torch.Generator`` (see :meth:`set_seed`).
+
+    Specs:
+        With ``n`` agents on an ``H×W`` grid and batch ``*B``:
+
+        - observation_spec (Composite):
+            - ``"observation"``: float32 ``(*B, H·W)``, row-major seed encoding:
+              free 1, block 2, goal 5, agent ``i`` as ``100 + i`` (0-based, so agent 0
+              is the seed's 100); an agent on its goal shows as the agent.
+            - ``"positions"``, ``"goals"``: int64 ``(*B, n, 2)`` as (row, col).
+            - ``"at_goal"``: bool ``(*B, n)``, agent on its goal now.
+            - ``"reached"``: bool ``(*B, n)``, arrival reward already paid this episode.
+            - ``"arrival_step"``: int64 ``(*B, n)``, last step the agent arrived at its goal.
+            - ``"collided"``: bool ``(*B, n)``, the agent's move was cancelled this step.
+            - ``"collisions"``: int64 ``(*B, 1)``, cancelled moves so far this episode.
+            - ``"step_count"``: int64 ``(*B, 1)``.
+            - ``"reward_components"``: Composite of float32 ``(*B, n)``:
+              ``collision``, ``arrival``, ``step``, ``heuristic``.
+        - action_spec: Categorical(5ⁿ) int64 ``(*B,)``; joint id Σ aᵢ·5ⁱ, agent 0 least
+          significant, aᵢ in seed Table 2 order (0 up, 1 down, 2 right, 3 left, 4 stay).
+        - reward_spec: float32 ``(*B, 1)``, team reward = sum of ``reward_components``.
+        - done_spec: bool ``(*B, 1)`` ``done``, ``terminated`` (all agents on their
+          goals at once), ``truncated`` (``step_count == max_steps`` and not terminated).
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        grid=None,
+        starts=None,
+        goals=None,
+        *,
+        batch_size: Sequence[int] | torch.Size = (),
+        max_steps: int = 64,
+        heuristic: str = "none",
+        heuristic_weight: float = 1.0,
+        gamma: float = 0.99,
+        rewards: RewardConfig = RewardConfig(),
+        max_joint_actions: int = DEFAULT_MAX_JOINT_ACTIONS,
+        source: InstanceSource | None = None,
+        device: torch.device | str | None = None,
+        seed: int | None = None,
+    ):
+        if source is None:
+            if grid is None or starts is None or goals is None:
+                raise ValueError("pass grid, starts and goals, or an instance source")
+            source = InstancePool([validate_instance(grid, starts, goals)])
+        elif grid is not None or starts is not None or goals is not None:
+            raise ValueError("pass either grid/starts/goals or source, not both")
+        batch_size = torch.Size(batch_size)
+        if len(batch_size) > 1:
+            raise ValueError(f"batch_size must be () or (B,), got {tuple(batch_size)}")
+        if max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        n = source.num_agents
+        if num_joint_actions(n) > max_joint_actions:
+            raise ValueError(
+                f"{n} agents make a joint action space of 5**{n} = {num_joint_actions(n)} actions, above "
+                f"max_joint_actions={max_joint_actions}: one Q-network output per joint action does not scale; "
+                f"use fewer agents or raise max_joint_actions deliberately"
+            )
+        self._heuristic = get_heuristic(heuristic)
+        super().__init__(device=device, batch_size=batch_size)
+        if self.device is None:
+            self._device = torch.device("cpu")
+        self.source, self.num_agents = source, n
+        self.height, self.width = source.height, source.width
+        self.max_steps, self.heuristic_name = int(max_steps), heuristic
+        self.heuristic_weight, self.gamma, self.rewards = float(heuristic_weight), float(gamma), rewards
+        self._num_envs = batch_size.numel()
+        self._make_specs()
+        self._alloc_instances()
+        self._set_seed(seed)
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def random(cls, height=10, width=10, num_agents=2, density=0.15, **kwargs) -> "MAPFEnv":
+        """Random walled instances, redrawn for each batch element on each of its resets."""
+        return cls(source=RandomInstances(height, width, num_agents, density), **kwargs)
+
+    @classmethod
+    def movingai(cls, map_path, scen_paths, num_agents, **kwargs) -> "MAPFEnv":
+        """MovingAI instances: the first ``num_agents`` agents of each ``.scen`` file on the ``.map``."""
+        if isinstance(scen_paths, (str, bytes)) or hasattr(scen_paths, "__fspath__"):
+            scen_paths = [scen_paths]
+        return cls(source=movingai_pool(map_path, scen_paths, num_agents), **kwargs)
+
+    # ------------------------------------------------------------------ specs and buffers
+    def _make_specs(self) -> None:
+        B, n, HW = self.batch_size, self.num_agents, self.height * self.width
+        cell = dict(low=0, high=max(self.height, self.width) - 1, shape=(*B, n, 2), dtype=torch.long)
+        per_agent = lambda: Binary(shape=(*B, n), dtype=torch.bool)  # noqa: E731
+        self.observation_spec = Composite(
+            observation=Unbounded(shape=(*B, HW), dtype=torch.float32),
+            positions=Bounded(**cell),
+            goals=Bounded(**cell),
+            at_goal=per_agent(),
+            reached=per_agent(),
+            collided=per_agent(),
+            arrival_step=Unbounded(shape=(*B, n), dtype=torch.long),
+            collisions=Unbounded(shape=(*B, 1), dtype=torch.long),
+            step_count=Unbounded(shape=(*B, 1), dtype=torch.long),
+            reward_components=Composite(
+                {k: Unbounded(shape=(*B, n), dtype=torch.float32) for k in REWARD_KEYS}, shape=B
+            ),
+            shape=B,
+        )
+        self.action_spec = Categorical(num_joint_actions(n), shape=B, dtype=torch.long)
+        self.reward_spec = Unbounded(shape=(*B, 1), dtype=torch.float32)
+        flag = lambda: Categorical(2, shape=(*B, 1), dtype=torch.bool)  # noqa: E731
+        self.done_spec = Composite(done=flag(), terminated=flag(), truncated=flag(), shape=B)
+
+    def _alloc_instances(self) -> None:
+        N, n, H, W, dev = self._num_envs, self.num_agents, self.height, self.width, self.device
+        self._blocked = torch.zeros(N, H, W, dtype=torch.bool, device=dev)
+        self._starts = torch.zeros(N, n, 2, dtype=torch.long, device=dev)
+        self._goals = torch.zeros(N, n, 2, dtype=torch.long, device=dev)
+        self._dist = torch.zeros(N, n, H * W, dtype=torch.float32, device=dev)
+        self._static_obs = torch.zeros(N, H * W, dtype=torch.float32, device=dev)
+        self._agent_codes = AGENT + torch.arange(n, dtype=torch.float32, device=dev).expand(N, n)
+        self._last: TensorDictBase | None = None
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._rng = torch.Generator(device=self.device)
+        if seed is None:
+            self._rng.seed()
+        else:
+            self._rng.manual_seed(int(seed))
+        self.source.reseed()
+
+    @property
+    def grid(self) -> torch.Tensor:
+        """Blocks of the current instance of every batch element, bool ``(*B, H, W)``."""
+        return self._blocked.reshape(*self.batch_size, self.height, self.width)
+
+    # ------------------------------------------------------------------ helpers
+    def _flat(self, td: TensorDictBase, key, *shape) -> torch.Tensor:
+        return td.get(key).reshape(self._num_envs, *shape)
+
+    def _shaped(self, t: torch.Tensor) -> torch.Tensor:
+        return t.reshape(*self.batch_size, *t.shape[1:])
+
+    def _observe(self, positions: torch.Tensor) -> torch.Tensor:
+        flat = positions[..., 0] * self.width + positions[..., 1]
+        return self._static_obs.scatter(1, flat, self._agent_codes)
+
+    def _distances(self, positions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        manhattan = (positions - self._goals).abs().sum(-1).to(torch.float32)
+        bfs = self._dist.gather(2, (positions[..., 0] * self.width + positions[..., 1]).unsqueeze(-1)).squeeze(-1)
+        return manhattan, bfs
+
+    def _output(self, state: dict[str, torch.Tensor], components, reward=None) -> TensorDictBase:
+        at_goal = state["at_goal"]
+        terminated = at_goal.all(-1, keepdim=True)
+        truncated = (state["step_count"] >= self.max_steps) & ~terminated
+        out = {
+            "observation": self._observe(state["positions"]),
+            "goals": self._goals,
+            **state,
+            "reward_components": TensorDict(
+                {k: self._shaped(v) for k, v in components.items()}, batch_size=self.batch_size
+            ),
+            "done": terminated | truncated,
+            "terminated": terminated,
+            "truncated": truncated,
+        }
+        if reward is not None:
+            out["reward"] = reward
+        return TensorDict(
+            {k: v if isinstance(v, TensorDictBase) else self._shaped(v) for k, v in out.items()},
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    # ------------------------------------------------------------------ EnvBase API
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        N, n = self._num_envs, self.num_agents
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(N)
+        partial = mask is not None and self._last is not None and not bool(mask.all())
+        idx = mask.nonzero().squeeze(-1) if partial else torch.arange(N, device=self.device)
+        if len(idx):
+            blocked, starts, goals, dist = self.source.sample(len(idx), self._rng, self.device)
+            self._blocked[idx], self._starts[idx], self._goals[idx] = blocked, starts, goals
+            self._dist[idx] = dist.reshape(len(idx), n, -1).to(torch.float32)
+            static = torch.where(blocked.reshape(len(idx), -1), BLOCK, FREE)
+            self._static_obs[idx] = static.scatter(1, goals[..., 0] * self.width + goals[..., 1], GOAL)
+        at_goal = (self._starts == self._goals).all(-1)
+        fresh = {
+            "positions": self._starts.clone(),
+            "at_goal": at_goal,
+            "reached": at_goal.clone(),
+            "collided": torch.zeros(N, n, dtype=torch.bool, device=self.device),
+            "arrival_step": torch.zeros(N, n, dtype=torch.long, device=self.device),
+            "collisions": torch.zeros(N, 1, dtype=torch.long, device=self.device),
+            "step_count": torch.zeros(N, 1, dtype=torch.long, device=self.device),
+        }
+        if partial:
+            keep = ~mask
+            prev = tensordict if "positions" in tensordict.keys() else self._last
+            for key, value in fresh.items():
+                old = self._flat(prev, key, *value.shape[1:])
+                value[keep] = old[keep]
+        zeros = torch.zeros(N, n, dtype=torch.float32, device=self.device)
+        out = self._output(fresh, {k: zeros for k in REWARD_KEYS})
+        self._last = out
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        N, n = self._num_envs, self.num_agents
+        joint = tensordict.get("action").reshape(N)
+        if bool(((joint < 0) | (joint >= self.action_spec.space.n)).any()):
+            bad = joint[(joint < 0) | (joint >= self.action_spec.space.n)][0].item()
+            raise ValueError(f"action id {bad} outside [0, 5**{n}) = [0, {self.action_spec.space.n})")
+        positions = self._flat(tensordict, "positions", n, 2)
+        reached = self._flat(tensordict, "reached", n)
+        step_count = self._flat(tensordict, "step_count", 1) + 1
+        arrival_step = self._flat(tensordict, "arrival_step", n)
+
+        new_positions, collided = resolve_moves(positions, decode_joint_action(joint, n), self._blocked)
+        was_at_goal = (positions == self._goals).all(-1)
+        at_goal = (new_positions == self._goals).all(-1)
+        first_arrival = at_goal & ~reached
+        man_before, bfs_before = self._distances(positions)
+        man_after, bfs_after = self._distances(new_positions)
+        shaping = self._heuristic(ShapingInputs(man_before, man_after, bfs_before, bfs_after, self.gamma))
+        components = reward_components(
+            collided, at_goal, first_arrival, shaping, self.rewards, self.heuristic_weight
+        )
+        reward = sum(components.values()).sum(-1, keepdim=True)
+        state = {
+            "positions": new_positions,
+            "at_goal": at_goal,
+            "reached": reached | at_goal,
+            "collided": collided,
+            "arrival_step": torch.where(at_goal & ~was_at_goal, step_count, arrival_step),
+            "collisions": self._flat(tensordict, "collisions", 1) + collided.sum(-1, keepdim=True),
+            "step_count": step_count,
+        }
+        out = self._output(state, components, reward)
+        self._last = out
+        return out

@@ -1,0 +1,116 @@
+"""Reward components of the seed (§4) and the heuristic-shaping registry.
+
+Per agent and per step, exactly one of the seed's three terms applies:
+
+* ``collision``: ``RewardConfig.collision`` (−5) when the agent's chosen move was cancelled;
+* ``arrival``: ``RewardConfig.arrival`` (+100) the first time in an episode the agent
+  stands on its goal. It is paid once per episode: leaving and coming back pays
+  nothing, so it cannot be farmed;
+* ``step``: ``RewardConfig.step`` (−0.5) otherwise, while the agent is not on its goal.
+
+A fourth component, ``heuristic``, is ``heuristic_weight × shaping`` where
+``shaping`` comes from :data:`HEURISTICS`. The team reward is the sum of all
+components over agents. Adding a heuristic is one function plus its
+``@register_heuristic`` line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import torch
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardConfig:
+    """The seed's reward values (§4.1)."""
+
+    collision: float = -5.0
+    arrival: float = 100.0
+    step: float = -0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class ShapingInputs:
+    """What a heuristic may look at, per agent ``(B, n)`` float: distances to its goal before and after the move."""
+
+    manhattan_before: torch.Tensor
+    manhattan_after: torch.Tensor
+    bfs_before: torch.Tensor
+    bfs_after: torch.Tensor
+    gamma: float
+
+
+Heuristic = Callable[[ShapingInputs], torch.Tensor]
+HEURISTICS: dict[str, Heuristic] = {}
+
+
+def register_heuristic(name: str) -> Callable[[Heuristic], Heuristic]:
+    """Register a shaping function under ``name`` (the ``heuristic=<name>`` Hydra option)."""
+
+    def deco(fn: Heuristic) -> Heuristic:
+        HEURISTICS[name] = fn
+        return fn
+
+    return deco
+
+
+def get_heuristic(name: str) -> Heuristic:
+    """The registered heuristic ``name``; ``ValueError`` listing the known ones otherwise."""
+    try:
+        return HEURISTICS[name]
+    except KeyError:
+        raise ValueError(f"unknown heuristic {name!r}; choose one of {sorted(HEURISTICS)}") from None
+
+
+@register_heuristic("none")
+def no_shaping(x: ShapingInputs) -> torch.Tensor:
+    """No shaping: the seed's plain reward."""
+    return torch.zeros_like(x.manhattan_after)
+
+
+@register_heuristic("manhattan")
+def manhattan(x: ShapingInputs) -> torch.Tensor:
+    """Seed §4.2: Manhattan distance to the goal before the move minus after it (+1 per step closer)."""
+    return x.manhattan_before - x.manhattan_after
+
+
+@register_heuristic("inverse")
+def inverse(x: ShapingInputs) -> torch.Tensor:
+    """Seed §4.3, the 1/x fine-tune: ``1/(1 + d′) − 1/(1 + d)`` with Manhattan ``d``.
+
+    Small far from the goal (10→9 gives +0.009) and large near it (1→0 gives +0.5),
+    so the signal grows as the agent approaches its goal.
+    """
+    return 1.0 / (1.0 + x.manhattan_after) - 1.0 / (1.0 + x.manhattan_before)
+
+
+@register_heuristic("bfs")
+def bfs(x: ShapingInputs) -> torch.Tensor:
+    """Like ``manhattan`` with true obstacle-aware shortest-path distances (BFS per goal)."""
+    return x.bfs_before - x.bfs_after
+
+
+@register_heuristic("potential")
+def potential(x: ShapingInputs) -> torch.Tensor:
+    """Potential-based shaping ``γΦ(s′) − Φ(s)`` with ``Φ = −d_bfs`` (Ng et al., 1999): leaves the optimal policy unchanged."""
+    return x.bfs_before - x.gamma * x.bfs_after
+
+
+def reward_components(
+    collided: torch.Tensor,
+    at_goal: torch.Tensor,
+    first_arrival: torch.Tensor,
+    shaping: torch.Tensor,
+    config: RewardConfig,
+    heuristic_weight: float,
+) -> dict[str, torch.Tensor]:
+    """The four per-agent components ``(B, n)`` float; their sum over keys and agents is the team reward."""
+    f = shaping.dtype
+    return {
+        "collision": collided.to(f) * config.collision,
+        "arrival": first_arrival.to(f) * config.arrival,
+        "step": (~collided & ~at_goal).to(f) * config.step,
+        "heuristic": shaping * heuristic_weight,
+    }
