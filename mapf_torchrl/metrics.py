@@ -1,0 +1,58 @@
+"""Episode metrics with the standard MAPF definitions (and POGEMA's names).
+
+All functions read the env's own keys at the end of an episode, i.e. the
+``("next", …)`` entries of the step on which ``done`` was set:
+
+* ``success`` / ``csr`` (cooperative success rate): all agents on their goals at once;
+* ``isr`` (individual success rate): fraction of agents on their goals;
+* ``sum_of_costs``: Σ over agents of the last step it arrived at its goal (meaningful on success);
+* ``makespan``: the largest of those arrival steps;
+* ``collisions``: cancelled moves during the episode.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+
+
+def episode_metrics(final: TensorDictBase) -> dict[str, torch.Tensor]:
+    """Per-episode metrics ``(*B,)`` from the env's final state of each episode."""
+    at_goal = final.get("at_goal")
+    arrival = final.get("arrival_step")
+    success = at_goal.all(-1)
+    return {
+        "success": success,
+        "isr": at_goal.float().mean(-1),
+        "sum_of_costs": arrival.sum(-1),
+        "makespan": arrival.max(-1).values,
+        "collisions": final.get("collisions").squeeze(-1),
+        "episode_length": final.get("step_count").squeeze(-1),
+    }
+
+
+def finished_episodes(rollout: TensorDictBase) -> TensorDictBase:
+    """The ``("next", …)`` entries of every step where an episode ended, flattened to 1-D."""
+    nxt = rollout.get("next")
+    done = nxt.get("done").squeeze(-1)
+    return nxt[done]
+
+
+def summarize(final: TensorDictBase) -> dict[str, float]:
+    """Mean metrics over finished episodes; SOC and makespan are averaged over solved ones only."""
+    m = episode_metrics(final)
+    solved = m["success"]
+    count = int(solved.numel())
+    out = {
+        "episodes": count,
+        "success_rate": float(solved.float().mean()) if count else float("nan"),
+        "csr": float(solved.float().mean()) if count else float("nan"),
+        "isr": float(m["isr"].mean()) if count else float("nan"),
+        "collisions_per_episode": float(m["collisions"].float().mean()) if count else float("nan"),
+    }
+    if bool(solved.any()):
+        out["sum_of_costs"] = float(m["sum_of_costs"][solved].float().mean())
+        out["makespan"] = float(m["makespan"][solved].float().mean())
+    else:
+        out["sum_of_costs"] = out["makespan"] = float("nan")
+    return out
