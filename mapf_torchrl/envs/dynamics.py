@@ -18,7 +18,10 @@ Conflict rules (a cancelled move leaves the agent where it was):
 
 from __future__ import annotations
 
+import functools
+
 import torch
+import torch.nn.functional as F
 
 #: Seed table 2, in its order: up, down, right, left, stay, as (d_row, d_col).
 ACTION_DELTAS = ((-1, 0), (1, 0), (0, 1), (0, -1), (0, 0))
@@ -67,37 +70,92 @@ def resolve_moves(
         where ``collided`` marks agents whose chosen move was cancelled
         (choosing stay never collides).
     """
-    B, n, _ = positions.shape
     H, W = blocked.shape[-2:]
-    target = positions + action_deltas(positions.device)[actions]
-    moving = actions != STAY
-    row, col = target[..., 0], target[..., 1]
-    inside = (row >= 0) & (row < H) & (col >= 0) & (col < W)
-    flat_target = row.clamp(0, H - 1) * W + col.clamp(0, W - 1)
-    hits_block = blocked.reshape(B, H * W).gather(1, flat_target)
-    cancelled = moving & (~inside | hits_block)
+    here = framed_cells(positions, W)
+    new_cells, collided = resolve_framed_moves(here, actions, framed_free_cells(blocked), W)
+    return framed_cell_positions(H, W, positions.device)[new_cells], collided
 
-    here = positions[..., 0] * W + positions[..., 1]
-    others = ~torch.eye(n, dtype=torch.bool, device=positions.device)
-    # Edge conflicts: i enters j's cell while j enters i's cell.
-    swap = (flat_target.unsqueeze(2) == here.unsqueeze(1)) & (
-        here.unsqueeze(2) == flat_target.unsqueeze(1)
-    )
-    both_move = (moving & ~cancelled).unsqueeze(2) & (moving & ~cancelled).unsqueeze(1)
-    cancelled = cancelled | (swap & both_move & others).any(2)
+
+# The implementation works on cell ids of the *framed* grid: the ``H×W`` grid inside a
+# one-cell wall, ``(H + 2)·(W + 2)`` cells in row-major order. A move off the grid then
+# lands on the wall, so "off the grid" and "into a block" are one lookup, and every
+# rule below compares integers. MAPFEnv keeps its instances in this form between steps.
+
+
+def framed_free_cells(blocked: torch.Tensor) -> torch.Tensor:
+    """``(B, H, W)`` blocks to ``(B, (H + 2)·(W + 2))`` bool: True on the free cells of the framed grid."""
+    return F.pad(~blocked, (1, 1, 1, 1), value=False).flatten(1)
+
+
+def framed_cells(positions: torch.Tensor, width: int) -> torch.Tensor:
+    """``(..., 2)`` (row, col) cells of a grid ``width`` wide to framed cell ids ``(...)``."""
+    return (positions[..., 0] + 1) * (width + 2) + (positions[..., 1] + 1)
+
+
+@functools.lru_cache(maxsize=None)
+def framed_cell_positions(height: int, width: int, device: torch.device) -> torch.Tensor:
+    """``((H + 2)·(W + 2), 2)`` long: the (row, col) of every framed cell id (the wall at -1, H or W)."""
+    rows = torch.arange(-1, height + 1, device=device)
+    cols = torch.arange(-1, width + 1, device=device)
+    return torch.cartesian_prod(rows, cols)
+
+
+@functools.lru_cache(maxsize=None)
+def _framed_steps(width: int, device: torch.device) -> torch.Tensor:
+    """``(5,)`` long: how far each action moves a framed cell id."""
+    return (action_deltas(device) * torch.tensor([width + 2, 1], device=device)).sum(-1)
+
+
+@functools.lru_cache(maxsize=None)
+def _others(num_agents: int, device: torch.device) -> torch.Tensor:
+    """``(n, n, 1)`` bool, True off the diagonal: pairs of distinct agents."""
+    return ~torch.eye(num_agents, dtype=torch.bool, device=device).unsqueeze(-1)
+
+
+def resolve_framed_moves(
+    here: torch.Tensor, actions: torch.Tensor, free: torch.Tensor, width: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`resolve_moves` on framed cell ids.
+
+    Args:
+        here: ``(B, n)`` long framed cell ids (:func:`framed_cells`), pairwise distinct and free.
+        actions: ``(B, n)`` long per-agent action ids in ``[0, 5)``.
+        free: ``(B, (H + 2)·(W + 2))`` bool, from :func:`framed_free_cells`.
+        width: the grid's ``W``.
+
+    Returns:
+        ``(new_cells, collided)``: ``(B, n)`` long framed cell ids and ``(B, n)`` bool.
+    """
+    target = here + _framed_steps(width, here.device)[actions]
+    moving = actions != STAY
+    # A move into a block or off the grid (onto the frame) is cancelled.
+    going = moving & free.gather(1, target)
+    going = _cancel_conflicts(here, target, going)
+    return torch.where(going, target, here), moving & ~going
+
+
+def _cancel_conflicts(here: torch.Tensor, target: torch.Tensor, going: torch.Tensor) -> torch.Tensor:
+    """The agents of ``going`` ``(B, n)`` whose moves ``here -> target`` survive the conflict rules."""
+    n, on_cuda = here.shape[1], here.is_cuda
+    # Agent-major (n, B) copies: the pairwise (n, n, B) comparisons below then run over
+    # contiguous batch rows; on (B, n, n) their innermost dimension would be n, which the
+    # CPU kernels handle several times slower.
+    here, target, going = (x.t().contiguous() for x in (here, target, going))
+
+    # Edge conflicts: i enters j's cell while j enters i's cell. (An agent that goes
+    # never targets its own cell, so i == j never matches.)
+    swap = (target.unsqueeze(1) == here) & (here.unsqueeze(1) == target) & going.unsqueeze(1) & going
+    going = going & ~swap.any(1)
 
     # Vertex conflicts cascade: a cancelled agent stays put and may block
     # whoever was entering its cell. Each round cancels at least one more
-    # agent or ends the loop, so n rounds always suffice.
+    # agent or changes nothing, so n rounds always suffice. On CUDA all n rounds
+    # run rather than asking the host whether to stop early.
+    others = _others(n, here.device)
     for _ in range(n):
-        going = moving & ~cancelled
-        final = torch.where(going, flat_target, here)
-        clash = ((final.unsqueeze(2) == final.unsqueeze(1)) & others).any(2)
-        newly = going & clash
-        if not bool(newly.any()):
+        final = torch.where(going, target, here)
+        clash = going & ((final.unsqueeze(1) == final) & others).any(1)
+        if not on_cuda and not bool(clash.any()):
             break
-        cancelled = cancelled | newly
-
-    going = moving & ~cancelled
-    new_positions = torch.where(going.unsqueeze(-1), target, positions)
-    return new_positions, moving & cancelled
+        going = going & ~clash
+    return going.t().contiguous()

@@ -41,8 +41,11 @@ def as_grid(grid) -> np.ndarray:
     if isinstance(grid, (np.ndarray, torch.Tensor)):
         arr = np.asarray(grid)
     else:
-        rows = [list(r) for r in grid]
-        if not rows or any(len(r) != len(rows[0]) for r in rows):
+        try:
+            rows = [list(r) for r in grid]
+        except TypeError:
+            raise ValueError("grid must be a 2-D array-like: a sequence of rows of 0/1 values") from None
+        if any(len(r) != len(rows[0]) for r in rows):
             raise ValueError("grid is ragged: every row must have the same number of columns")
         arr = np.asarray(rows)
     if arr.ndim != 2 or arr.size == 0:
@@ -54,11 +57,14 @@ def as_grid(grid) -> np.ndarray:
 
 def _cells(cells, name: str) -> np.ndarray:
     try:
-        arr = np.asarray(cells, dtype=np.int64)
+        raw = np.asarray(cells)
+        arr = raw.astype(np.int64)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a sequence of (row, col) pairs") from None
     if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) == 0:
         raise ValueError(f"{name} must be a non-empty sequence of (row, col) pairs, got shape {arr.shape}")
+    if not np.array_equal(arr, raw):
+        raise ValueError(f"{name} must be integer (row, col) cells, got {raw.tolist()}")
     return arr
 
 

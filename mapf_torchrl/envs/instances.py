@@ -78,6 +78,12 @@ class InstancePool(InstanceSource):
         shapes = {(i.shape, i.num_agents) for i in instances}
         if len(shapes) != 1:
             raise ValueError(f"all instances of a pool need the same grid shape and agent count, got {sorted(shapes)}")
+        solved = [k for k, inst in enumerate(instances) if np.array_equal(inst.starts, inst.goals)]
+        if solved:
+            raise ValueError(
+                f"instance {solved[0]} is already solved: every agent starts on its goal, "
+                "so its episode would end at reset"
+            )
         self.instances = list(instances)
         (self.height, self.width), self.num_agents = shapes.pop()
         self._cache: dict[torch.device, tuple[torch.Tensor, ...]] = {}
@@ -116,6 +122,8 @@ class RandomInstances(InstanceSource):
     def __post_init__(self):
         if not 0.0 <= self.density < 1.0:
             raise ValueError(f"density must be in [0, 1), got {self.density}")
+        if not isinstance(self.num_agents, (int, np.integer)) or self.num_agents < 1:
+            raise ValueError(f"num_agents must be a positive integer, got {self.num_agents!r}")
         if self.height < 3 or self.width < 3:
             raise ValueError(f"a walled random grid needs height and width >= 3, got {self.height}x{self.width}")
         interior = (self.height - 2) * (self.width - 2)

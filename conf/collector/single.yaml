@@ -1,0 +1,2 @@
+# torchrl Collector in this process.
+name: single

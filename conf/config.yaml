@@ -1,0 +1,26 @@
+# mapf_torchrl training config. Every group below is typed by the dataclass
+# schemas in mapf_torchrl/config.py: unknown keys and wrong types are errors.
+defaults:
+  - schema
+  - env: seed_2
+  - heuristic: bfs
+  - model: mlp
+  - exploration: linear
+  - target_update: hard
+  - replay: uniform
+  - logger: csv
+  - collector: single
+  - _self_
+
+seed: 0
+device: auto
+total_frames: 200000
+frames_per_batch: 1024
+updates_per_batch: 8
+lr: 0.001
+gamma: 0.99
+resume: null
+
+hydra:
+  job:
+    chdir: false

@@ -1,0 +1,3 @@
+# The seed reward alone.
+name: none
+weight: 1.0

@@ -1,0 +1,2 @@
+# torchrl CSVLogger: <run dir>/logs/metrics/scalars/{train,eval,time}/*.csv
+name: csv

@@ -1,0 +1,2 @@
+# torchrl TensorboardLogger (pip install tensorboard).
+name: tensorboard

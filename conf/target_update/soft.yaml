@@ -1,0 +1,3 @@
+# SoftUpdate: Polyak averaging with rate tau after every optimizer step.
+name: soft
+tau: 0.005

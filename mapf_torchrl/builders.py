@@ -1,0 +1,196 @@
+"""Config → objects. The only module below ``train.py`` that reads the Hydra config.
+
+Each Hydra group maps one-to-one onto a registry: ``env.kind`` → :data:`ENV_KINDS`,
+``heuristic.name`` → ``HEURISTICS``, ``model.name`` → ``MODELS``,
+``exploration.name`` → ``EXPLORATIONS``, ``target_update.name`` →
+:data:`TARGET_UPDATERS`, ``replay.name`` → :data:`SAMPLERS`, ``logger.name`` →
+:data:`LOGGERS`, ``collector.name`` → :data:`COLLECTORS`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+from tensordict.nn import TensorDictSequential
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.data import LazyTensorStorage, PrioritizedSampler, RandomSampler, TensorDictReplayBuffer
+from torchrl.envs import EnvBase
+from torchrl.modules import QValueActor
+from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate, ValueEstimators
+from torchrl.record.loggers import get_logger
+
+from .envs import MAPFEnv, RandomInstances, seed_instance
+from .envs.instances import InstancePool, movingai_pool
+from .exploration import EXPLORATIONS
+from .models import make_qnet
+
+DATA_DIR = Path(__file__).parent / "data" / "movingai"
+
+#: Keys a transition keeps in the replay buffer: the seed's (state, action, reward, next_state, done).
+REPLAY_KEYS = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+)
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` → CUDA when present, else CPU; ``ValueError`` for CUDA without a GPU."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device={name} but no CUDA GPU is available here; use device=cpu or device=auto")
+    return device
+
+
+def _data_file(name: str) -> str:
+    path = Path(name)
+    if not path.is_absolute() and not path.exists() and (DATA_DIR / name).exists():
+        path = DATA_DIR / name
+    if not path.exists():
+        raise ValueError(f"MovingAI file {name!r} not found (looked as given and in {DATA_DIR})")
+    return str(path)
+
+
+def _movingai_source(c):
+    if not c.map or not c.scens:
+        raise ValueError("env.kind=movingai needs env.map and at least one file in env.scens")
+    return movingai_pool(_data_file(c.map), [_data_file(s) for s in c.scens], c.num_agents)
+
+
+ENV_KINDS = {
+    "seed": lambda c: InstancePool([seed_instance(c.num_agents)]),
+    "random": lambda c: RandomInstances(c.height, c.width, c.num_agents, c.density),
+    "movingai": _movingai_source,
+}
+
+
+def make_source(env_cfg):
+    """The instance source of ``env_cfg.kind``."""
+    if env_cfg.kind not in ENV_KINDS:
+        raise ValueError(f"unknown env.kind {env_cfg.kind!r}; choose one of {sorted(ENV_KINDS)}")
+    return ENV_KINDS[env_cfg.kind](env_cfg)
+
+
+def make_env(cfg, *, num_envs: int | None = None, seed: int | None = None, device=None) -> MAPFEnv:
+    """The batched training env (or, with ``seed=cfg.env.eval_seed``, the evaluation one)."""
+    return MAPFEnv(
+        source=make_source(cfg.env),
+        batch_size=(num_envs or cfg.env.num_envs,),
+        max_steps=cfg.env.max_steps,
+        heuristic=cfg.heuristic.name,
+        heuristic_weight=cfg.heuristic.weight,
+        gamma=cfg.gamma,
+        device=device,
+        seed=cfg.seed if seed is None else seed,
+    )
+
+
+def make_actor(cfg, env: EnvBase) -> QValueActor:
+    """The Q-network of ``cfg.model`` wrapped in a ``QValueActor`` over the env's joint actions."""
+    spec = env.action_spec_unbatched
+    net = make_qnet(
+        cfg.model.name,
+        env.height * env.width,
+        env.num_agents,
+        spec.space.n,
+        hidden=list(cfg.model.hidden),
+        input=cfg.model.input,
+        init_std=cfg.model.init_std,
+    )
+    return QValueActor(net, in_keys=["observation"], spec=spec).to(env.device)
+
+
+def make_exploration(cfg, env: EnvBase):
+    c = cfg.exploration
+    if c.name not in EXPLORATIONS:
+        raise ValueError(f"unknown exploration {c.name!r}; choose one of {sorted(EXPLORATIONS)}")
+    return EXPLORATIONS[c.name](env.action_spec_unbatched, c).to(env.device)
+
+
+def make_policy(actor, exploration) -> TensorDictSequential:
+    """Greedy actor followed by ε-greedy exploration (a no-op under ``ExplorationType.DETERMINISTIC``)."""
+    return TensorDictSequential(actor, exploration)
+
+
+def make_loss(cfg, actor) -> DQNLoss:
+    loss = DQNLoss(actor, loss_function=cfg.loss_function, delay_value=True, double_dqn=cfg.double_dqn)
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=cfg.gamma)
+    return loss
+
+
+TARGET_UPDATERS = {
+    "hard": lambda loss, c: HardUpdate(loss, value_network_update_interval=c.interval),
+    "soft": lambda loss, c: SoftUpdate(loss, tau=c.tau),
+}
+
+
+def make_target_updater(cfg, loss):
+    c = cfg.target_update
+    if c.name not in TARGET_UPDATERS:
+        raise ValueError(f"unknown target_update {c.name!r}; choose one of {sorted(TARGET_UPDATERS)}")
+    return TARGET_UPDATERS[c.name](loss, c)
+
+
+SAMPLERS = {
+    "uniform": lambda c: RandomSampler(),
+    "prioritized": lambda c: PrioritizedSampler(c.memory_capacity, alpha=c.alpha, beta=c.beta),
+}
+
+
+def make_replay(cfg, device) -> TensorDictReplayBuffer:
+    c = cfg.replay
+    if c.name not in SAMPLERS:
+        raise ValueError(f"unknown replay {c.name!r}; choose one of {sorted(SAMPLERS)}")
+    if c.memory_capacity < c.batch_size:
+        raise ValueError(f"replay.memory_capacity={c.memory_capacity} is below replay.batch_size={c.batch_size}")
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(c.memory_capacity, device=device),
+        sampler=SAMPLERS[c.name](c),
+        batch_size=c.batch_size,
+        priority_key="td_error",
+    )
+
+
+def _make_single(make_env_fn, policy, frames, cfg, device):
+    return Collector(
+        make_env_fn(), policy, frames_per_batch=cfg.frames_per_batch, total_frames=frames,
+        init_random_frames=cfg.init_random_frames, device=device,
+    )
+
+
+def _make_multisync(make_env_fn, policy, frames, cfg, device):
+    return MultiSyncCollector(
+        [make_env_fn] * cfg.collector.num_workers, policy, frames_per_batch=cfg.frames_per_batch,
+        total_frames=frames, init_random_frames=cfg.init_random_frames, device=device,
+    )
+
+
+COLLECTORS = {"single": _make_single, "multisync": _make_multisync}
+
+
+def make_collector(cfg, make_env_fn, policy, total_frames: int, device):
+    """``Collector`` (or ``MultiSyncCollector`` workers) running ``policy`` for ``total_frames`` frames."""
+    if cfg.collector.name not in COLLECTORS:
+        raise ValueError(f"unknown collector {cfg.collector.name!r}; choose one of {sorted(COLLECTORS)}")
+    return COLLECTORS[cfg.collector.name](make_env_fn, policy, total_frames, cfg, device)
+
+
+LOGGERS = {"csv": "csv", "tensorboard": "tensorboard", "wandb": "wandb"}
+
+
+def make_logger(cfg, run_dir: str | os.PathLike):
+    """A TorchRL logger writing under ``run_dir/logs``."""
+    c = cfg.logger
+    if c.name not in LOGGERS:
+        raise ValueError(f"unknown logger {c.name!r}; choose one of {sorted(LOGGERS)}")
+    kwargs = {}
+    if c.name == "wandb":
+        kwargs = {"project": c.project, "mode": c.mode, "save_dir": str(run_dir)}
+    return get_logger(LOGGERS[c.name], logger_name=str(Path(run_dir) / "logs"), experiment_name="metrics", **kwargs)

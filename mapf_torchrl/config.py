@@ -1,0 +1,129 @@
+"""Structured config: dataclass schemas registered in Hydra's ConfigStore.
+
+``conf/config.yaml`` starts its defaults list with ``schema`` (the
+:class:`TrainConfig` below), so every group option is merged into a typed
+node: an unknown key or a wrong type is an error, not silently ignored.
+Each group's options name an entry of the matching Python registry
+(``env.kind`` → :data:`mapf_torchrl.builders.ENV_KINDS`, ``heuristic.name``
+→ :data:`~mapf_torchrl.envs.rewards.HEURISTICS`, ``model.name`` →
+:data:`~mapf_torchrl.models.MODELS`, …).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import field
+from typing import Optional
+
+from hydra.core.config_store import ConfigStore
+
+
+@dataclasses.dataclass
+class EnvConfig:
+    """Where instances come from (``kind``: seed, random or movingai) and episode settings."""
+
+    kind: str = "seed"
+    num_agents: int = 2
+    height: int = 10
+    width: int = 10
+    density: float = 0.15
+    map: Optional[str] = None  #: MovingAI .map (a path, or a file name shipped in mapf_torchrl/data/movingai)
+    scens: list[str] = field(default_factory=list)  #: MovingAI .scen files: one instance each
+    max_steps: int = 64
+    num_envs: int = 64  #: batch size B of the training env
+    eval_seed: int = 1_000_003  #: seeds the evaluation instance stream, disjoint from training
+
+
+@dataclasses.dataclass
+class HeuristicConfig:
+    name: str = "none"
+    weight: float = 1.0
+
+
+@dataclasses.dataclass
+class ModelConfig:
+    name: str = "mlp"
+    hidden: list[int] = field(default_factory=lambda: [256, 256])
+    input: str = "onehot"  #: "scale" (x / max code) or "onehot" (block, goal and one plane per agent)
+    init_std: Optional[float] = None  #: N(0, std) weights (seed §3.1 uses 0.1); None = PyTorch default
+
+
+@dataclasses.dataclass
+class ExplorationConfig:
+    name: str = "linear"
+    eps_init: float = 1.0
+    eps_end: float = 0.05
+    annealing_frames: int = 100_000  #: linear: frames from eps_init to eps_end
+    every_episodes: int = 100  #: staircase: greedy probability +0.1 every this many episodes
+
+
+@dataclasses.dataclass
+class TargetUpdateConfig:
+    name: str = "hard"
+    interval: int = 100  #: hard: optimizer steps between copies (seed §3.4)
+    tau: float = 0.005  #: soft: Polyak rate
+
+
+@dataclasses.dataclass
+class ReplayConfig:
+    name: str = "uniform"
+    memory_capacity: int = 100_000
+    batch_size: int = 256
+    alpha: float = 0.6  #: prioritized only
+    beta: float = 0.4  #: prioritized only
+    save: bool = False  #: include the buffer in checkpoints
+
+
+@dataclasses.dataclass
+class LoggerConfig:
+    name: str = "csv"
+    project: str = "mapf_torchrl"  #: wandb project
+    mode: str = "offline"  #: wandb mode
+
+
+@dataclasses.dataclass
+class CollectorConfig:
+    name: str = "single"  #: "single" (Collector) or "multisync" (MultiSyncCollector)
+    num_workers: int = 2  #: multisync only
+
+
+@dataclasses.dataclass
+class TrainConfig:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+    target_update: TargetUpdateConfig = field(default_factory=TargetUpdateConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+
+    seed: int = 0
+    device: str = "auto"  #: auto picks CUDA when present
+    threads: int = 1  #: torch CPU threads; small networks run fastest on one
+    total_frames: int = 200_000
+    frames_per_batch: int = 1024
+    init_random_frames: int = 0
+    updates_per_batch: int = 8
+    lr: float = 1e-3
+    gamma: float = 0.99
+    double_dqn: bool = True
+    loss_function: str = "smooth_l1"
+    max_grad_norm: Optional[float] = 10.0
+    eval_interval: int = 10_240  #: frames between greedy evaluations
+    eval_episodes: int = 32
+    stop_on_success: bool = False  #: stop once greedy evaluation is solved at SOC ≤ stop_soc_ratio × optimal
+    stop_soc_ratio: float = 1.0
+    checkpoint_interval: int = 51_200  #: frames between periodic checkpoints
+    cbs_time_limit: float = 10.0
+    gif: bool = True
+    progress: bool = True
+    resume: Optional[str] = None  #: a previous run dir to continue from its checkpoint.pt
+
+
+def register_configs() -> None:
+    """Register the root schema as ``schema`` in Hydra's ConfigStore."""
+    ConfigStore.instance().store(name="schema", node=TrainConfig)
+
+
+register_configs()

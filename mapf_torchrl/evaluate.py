@@ -1,0 +1,93 @@
+"""``python -m mapf_torchrl.evaluate run_dir=<dir> [episodes=N] [env=<option>] [seed=S]``.
+
+Reloads a run's checkpoint (``torch.load(..., weights_only=True)``), runs the
+greedy policy on ``episodes`` episodes, each compared with its CBS optimum, and
+writes ``eval.json``, ``rollout.gif`` and ``soc_ratio_hist.png`` into
+``<run_dir>/evaluate/<timestamp>/``. ``env=`` evaluates on other instances than
+the training ones (e.g. held-out random instances: ``seed=`` picks the stream).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Optional
+
+import hydra
+import torch
+from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from . import builders as B
+from .checkpoint import load_checkpoint
+from .cli import CONFIG_DIR, hydra_main_with_clean_errors
+from .config import EnvConfig, TrainConfig
+from .evaluation import OptimumCache, evaluate
+from .plots import save_ratio_histogram
+from .render import render_rollout_gif
+from .utils import write_text_atomic
+
+
+@dataclasses.dataclass
+class EvaluateConfig:
+    run_dir: str = MISSING  #: a training run directory holding checkpoint.pt and config.yaml
+    episodes: int = 100
+    env: Optional[EnvConfig] = None  #: another env option than the run's (``env=random_10x10``)
+    seed: Optional[int] = None  #: instance stream seed; default the run's env.eval_seed
+    batch: int = 256  #: episodes run side by side
+    cbs_time_limit: float = 10.0
+    device: str = "auto"
+    gif: bool = True
+
+
+ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
+
+
+def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
+    if cfg.episodes <= 0:
+        raise ValueError(f"episodes must be > 0, got {cfg.episodes}")
+    ckpt = load_checkpoint(cfg.run_dir)
+    train_cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), ckpt["config"])
+    if cfg.env is not None:
+        if cfg.env.num_agents != train_cfg.env.num_agents:
+            raise ValueError(
+                f"the run was trained with {train_cfg.env.num_agents} agents; env.num_agents={cfg.env.num_agents} "
+                "needs another joint action space"
+            )
+        train_cfg.env = cfg.env
+    device = B.resolve_device(cfg.device)
+    seed = train_cfg.env.eval_seed if cfg.seed is None else cfg.seed
+    env = B.make_env(train_cfg, num_envs=min(cfg.batch, cfg.episodes), seed=seed, device=device)
+    actor = B.make_actor(train_cfg, env)
+    try:
+        actor.load_state_dict(ckpt["actor"])
+    except RuntimeError:
+        raise ValueError(f"{cfg.run_dir}: checkpoint does not match env {train_cfg.env.kind} (grid size)") from None
+    metrics, rollout = evaluate(actor, env, cfg.episodes, OptimumCache(cfg.cbs_time_limit))
+    result = {**{k: v for k, v in metrics.items() if k != "soc_ratios"}, "run_dir": str(cfg.run_dir),
+              "env": OmegaConf.to_container(train_cfg.env), "seed": seed, "frames": ckpt["counters"]["frames"]}
+    write_text_atomic(out_dir / "eval.json", json.dumps({**result, "soc_ratios": metrics["soc_ratios"]}, indent=2))
+    save_ratio_histogram(metrics["soc_ratios"], out_dir / "soc_ratio_hist.png")
+    if cfg.gif:
+        render_rollout_gif(rollout, env, out_dir / "rollout.gif")
+    print(
+        f"evaluated {metrics['episodes']} episodes: success {metrics['success_rate']:.3f} | SOC/optimal "
+        f"{metrics['soc_ratio']:.3f} | makespan {metrics['makespan']:.1f} | collisions/ep "
+        f"{metrics['collisions_per_episode']:.2f} | {out_dir}"
+    )
+    return result
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="evaluate")
+def _main(cfg: DictConfig) -> None:
+    run_evaluation(cfg, Path(HydraConfig.get().runtime.output_dir))
+
+
+def main() -> None:
+    hydra_main_with_clean_errors(_main, "evaluate")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,115 @@
+"""Greedy evaluation against the optimum: every learned plan is compared with CBS on its own instance."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import ExplorationType, set_exploration_type
+from torchrl.envs.utils import step_mdp
+
+from .baselines import solve_optimal
+from .envs.mapf_env import BLOCK, MAPFEnv
+from .metrics import episode_metrics
+
+
+def greedy_rollout(policy, env: MAPFEnv) -> tuple[TensorDictBase, TensorDictBase]:
+    """One episode per batch element with the deterministic policy.
+
+    Returns:
+        ``(rollout, final)``: the stacked steps ``(B, T)`` (no auto-reset) and the
+        ``("next", …)`` state on which each element's episode ended ``(B,)``.
+    """
+    steps = []
+    td = env.reset()
+    final = None
+    ended = torch.zeros(env.batch_size, dtype=torch.bool, device=env.device)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(env.max_steps):
+            td = env.step(policy(td))
+            steps.append(td)
+            nxt = td.get("next")
+            done = nxt.get("done").squeeze(-1) & ~ended
+            final = nxt.clone() if final is None else torch.where(done, nxt, final)
+            ended |= done
+            if bool(ended.all()):
+                break
+            td = step_mdp(td)
+    return torch.stack(steps, dim=1), final
+
+
+def _instance_of(first: TensorDictBase, env: MAPFEnv, b: int):
+    grid = (first["observation"][b].reshape(env.height, env.width) == BLOCK).cpu().numpy().astype(np.int64)
+    return grid, first["positions"][b].cpu().numpy(), first["goals"][b].cpu().numpy()
+
+
+class OptimumCache:
+    """CBS optima keyed by instance, so a fixed instance is solved once."""
+
+    def __init__(self, time_limit: float = 10.0):
+        self.time_limit, self._cache = time_limit, {}
+
+    def __call__(self, grid, starts, goals):
+        key = (grid.tobytes(), grid.shape, starts.tobytes(), goals.tobytes())
+        if key not in self._cache:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                self._cache[key] = solve_optimal(grid, starts, goals, time_limit=self.time_limit)
+        return self._cache[key]
+
+
+def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None = None):
+    """Greedy metrics over ``episodes`` episodes, each judged against its CBS optimum.
+
+    Returns:
+        ``(metrics, rollout)``: a dict of floats (``success_rate``, ``sum_of_costs`` and
+        ``makespan`` over solved episodes, ``optimal_sum_of_costs`` on the same episodes,
+        ``soc_ratio`` / ``makespan_ratio`` as means of per-episode ratios, ``csr``,
+        ``isr``, ``collisions_per_episode``, ``optimal_solved``) and the first batch's rollout.
+    """
+    optimum = optimum or OptimumCache()
+    rows, first_rollout = [], None
+    while len(rows) < episodes:
+        rollout, final = greedy_rollout(policy, env)
+        first_rollout = rollout if first_rollout is None else first_rollout
+        m = {k: v.cpu() for k, v in episode_metrics(final).items()}
+        for b in range(min(env.batch_size[0], episodes - len(rows))):
+            plan = optimum(*_instance_of(rollout[:, 0], env, b))
+            rows.append(
+                dict(
+                    success=bool(m["success"][b]),
+                    isr=float(m["isr"][b]),
+                    soc=int(m["sum_of_costs"][b]),
+                    makespan=int(m["makespan"][b]),
+                    collisions=int(m["collisions"][b]),
+                    opt_soc=plan.sum_of_costs if plan.solved else None,
+                    opt_makespan=plan.makespan if plan.solved else None,
+                )
+            )
+    return summarize_rows(rows), first_rollout
+
+
+def summarize_rows(rows: list[dict]) -> dict:
+    """Aggregate per-episode rows (see :func:`evaluate`) into the reported metrics."""
+    mean = lambda xs: float(np.mean(xs)) if len(xs) else math.nan  # noqa: E731
+    solved = [r for r in rows if r["success"]]
+    ref = [r for r in solved if r["opt_soc"]]
+    return {
+        "episodes": len(rows),
+        "success_rate": mean([r["success"] for r in rows]),
+        "csr": mean([r["success"] for r in rows]),
+        "isr": mean([r["isr"] for r in rows]),
+        "sum_of_costs": mean([r["soc"] for r in solved]),
+        "makespan": mean([r["makespan"] for r in solved]),
+        "optimal_sum_of_costs": mean([r["opt_soc"] for r in ref]) if ref else mean(
+            [r["opt_soc"] for r in rows if r["opt_soc"]]
+        ),
+        "soc_ratio": mean([r["soc"] / r["opt_soc"] for r in ref]),
+        "makespan_ratio": mean([r["makespan"] / r["opt_makespan"] for r in ref if r["opt_makespan"]]),
+        "collisions_per_episode": mean([r["collisions"] for r in rows]),
+        "optimal_solved": mean([r["opt_soc"] is not None for r in rows]),
+        "soc_ratios": [r["soc"] / r["opt_soc"] for r in ref],
+    }
