@@ -14,11 +14,14 @@ defaults:
 
 seed: 0
 device: auto
-total_frames: 200000
+total_frames: 300000
 frames_per_batch: 1024
-updates_per_batch: 8
+updates_per_batch: 16
 lr: 0.001
-gamma: 0.99
+gamma: 0.95
+reward_scale: 0.1
+stop_on_success: true
+stop_soc_ratio: 1.05
 resume: null
 
 hydra:

@@ -21,7 +21,7 @@ from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate, ValueEstimators
 from torchrl.record.loggers import get_logger
 
-from .envs import MAPFEnv, RandomInstances, seed_instance
+from .envs import MAPFEnv, RandomInstances, parse_ascii_map, seed_instance, validate_instance
 from .envs.instances import InstancePool, movingai_pool
 from .exploration import EXPLORATIONS
 from .models import make_qnet
@@ -64,8 +64,15 @@ def _movingai_source(c):
     return movingai_pool(_data_file(c.map), [_data_file(s) for s in c.scens], c.num_agents)
 
 
+def _ascii_source(c):
+    if len(c.starts) != c.num_agents:
+        raise ValueError(f"env.kind=ascii: env.num_agents={c.num_agents} but {len(c.starts)} starts are given")
+    return InstancePool([validate_instance(parse_ascii_map(c.rows), c.starts, c.goals)])
+
+
 ENV_KINDS = {
     "seed": lambda c: InstancePool([seed_instance(c.num_agents)]),
+    "ascii": _ascii_source,
     "random": lambda c: RandomInstances(c.height, c.width, c.num_agents, c.density),
     "movingai": _movingai_source,
 }
@@ -103,6 +110,7 @@ def make_actor(cfg, env: EnvBase) -> QValueActor:
         hidden=list(cfg.model.hidden),
         input=cfg.model.input,
         init_std=cfg.model.init_std,
+        dueling=cfg.model.dueling,
     )
     return QValueActor(net, in_keys=["observation"], spec=spec).to(env.device)
 
@@ -138,9 +146,19 @@ def make_target_updater(cfg, loss):
     return TARGET_UPDATERS[c.name](loss, c)
 
 
+def _prioritized_sampler(c):
+    try:
+        return PrioritizedSampler(c.memory_capacity, alpha=c.alpha, beta=c.beta)
+    except RuntimeError as err:  # torchrl's C++ segment trees (torchrl._torchrl) did not load
+        raise ValueError(
+            f"replay=prioritized is unavailable: torchrl's compiled extension does not load with torch "
+            f"{torch.__version__} ({str(err).split('.')[0]}); use replay=uniform"
+        ) from None
+
+
 SAMPLERS = {
     "uniform": lambda c: RandomSampler(),
-    "prioritized": lambda c: PrioritizedSampler(c.memory_capacity, alpha=c.alpha, beta=c.beta),
+    "prioritized": _prioritized_sampler,
 }
 
 

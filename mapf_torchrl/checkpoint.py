@@ -49,14 +49,17 @@ def save_checkpoint(run_dir: str | Path, payload: dict, replay=None) -> Path:
     return path
 
 
-def load_checkpoint(run_dir: str | Path) -> dict:
-    """Load ``run_dir/checkpoint.pt`` with ``weights_only=True``; ``ValueError`` if missing or corrupt."""
+def load_checkpoint(run_dir: str | Path, key: str = "resume") -> dict:
+    """Load ``run_dir/checkpoint.pt`` with ``weights_only=True``; ``ValueError`` if missing or corrupt.
+
+    ``key`` names the option the directory came from in the error messages.
+    """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
-        raise ValueError(f"resume={run_dir}: no such run directory")
+        raise ValueError(f"{key}={run_dir}: no such run directory")
     path = run_dir / CHECKPOINT
     if not path.is_file():
-        raise ValueError(f"resume={run_dir}: it has no {CHECKPOINT}")
+        raise ValueError(f"{key}={run_dir}: it has no {CHECKPOINT}")
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a truncated/corrupt file

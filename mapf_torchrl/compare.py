@@ -1,7 +1,7 @@
 """``python -m mapf_torchrl.compare <multirun dir>``: mean ± std over seeds per configuration.
 
 Reads every ``eval.json`` below the directory (one per Hydra job), groups the
-jobs by their overrides without ``seed`` (e.g. by heuristic), and writes
+jobs by the overrides that differ between them, without ``seed`` (e.g. by heuristic), and writes
 ``compare.md``, ``compare.csv`` and ``compare_curves.png`` into that directory:
 final greedy success, SOC/optimal, and frames and wall time to first reach
 100 % greedy success (mean ± std over the seeds that reached it, with the count).
@@ -37,11 +37,16 @@ def load_runs(root: str | Path) -> list[dict]:
         result = json.loads(path.read_text())
         overrides_file = path.parent / ".hydra" / "overrides.yaml"
         overrides = yaml.safe_load(overrides_file.read_text()) if overrides_file.exists() else []
-        label = " ".join(o for o in overrides if not o.startswith(("seed=", "hydra")))
-        runs.append({"label": label or f"heuristic={result.get('heuristic')}", "seed": result.get("seed"),
+        overrides = [o for o in overrides if not o.startswith(("seed=", "hydra"))]
+        runs.append({"overrides": overrides, "seed": result.get("seed"),
                      "result": result, "curve": result.get("curve", []), "dir": str(path.parent)})
     if not runs:
         raise ValueError(f"{root}: no eval.json below it; point compare at a multirun directory")
+    # Label each job by the overrides that vary across the jobs (what the sweep compares), not the shared ones.
+    shared = set.intersection(*(set(r["overrides"]) for r in runs))
+    for r in runs:
+        label = " ".join(o for o in r["overrides"] if o not in shared)
+        r["label"] = label or f"heuristic={r['result'].get('heuristic')}"
     return runs
 
 

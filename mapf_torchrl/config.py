@@ -20,7 +20,7 @@ from hydra.core.config_store import ConfigStore
 
 @dataclasses.dataclass
 class EnvConfig:
-    """Where instances come from (``kind``: seed, random or movingai) and episode settings."""
+    """Where instances come from (``kind``: seed, random, movingai or ascii) and episode settings."""
 
     kind: str = "seed"
     num_agents: int = 2
@@ -29,6 +29,9 @@ class EnvConfig:
     density: float = 0.15
     map: Optional[str] = None  #: MovingAI .map (a path, or a file name shipped in mapf_torchrl/data/movingai)
     scens: list[str] = field(default_factory=list)  #: MovingAI .scen files: one instance each
+    rows: list[str] = field(default_factory=list)  #: ascii: the map, '#' block and '.' free
+    starts: list[list[int]] = field(default_factory=list)  #: ascii: (row, col) per agent
+    goals: list[list[int]] = field(default_factory=list)  #: ascii: (row, col) per agent
     max_steps: int = 64
     num_envs: int = 64  #: batch size B of the training env
     eval_seed: int = 1_000_003  #: seeds the evaluation instance stream, disjoint from training
@@ -46,6 +49,7 @@ class ModelConfig:
     hidden: list[int] = field(default_factory=lambda: [256, 256])
     input: str = "onehot"  #: "scale" (x / max code) or "onehot" (block, goal and one plane per agent)
     init_std: Optional[float] = None  #: N(0, std) weights (seed §3.1 uses 0.1); None = PyTorch default
+    dueling: bool = False  #: V + A − mean(A) head
 
 
 @dataclasses.dataclass
@@ -101,19 +105,21 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"  #: auto picks CUDA when present
     threads: int = 1  #: torch CPU threads; small networks run fastest on one
-    total_frames: int = 200_000
+    total_frames: int = 300_000
     frames_per_batch: int = 1024
     init_random_frames: int = 0
-    updates_per_batch: int = 8
+    updates_per_batch: int = 16
     lr: float = 1e-3
-    gamma: float = 0.99
+    gamma: float = 0.95
+    n_steps: int = 1  #: n-step returns (TorchRL MultiStep) when > 1
+    reward_scale: float = 0.1  #: the learner sees reward × reward_scale (RewardScaling); logs show raw returns
     double_dqn: bool = True
     loss_function: str = "smooth_l1"
     max_grad_norm: Optional[float] = 10.0
-    eval_interval: int = 10_240  #: frames between greedy evaluations
+    eval_interval: int = 8192  #: frames between greedy evaluations
     eval_episodes: int = 32
-    stop_on_success: bool = False  #: stop once greedy evaluation is solved at SOC ≤ stop_soc_ratio × optimal
-    stop_soc_ratio: float = 1.0
+    stop_on_success: bool = True  #: stop once every greedy evaluation episode succeeds at SOC ≤ stop_soc_ratio × optimal
+    stop_soc_ratio: float = 1.05
     checkpoint_interval: int = 51_200  #: frames between periodic checkpoints
     cbs_time_limit: float = 10.0
     gif: bool = True

@@ -21,8 +21,8 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from . import builders as B
-from .checkpoint import load_checkpoint
-from .cli import CONFIG_DIR, hydra_main_with_clean_errors
+from .checkpoint import CHECKPOINT, load_checkpoint
+from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
 from .config import EnvConfig, TrainConfig
 from .evaluation import OptimumCache, evaluate
 from .plots import save_ratio_histogram
@@ -48,7 +48,7 @@ ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
 def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
     if cfg.episodes <= 0:
         raise ValueError(f"episodes must be > 0, got {cfg.episodes}")
-    ckpt = load_checkpoint(cfg.run_dir)
+    ckpt = load_checkpoint(cfg.run_dir, key="run_dir")
     train_cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), ckpt["config"])
     if cfg.env is not None:
         if cfg.env.num_agents != train_cfg.env.num_agents:
@@ -80,13 +80,25 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
     return result
 
 
+def check_run_dir(cfg: DictConfig) -> None:
+    """Before Hydra creates ``<run_dir>/evaluate/…``: ``run_dir`` must be given and hold a checkpoint."""
+    if OmegaConf.is_missing(cfg, "run_dir"):
+        raise ValueError("run_dir=<training run dir> is required")
+    run_dir = Path(cfg.run_dir)
+    if not run_dir.is_dir():
+        raise ValueError(f"run_dir={run_dir}: no such run directory")
+    if not (run_dir / CHECKPOINT).is_file():
+        raise ValueError(f"run_dir={run_dir}: it has no {CHECKPOINT}")
+
+
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="evaluate")
+@clean_errors
 def _main(cfg: DictConfig) -> None:
     run_evaluation(cfg, Path(HydraConfig.get().runtime.output_dir))
 
 
 def main() -> None:
-    hydra_main_with_clean_errors(_main, "evaluate")
+    hydra_main_with_clean_errors(_main, "evaluate", precheck=check_run_dir)
 
 
 if __name__ == "__main__":

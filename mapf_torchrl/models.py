@@ -46,14 +46,18 @@ class SeedEncoding(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         if self.mode == "scale":
             return obs / self.scale
-        # An agent standing on its goal hides the goal code; the goal plane restores it
-        # only for empty goals, which is all the seed's encoding keeps.
+        # As in the seed's encoding, an agent standing on its goal hides that goal.
         planes = (obs.unsqueeze(-2) == self.codes.unsqueeze(-1)).to(obs.dtype)
         return planes.flatten(-2)
 
 
 class QNetwork(nn.Module):
-    """``SeedEncoding`` → MLP (ReLU) → one Q-value per joint action (no output activation)."""
+    """``SeedEncoding`` → MLP (ReLU) → one Q-value per joint action (no output activation).
+
+    With ``dueling=True`` the head is split into a state value and advantages,
+    ``Q = V + A − mean(A)`` (Wang et al., 2016): the value of a MAPF state is large
+    next to the differences between joint actions, which a plain head blurs.
+    """
 
     def __init__(
         self,
@@ -63,6 +67,7 @@ class QNetwork(nn.Module):
         hidden: Sequence[int] = (256, 256),
         input: str = "onehot",
         init_std: float | None = None,
+        dueling: bool = False,
     ):
         super().__init__()
         self.encoding = SeedEncoding(num_cells, num_agents, input)
@@ -71,28 +76,33 @@ class QNetwork(nn.Module):
         for h in hidden:
             layers += [nn.Linear(width, h), nn.ReLU()]
             width = h
-        layers.append(nn.Linear(width, num_actions))
         self.mlp = nn.Sequential(*layers)
+        self.head = nn.Linear(width, num_actions)
+        self.value = nn.Linear(width, 1) if dueling else None
         if init_std is not None:
-            for m in self.mlp:
+            for m in self.modules():
                 if isinstance(m, nn.Linear):
                     nn.init.normal_(m.weight, 0.0, init_std)
                     nn.init.normal_(m.bias, 0.0, init_std)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.mlp(self.encoding(obs))
+        features = self.mlp(self.encoding(obs))
+        q = self.head(features)
+        if self.value is not None:
+            q = self.value(features) + q - q.mean(-1, keepdim=True)
+        return q
 
 
 @register_model("seed")
-def seed_qnet(num_cells, num_agents, num_actions, hidden=(20, 40), input="scale", init_std=0.1):
+def seed_qnet(num_cells, num_agents, num_actions, hidden=(20, 40), input="scale", init_std=0.1, dueling=False):
     """Seed §3.1: H·W → 20 → 40 → 5ⁿ, ReLU, weights N(0, 0.1)."""
-    return QNetwork(num_cells, num_agents, num_actions, hidden, input, init_std)
+    return QNetwork(num_cells, num_agents, num_actions, hidden, input, init_std, dueling)
 
 
 @register_model("mlp")
-def mlp_qnet(num_cells, num_agents, num_actions, hidden=(256, 256), input="onehot", init_std=None):
-    """A wider MLP on one-hot planes (the default: see the README's model comparison)."""
-    return QNetwork(num_cells, num_agents, num_actions, hidden, input, init_std)
+def mlp_qnet(num_cells, num_agents, num_actions, hidden=(256, 256), input="onehot", init_std=None, dueling=True):
+    """A wider dueling MLP on one-hot planes (the default: see the README's model comparison)."""
+    return QNetwork(num_cells, num_agents, num_actions, hidden, input, init_std, dueling)
 
 
 def make_qnet(name: str, num_cells: int, num_agents: int, num_actions: int, **kwargs) -> nn.Module:

@@ -19,12 +19,13 @@ from hydra.core.hydra_config import HydraConfig
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
-from torchrl.envs import RewardSum, TransformedEnv
+from torchrl.data.postprocs import MultiStep
+from torchrl.envs import Compose, RewardScaling, RewardSum, TransformedEnv
 
 from . import builders as B
 from .checkpoint import REPLAY_DIR, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from .config import TrainConfig
-from .cli import CONFIG_DIR, hydra_main_with_clean_errors, run_dir_of
+from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors, run_dir_of
 from .evaluation import OptimumCache, evaluate
 from .plots import save_learning_curve
 from .render import render_rollout_gif
@@ -39,6 +40,8 @@ def validate(cfg) -> None:
         raise ValueError(
             f"frames_per_batch={cfg.frames_per_batch} must be a positive multiple of env.num_envs={cfg.env.num_envs}"
         )
+    if cfg.n_steps < 1:
+        raise ValueError(f"n_steps must be >= 1, got {cfg.n_steps}")
     if cfg.updates_per_batch < 0:
         raise ValueError(f"updates_per_batch must be >= 0, got {cfg.updates_per_batch}")
 
@@ -108,8 +111,10 @@ def train(cfg, run_dir: Path) -> dict:
         return metrics, rollout
 
     collector = B.make_collector(
-        cfg, lambda: TransformedEnv(env, RewardSum()), policy, total - counters["frames"], device
+        cfg, lambda: TransformedEnv(env, Compose(RewardSum(), RewardScaling(0.0, cfg.reward_scale))), policy, total - counters["frames"], device
     )
+    multistep = MultiStep(cfg.gamma, cfg.n_steps) if cfg.n_steps > 1 else None
+    replay_keys = B.REPLAY_KEYS + (("steps_to_next_obs",) if multistep is not None else ())
     stop = StopFlag()
     bar = progress_bar(cfg, total, counters["frames"])
     start, last_eval, last_ckpt = time.perf_counter() - counters["wall_time_s"], counters["frames"], counters["frames"]
@@ -120,7 +125,12 @@ def train(cfg, run_dir: Path) -> dict:
             frames, ended = batch.numel(), batch["next", "done"].squeeze(-1)
             counters["frames"] += frames
             counters["episodes"] += int(ended.sum())
-            replay.extend(batch.select(*B.REPLAY_KEYS).reshape(-1))
+            if multistep is not None:
+                stats = batch.select(("next", "episode_reward"), ("next", "terminated"))
+                batch = multistep(batch)
+            else:
+                stats = batch
+            replay.extend(batch.select(*replay_keys).reshape(-1))
             explore.step(frames, episodes=int(ended.sum()))
             losses = []
             if counters["frames"] >= cfg.init_random_frames:
@@ -144,8 +154,8 @@ def train(cfg, run_dir: Path) -> dict:
                 logger.log_scalar("train/loss", float(torch.stack(losses).mean()), step=step)
             logger.log_scalar("train/epsilon", float(explore.eps), step=step)
             if bool(ended.any()):
-                logger.log_scalar("train/return", float(batch["next", "episode_reward"][ended].mean()), step=step)
-                logger.log_scalar("train/success_rate", float(batch["next", "terminated"].squeeze(-1)[ended].float().mean()), step=step)
+                logger.log_scalar("train/return", float(stats["next", "episode_reward"][ended].mean()), step=step)
+                logger.log_scalar("train/success_rate", float(stats["next", "terminated"].squeeze(-1)[ended].float().mean()), step=step)
             fps = step / max(counters["wall_time_s"], 1e-9)
             logger.log_scalar("time/frames_per_s", fps, step=step)
             logger.log_scalar("time/wall_s", counters["wall_time_s"], step=step)
@@ -223,6 +233,7 @@ def resumed_config(cfg: DictConfig) -> DictConfig:
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="config")
+@clean_errors
 def _main(cfg: DictConfig) -> None:
     if cfg.resume:
         cfg = resumed_config(cfg)

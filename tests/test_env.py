@@ -201,12 +201,12 @@ def test_reward_is_sum_of_components_on_random_rollouts(heuristic):
     total = sum(comps[k] for k in ("collision", "arrival", "step", "heuristic")).sum(-1, keepdim=True)
     torch.testing.assert_close(nxt["reward"], total)
     # The seed's three terms: exactly one applies per agent, or none when resting on the goal.
-    collided, at_goal = nxt["collided"], nxt["at_goal"]
-    first = at_goal & ~rollout["reached"]
+    collided, at_goal, was_at_goal = nxt["collided"], nxt["at_goal"], rollout["at_goal"]
+    entered, left = at_goal & ~was_at_goal, was_at_goal & ~at_goal
     assert torch.equal(comps["collision"], collided.float() * -5.0)
-    assert torch.equal(comps["arrival"], first.float() * 100.0)
+    assert torch.equal(comps["arrival"], entered.float() * 100.0 - left.float() * 100.0)
     assert torch.equal(comps["step"], (~collided & ~at_goal).float() * -0.5)
-    assert not bool((collided & first).any())
+    assert not bool((collided & (entered | left)).any())
     if heuristic == "none":
         assert not bool(comps["heuristic"].any())
     # Done flags.
@@ -246,19 +246,20 @@ def test_truncated_at_max_steps():
         assert not bool(out["next", "terminated"].any())
 
 
-def test_arrival_paid_once_when_leaving_and_returning():
+def test_arrival_cannot_be_farmed_by_leaving_and_returning():
     env = MAPFEnv([[0, 0, 0, 0]], [(0, 0), (0, 3)], [(0, 1), (0, 2)], max_steps=20)
     td = env.reset()
     script = [
         # (joint action, agent-0 components (collision, arrival, step), team reward)
         (joint(RIGHT, STAY), (0.0, 100.0, 0.0), 99.5),  # arrives: +100
         (joint(STAY, STAY), (0.0, 0.0, 0.0), -0.5),  # rests on the goal: nothing
-        (joint(LEFT, STAY), (0.0, 0.0, -0.5), -1.0),  # leaves: step penalty again
-        (joint(RIGHT, STAY), (0.0, 0.0, 0.0), -0.5),  # returns: no second arrival
+        (joint(LEFT, STAY), (0.0, -100.0, -0.5), -101.0),  # leaves: the bonus is taken back
+        (joint(RIGHT, STAY), (0.0, 100.0, 0.0), 99.5),  # returns: paid again, net zero
         (joint(UP, STAY), (-5.0, 0.0, 0.0), -5.5),  # cancelled move on the goal: collision only
-        (joint(RIGHT, STAY), (0.0, 0.0, -0.5), -1.0),  # leaves to (0,2)
-        (joint(LEFT, STAY), (0.0, 0.0, 0.0), -0.5),  # back: still no arrival
+        (joint(RIGHT, STAY), (0.0, -100.0, -0.5), -101.0),  # leaves to (0,2)
+        (joint(LEFT, STAY), (0.0, 100.0, 0.0), 99.5),  # back
     ]
+    total = 0.0
     for action, (col, arr, stp), reward in script:
         out, td = step(env, td, action)
         comps = out["next", "reward_components"]
@@ -267,6 +268,8 @@ def test_arrival_paid_once_when_leaving_and_returning():
         assert (comps["collision"][1].item(), comps["arrival"][1].item(), comps["step"][1].item()) == (0, 0, -0.5)
         assert out["next", "reward"].item() == pytest.approx(reward)
         assert out["next", "reached"].tolist() == [True, False]
+        total += comps["arrival"][0].item()
+    assert total == 100.0  # arrival minus departures: one bonus, however often it returns
     # A fresh episode pays the arrival again.
     out, _ = step(env, env.reset(), joint(RIGHT, STAY))
     assert out["next", "reward_components", "arrival"].tolist() == [100.0, 0.0]

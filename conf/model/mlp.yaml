@@ -3,3 +3,4 @@ name: mlp
 hidden: [256, 256]
 input: onehot
 init_std: null
+dueling: true

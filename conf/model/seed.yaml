@@ -3,3 +3,4 @@ name: seed
 hidden: [20, 40]
 input: scale
 init_std: 0.1
+dueling: false

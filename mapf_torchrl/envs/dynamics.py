@@ -73,7 +73,7 @@ def resolve_moves(
     H, W = blocked.shape[-2:]
     here = framed_cells(positions, W)
     new_cells, collided = resolve_framed_moves(here, actions, framed_free_cells(blocked), W)
-    return framed_cell_positions(H, W, positions.device)[new_cells], collided
+    return table_lookup(framed_cell_positions(H, W, positions.device), new_cells), collided
 
 
 # The implementation works on cell ids of the *framed* grid: the ``H×W`` grid inside a
@@ -106,6 +106,11 @@ def _framed_steps(width: int, device: torch.device) -> torch.Tensor:
     return (action_deltas(device) * torch.tensor([width + 2, 1], device=device)).sum(-1)
 
 
+def table_lookup(table: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``table[index]`` through ``index_select``, which is several times faster on CPU than advanced indexing."""
+    return table.index_select(0, index.reshape(-1)).reshape(*index.shape, *table.shape[1:])
+
+
 @functools.lru_cache(maxsize=None)
 def _others(num_agents: int, device: torch.device) -> torch.Tensor:
     """``(n, n, 1)`` bool, True off the diagonal: pairs of distinct agents."""
@@ -126,7 +131,7 @@ def resolve_framed_moves(
     Returns:
         ``(new_cells, collided)``: ``(B, n)`` long framed cell ids and ``(B, n)`` bool.
     """
-    target = here + _framed_steps(width, here.device)[actions]
+    target = here + table_lookup(_framed_steps(width, here.device), actions)
     moving = actions != STAY
     # A move into a block or off the grid (onto the frame) is cancelled.
     going = moving & free.gather(1, target)
@@ -148,11 +153,13 @@ def _cancel_conflicts(here: torch.Tensor, target: torch.Tensor, going: torch.Ten
     going = going & ~swap.any(1)
 
     # Vertex conflicts cascade: a cancelled agent stays put and may block
-    # whoever was entering its cell. Each round cancels at least one more
-    # agent or changes nothing, so n rounds always suffice. On CUDA all n rounds
-    # run rather than asking the host whether to stop early.
+    # whoever was entering its cell. A round that cancels nobody changes nothing
+    # more, and n - 1 rounds always suffice: if some agent stays from the start,
+    # at most n - 1 agents can be cancelled, at least one per round; if all n go,
+    # the first cancellation is a clash of two of them, then at least one per round.
+    # On CUDA all rounds run rather than asking the host whether to stop early.
     others = _others(n, here.device)
-    for _ in range(n):
+    for _ in range(n - 1):
         final = torch.where(going, target, here)
         clash = going & ((final.unsqueeze(1) == final) & others).any(1)
         if not on_cuda and not bool(clash.any()):

@@ -9,10 +9,18 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from .dynamics import decode_joint_action, num_joint_actions, resolve_moves
+from .dynamics import (
+    decode_joint_action,
+    framed_cell_positions,
+    framed_cells,
+    framed_free_cells,
+    num_joint_actions,
+    resolve_framed_moves,
+    table_lookup,
+)
 from .grid import validate_instance
 from .instances import InstancePool, InstanceSource, RandomInstances, movingai_pool
-from .rewards import RewardConfig, ShapingInputs, get_heuristic, reward_components
+from .rewards import RewardConfig, ShapingInputs, get_heuristic, no_shaping, reward_components
 
 #: Seed Table 1 values of the observation.
 FREE, BLOCK, GOAL, AGENT = 1.0, 2.0, 5.0, 100.0
@@ -52,7 +60,7 @@ class MAPFEnv(EnvBase):
               is the seed's 100); an agent on its goal shows as the agent.
             - ``"positions"``, ``"goals"``: int64 ``(*B, n, 2)`` as (row, col).
             - ``"at_goal"``: bool ``(*B, n)``, agent on its goal now.
-            - ``"reached"``: bool ``(*B, n)``, arrival reward already paid this episode.
+            - ``"reached"``: bool ``(*B, n)``, the agent has stood on its goal this episode.
             - ``"arrival_step"``: int64 ``(*B, n)``, last step the agent arrived at its goal.
             - ``"collided"``: bool ``(*B, n)``, the agent's move was cancelled this step.
             - ``"collisions"``: int64 ``(*B, 1)``, cancelled moves so far this episode.
@@ -161,8 +169,20 @@ class MAPFEnv(EnvBase):
         self._goals = torch.zeros(N, n, 2, dtype=torch.long, device=dev)
         self._dist = torch.zeros(N, n, H * W, dtype=torch.float32, device=dev)
         self._static_obs = torch.zeros(N, H * W, dtype=torch.float32, device=dev)
-        self._agent_codes = AGENT + torch.arange(n, dtype=torch.float32, device=dev).expand(N, n)
+        self._agent_codes = (AGENT + torch.arange(n, dtype=torch.float32, device=dev)).repeat(N, 1)
         self._last: TensorDictBase | None = None
+        # The step works on framed cell ids (see mapf_torchrl.envs.dynamics): per instance the
+        # free cells of its framed grid and its agents' goal cells, plus constant tables.
+        self._free = torch.zeros(N, (H + 2) * (W + 2), dtype=torch.bool, device=dev)
+        self._goal_cells = torch.zeros(N, n, dtype=torch.long, device=dev)
+        self._cell_positions = framed_cell_positions(H, W, dev)
+        row, col = self._cell_positions.unbind(-1)
+        inside = (row >= 0) & (row < H) & (col >= 0) & (col < W)
+        #: framed cell id -> index into the flat observation of its batch element (-1 on the frame).
+        self._obs_index = torch.where(inside, row * W + col, -1)
+        self._obs_offsets = torch.arange(N, device=dev).unsqueeze(-1) * (H * W)
+        self._num_joint_actions = num_joint_actions(n)
+        self._joint_actions = decode_joint_action(torch.arange(self._num_joint_actions, device=dev), n)
 
     def _set_seed(self, seed: int | None) -> None:
         self._rng = torch.Generator(device=self.device)
@@ -182,27 +202,29 @@ class MAPFEnv(EnvBase):
         return td.get(key).reshape(self._num_envs, *shape)
 
     def _shaped(self, t: torch.Tensor) -> torch.Tensor:
+        if len(self.batch_size) == 1:  # (N, ...) is already (*B, ...)
+            return t
         return t.reshape(*self.batch_size, *t.shape[1:])
 
-    def _observe(self, positions: torch.Tensor) -> torch.Tensor:
-        flat = positions[..., 0] * self.width + positions[..., 1]
-        return self._static_obs.scatter(1, flat, self._agent_codes)
+    def _observe(self, cells: torch.Tensor) -> torch.Tensor:
+        """The observation with the agents on framed cells ``cells`` ``(N, n)``."""
+        return self._static_obs.scatter(1, table_lookup(self._obs_index, cells), self._agent_codes)
 
-    def _distances(self, positions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _distances(self, positions: torch.Tensor, cells: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         manhattan = (positions - self._goals).abs().sum(-1).to(torch.float32)
-        bfs = self._dist.gather(2, (positions[..., 0] * self.width + positions[..., 1]).unsqueeze(-1)).squeeze(-1)
+        bfs = self._dist.gather(2, table_lookup(self._obs_index, cells).unsqueeze(-1)).squeeze(-1)
         return manhattan, bfs
 
-    def _output(self, state: dict[str, torch.Tensor], components, reward=None) -> TensorDictBase:
+    def _output(self, state: dict[str, torch.Tensor], cells: torch.Tensor, components, reward=None) -> TensorDictBase:
         at_goal = state["at_goal"]
         terminated = at_goal.all(-1, keepdim=True)
         truncated = (state["step_count"] >= self.max_steps) & ~terminated
         out = {
-            "observation": self._observe(state["positions"]),
+            "observation": self._observe(cells),
             "goals": self._goals,
             **state,
-            "reward_components": TensorDict(
-                {k: self._shaped(v) for k, v in components.items()}, batch_size=self.batch_size
+            "reward_components": TensorDict._new_unsafe(
+                {k: self._shaped(v) for k, v in components.items()}, batch_size=self.batch_size, device=self.device
             ),
             "done": terminated | truncated,
             "terminated": terminated,
@@ -210,7 +232,8 @@ class MAPFEnv(EnvBase):
         }
         if reward is not None:
             out["reward"] = reward
-        return TensorDict(
+        # Every entry is built here with its spec's shape, dtype and device: skip TensorDict's checks.
+        return TensorDict._new_unsafe(
             {k: v if isinstance(v, TensorDictBase) else self._shaped(v) for k, v in out.items()},
             batch_size=self.batch_size,
             device=self.device,
@@ -227,50 +250,56 @@ class MAPFEnv(EnvBase):
         if len(idx):
             blocked, starts, goals, dist = self.source.sample(len(idx), self._rng, self.device)
             self._blocked[idx], self._starts[idx], self._goals[idx] = blocked, starts, goals
+            self._free[idx], self._goal_cells[idx] = framed_free_cells(blocked), framed_cells(goals, self.width)
             self._dist[idx] = dist.reshape(len(idx), n, -1).to(torch.float32)
             static = torch.where(blocked.reshape(len(idx), -1), BLOCK, FREE)
             self._static_obs[idx] = static.scatter(1, goals[..., 0] * self.width + goals[..., 1], GOAL)
-        at_goal = (self._starts == self._goals).all(-1)
-        fresh = {
-            "positions": self._starts.clone(),
+        k, dev = len(idx), self.device
+        starts = self._starts[idx]
+        at_goal = (starts == self._goals[idx]).all(-1)
+        fresh = {  # the first state of the k elements being reset
+            "positions": starts,
             "at_goal": at_goal,
             "reached": at_goal.clone(),
-            "collided": torch.zeros(N, n, dtype=torch.bool, device=self.device),
-            "arrival_step": torch.zeros(N, n, dtype=torch.long, device=self.device),
-            "collisions": torch.zeros(N, 1, dtype=torch.long, device=self.device),
-            "step_count": torch.zeros(N, 1, dtype=torch.long, device=self.device),
+            "collided": torch.zeros(k, n, dtype=torch.bool, device=dev),
+            "arrival_step": torch.zeros(k, n, dtype=torch.long, device=dev),
+            "collisions": torch.zeros(k, 1, dtype=torch.long, device=dev),
+            "step_count": torch.zeros(k, 1, dtype=torch.long, device=dev),
         }
-        if partial:
-            keep = ~mask
+        if partial:  # the other elements keep their state
             prev = tensordict if "positions" in tensordict.keys() else self._last
             for key, value in fresh.items():
-                old = self._flat(prev, key, *value.shape[1:])
-                value[keep] = old[keep]
+                fresh[key] = self._flat(prev, key, *value.shape[1:]).index_copy(0, idx, value)
         zeros = torch.zeros(N, n, dtype=torch.float32, device=self.device)
-        out = self._output(fresh, {k: zeros for k in REWARD_KEYS})
+        out = self._output(fresh, framed_cells(fresh["positions"], self.width), {k: zeros for k in REWARD_KEYS})
         self._last = out
         return out
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         N, n = self._num_envs, self.num_agents
         joint = tensordict.get("action").reshape(N)
-        if bool(((joint < 0) | (joint >= self.action_spec.space.n)).any()):
-            bad = joint[(joint < 0) | (joint >= self.action_spec.space.n)][0].item()
-            raise ValueError(f"action id {bad} outside [0, 5**{n}) = [0, {self.action_spec.space.n})")
+        lowest, highest = torch.stack(torch.aminmax(joint)).tolist()  # one host sync
+        if lowest < 0 or highest >= self._num_joint_actions:
+            bad = joint[(joint < 0) | (joint >= self._num_joint_actions)][0].item()
+            raise ValueError(f"action id {bad} outside [0, 5**{n}) = [0, {self._num_joint_actions})")
         positions = self._flat(tensordict, "positions", n, 2)
         reached = self._flat(tensordict, "reached", n)
         step_count = self._flat(tensordict, "step_count", 1) + 1
         arrival_step = self._flat(tensordict, "arrival_step", n)
 
-        new_positions, collided = resolve_moves(positions, decode_joint_action(joint, n), self._blocked)
-        was_at_goal = (positions == self._goals).all(-1)
-        at_goal = (new_positions == self._goals).all(-1)
-        first_arrival = at_goal & ~reached
-        man_before, bfs_before = self._distances(positions)
-        man_after, bfs_after = self._distances(new_positions)
-        shaping = self._heuristic(ShapingInputs(man_before, man_after, bfs_before, bfs_after, self.gamma))
+        here = framed_cells(positions, self.width)
+        cells, collided = resolve_framed_moves(here, table_lookup(self._joint_actions, joint), self._free, self.width)
+        new_positions = table_lookup(self._cell_positions, cells)
+        was_at_goal = here == self._goal_cells
+        at_goal = cells == self._goal_cells
+        if self._heuristic is no_shaping:  # the plain reward: no distances to look up
+            shaping = torch.zeros(N, n, dtype=torch.float32, device=self.device)
+        else:
+            man_before, bfs_before = self._distances(positions, here)
+            man_after, bfs_after = self._distances(new_positions, cells)
+            shaping = self._heuristic(ShapingInputs(man_before, man_after, bfs_before, bfs_after, self.gamma))
         components = reward_components(
-            collided, at_goal, first_arrival, shaping, self.rewards, self.heuristic_weight
+            collided, at_goal, was_at_goal, shaping, self.rewards, self.heuristic_weight
         )
         reward = sum(components.values()).sum(-1, keepdim=True)
         state = {
@@ -282,6 +311,6 @@ class MAPFEnv(EnvBase):
             "collisions": self._flat(tensordict, "collisions", 1) + collided.sum(-1, keepdim=True),
             "step_count": step_count,
         }
-        out = self._output(state, components, reward)
+        out = self._output(state, cells, components, reward)
         self._last = out
         return out

@@ -3,9 +3,11 @@
 Per agent and per step, exactly one of the seed's three terms applies:
 
 * ``collision``: ``RewardConfig.collision`` (−5) when the agent's chosen move was cancelled;
-* ``arrival``: ``RewardConfig.arrival`` (+100) the first time in an episode the agent
-  stands on its goal. It is paid once per episode: leaving and coming back pays
-  nothing, so it cannot be farmed;
+* ``arrival``: ``RewardConfig.arrival`` (+100) when the agent steps onto its goal, and
+  the same amount taken back (−100) when it steps off again. Leaving and coming back
+  therefore nets nothing (less with discounting), so the bonus cannot be farmed, and
+  unlike a once-per-episode bonus it depends only on the move itself: the reward stays
+  Markov in the seed's observation, which does not show whether a bonus was paid;
 * ``step``: ``RewardConfig.step`` (−0.5) otherwise, while the agent is not on its goal.
 
 A fourth component, ``heuristic``, is ``heuristic_weight × shaping`` where
@@ -101,7 +103,7 @@ def potential(x: ShapingInputs) -> torch.Tensor:
 def reward_components(
     collided: torch.Tensor,
     at_goal: torch.Tensor,
-    first_arrival: torch.Tensor,
+    was_at_goal: torch.Tensor,
     shaping: torch.Tensor,
     config: RewardConfig,
     heuristic_weight: float,
@@ -110,7 +112,7 @@ def reward_components(
     f = shaping.dtype
     return {
         "collision": collided.to(f) * config.collision,
-        "arrival": first_arrival.to(f) * config.arrival,
+        "arrival": (at_goal.to(f) - was_at_goal.to(f)) * config.arrival,
         "step": (~collided & ~at_goal).to(f) * config.step,
         "heuristic": shaping * heuristic_weight,
     }

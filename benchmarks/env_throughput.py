@@ -1,0 +1,208 @@
+"""Environment throughput: MAPFEnv vs POGEMA 1.4.0, in agent-steps per second.
+
+For each batch size ``B`` and agent count ``n`` the seed instance
+(:func:`mapf_torchrl.envs.seed_instance`, the walled 10x10 map) is stepped with
+uniform random joint actions and auto-reset (``env.step_and_maybe_reset``); an
+agent-step is one agent moving once, so a call advances ``B * n`` of them. Drawing
+the random actions is part of the timed loop on both sides.
+
+POGEMA runs in its own venv (``benchmarks/.pogema-venv``, created on first use:
+its pins, pydantic<=1.9.1 and gymnasium 0.28.1, clash with this project's) through
+``benchmarks/pogema_throughput.py``, on the same map, starts and goals (its docstring
+lists the settings). POGEMA steps one environment per call, so its column is the
+single-environment rate, the same for every ``B``: B sequential POGEMA envs in one
+process would take B times as long per batch, so that rate is what one process gives.
+
+Usage::
+
+    python benchmarks/env_throughput.py                      # full table
+    python benchmarks/env_throughput.py --skip-pogema --batch-sizes 1024 8192 --agents 2
+    python benchmarks/env_throughput.py --json results.json
+
+Each number is the best of ``--repeats`` timed runs of ``--steps`` calls after
+``--warmup`` untimed ones; torch keeps its default thread count. CUDA rows are
+added when a GPU is available.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from mapf_torchrl.envs import MAPFEnv, seed_instance  # noqa: E402
+
+POGEMA_VENV = ROOT / "benchmarks" / ".pogema-venv"
+POGEMA_SCRIPT = ROOT / "benchmarks" / "pogema_throughput.py"
+POGEMA_VERSION = "1.4.0"
+
+
+def mapf_throughput(batch: int, agents: int, steps: int, warmup: int, repeats: int, device: str) -> float:
+    """Best agent-steps/s of MAPFEnv on the seed instance with random actions and auto-reset."""
+    inst = seed_instance(agents)
+    env = MAPFEnv(inst.grid, inst.starts, inst.goals, batch_size=(batch,), device=device, seed=0)
+    num_actions = env.action_spec.space.n
+    gen = torch.Generator(device=device)
+    gen.manual_seed(0)
+    td = env.reset()
+
+    def run(calls: int) -> None:
+        nonlocal td
+        for _ in range(calls):
+            td.set("action", torch.randint(num_actions, (batch,), generator=gen, device=device))
+            _, td = env.step_and_maybe_reset(td)
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+
+    run(warmup)
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run(steps)
+        best = min(best, time.perf_counter() - start)
+    return steps * batch * agents / best
+
+
+def pogema_python() -> Path:
+    """The POGEMA venv's interpreter, creating the venv and installing POGEMA on first use."""
+    python = POGEMA_VENV / "bin" / "python"
+    if not python.exists():
+        print(f"creating {POGEMA_VENV} with pogema=={POGEMA_VERSION} ...", file=sys.stderr)
+        subprocess.run([sys.executable, "-m", "venv", str(POGEMA_VENV)], check=True)
+        subprocess.run([str(POGEMA_VENV / "bin" / "pip"), "install", "-q", f"pogema=={POGEMA_VERSION}"], check=True)
+    return python
+
+
+def pogema_throughput(agents: int, steps: int, warmup: int, repeats: int) -> dict:
+    """Best single-env POGEMA run on the seed instance (the JSON of ``pogema_throughput.py``)."""
+    inst = seed_instance(agents)
+    args = [
+        str(pogema_python()),
+        str(POGEMA_SCRIPT),
+        "--map", "/".join("".join("#" if b else "." for b in row) for row in inst.grid),
+        "--starts", json.dumps(inst.starts.tolist()),
+        "--goals", json.dumps(inst.goals.tolist()),
+        "--steps", str(steps),
+        "--warmup", str(warmup),
+    ]
+    runs = [json.loads(subprocess.run(args, check=True, capture_output=True, text=True).stdout) for _ in range(repeats)]
+    return max(runs, key=lambda r: r["agent_steps_per_s"])
+
+
+def machine_note() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    note = f"{cpu}, {os.cpu_count()} logical CPUs"
+    if hasattr(os, "getloadavg"):
+        note += ", load average {:.2f} {:.2f} {:.2f} at start".format(*os.getloadavg())
+    if torch.cuda.is_available():
+        note += f", GPU {torch.cuda.get_device_name()}"
+    return note
+
+
+def write_json_atomically(path: str, data: dict) -> None:
+    target = Path(path).resolve()
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=2)
+            f.write("\n")
+        os.replace(tmp, target)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def fmt(rate: float | None) -> str:
+    return "n/a" if rate is None else f"{rate:,.0f}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description="MAPFEnv vs POGEMA environment throughput (agent-steps/s).")
+    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 64, 1024, 8192])
+    parser.add_argument("--agents", type=int, nargs="+", default=[2, 4])
+    parser.add_argument("--steps", type=int, default=500, help="timed calls per run (POGEMA: 40x as many steps)")
+    parser.add_argument("--warmup", type=int, default=50, help="untimed calls before timing")
+    parser.add_argument("--repeats", type=int, default=3, help="timed runs per configuration; the best is kept")
+    parser.add_argument("--skip-pogema", action="store_true", help="do not measure POGEMA")
+    parser.add_argument("--json", metavar="OUT", help="also write the results to this JSON file (atomically)")
+    args = parser.parse_args()
+
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    info = {
+        "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+        "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+        "machine": machine_note(),
+        "devices": devices,
+        "steps": args.steps,
+        "warmup": args.warmup,
+        "repeats": args.repeats,
+    }
+
+    pogema: dict[int, dict] = {}
+    if not args.skip_pogema:
+        for n in args.agents:
+            pogema[n] = pogema_throughput(n, 40 * args.steps, 10 * args.warmup, args.repeats)
+
+    rows = []
+    for device in devices:
+        for batch in args.batch_sizes:
+            for n in args.agents:
+                ours = mapf_throughput(batch, n, args.steps, args.warmup, args.repeats, device)
+                theirs = pogema[n]["agent_steps_per_s"] if n in pogema else None
+                rows.append(
+                    {
+                        "device": device,
+                        "batch_size": batch,
+                        "num_agents": n,
+                        "mapf_torchrl_agent_steps_per_s": ours,
+                        "pogema_agent_steps_per_s": theirs,
+                        "ratio": None if theirs is None else ours / theirs,
+                    }
+                )
+                print(f"  {device} B={batch} n={n}: {fmt(ours)} agent-steps/s", file=sys.stderr, flush=True)
+
+    print(f"Date: {info['date']}  ")
+    print(f"torch {info['torch']}, {info['torch_threads']} threads; machine: {info['machine']}  ")
+    print(
+        f"Seed map (10x10 walled), random joint actions, auto-reset; best of {args.repeats} runs of "
+        f"{args.steps} calls after {args.warmup} warm-up calls. "
+        + (
+            f"POGEMA {POGEMA_VERSION}: one env (its rate does not depend on B), on_target='nothing', "
+            "collision_system='soft', obs_radius=5, same map, starts and goals."
+            if pogema
+            else "POGEMA skipped."
+        )
+    )
+    print()
+    print("| device | B | n | mapf_torchrl agent-steps/s | POGEMA agent-steps/s | ratio |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for r in rows:
+        ratio = "n/a" if r["ratio"] is None else f"{r['ratio']:.1f}x"
+        print(
+            f"| {r['device']} | {r['batch_size']} | {r['num_agents']} | {fmt(r['mapf_torchrl_agent_steps_per_s'])} "
+            f"| {fmt(r['pogema_agent_steps_per_s'])} | {ratio} |"
+        )
+    if args.json:
+        write_json_atomically(args.json, {**info, "pogema": pogema, "results": rows})
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,91 @@
+"""Shared fixtures for the command-line tests: run ``python -m mapf_torchrl.<module>`` from outside.
+
+Every training here is tiny (a few thousand frames) and writes only below pytest's
+temporary directories: the subprocesses run with ``cwd`` there and, where a test
+needs a known place, ``hydra.run.dir=`` / ``hydra.sweep.dir=``.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+#: A training that takes a few seconds: 4 batches of 512 frames, 1 update each, 2 evaluations.
+#: Short episodes (env.max_steps=16) so that episodes end and the train/return metrics appear.
+TINY = (
+    "total_frames=2048",
+    "frames_per_batch=512",
+    "env.num_envs=64",
+    "env.max_steps=16",
+    "updates_per_batch=1",
+    "replay.memory_capacity=4096",
+    "replay.batch_size=64",
+    "eval_episodes=2",
+    "eval_interval=1024",
+    "checkpoint_interval=1000000",
+    "stop_on_success=false",
+    "progress=false",
+)
+
+
+
+def tiny(*changes: str) -> list[str]:
+    """:data:`TINY` with some of its keys replaced (or added): ``tiny("total_frames=1024")``."""
+    keys = {c.split("=", 1)[0] for c in changes}
+    return [a for a in TINY if a.split("=", 1)[0] not in keys] + list(changes)
+
+
+#: The tiny training run shared by several tests (and re-run by the determinism test).
+TRAINED_RUN_ARGS = ("env=random_10x10", "seed=0", *TINY, "gif=true")
+
+
+def cli_env() -> dict:
+    """The subprocess environment: ours, minus anything that would change Hydra's error output."""
+    env = dict(os.environ)
+    env.pop("HYDRA_FULL_ERROR", None)
+    env["MPLBACKEND"] = "Agg"
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def run_cli(module: str, *args: str, cwd: Path, timeout: float = 300, check: bool = True) -> subprocess.CompletedProcess:
+    """``python -m mapf_torchrl.<module> args…`` in ``cwd``; with ``check``, a non-zero exit fails the test."""
+    proc = subprocess.run(
+        [sys.executable, "-m", f"mapf_torchrl.{module}", *args],
+        cwd=cwd, env=cli_env(), capture_output=True, text=True, timeout=timeout,
+    )
+    if check and proc.returncode != 0:
+        pytest.fail(
+            f"mapf_torchrl.{module} {' '.join(args)} exited {proc.returncode}\n"
+            f"--- stdout ---\n{proc.stdout[-3000:]}\n--- stderr ---\n{proc.stderr[-3000:]}"
+        )
+    return proc
+
+
+def popen_cli(module: str, *args: str, cwd: Path, stdout, stderr) -> subprocess.Popen:
+    """Start ``python -m mapf_torchrl.<module> args…`` without waiting (for the signal tests)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", f"mapf_torchrl.{module}", *args],
+        cwd=cwd, env=cli_env(), stdout=stdout, stderr=stderr, text=True,
+    )
+
+
+class TrainedRun:
+    """A finished tiny training run: where it was started from, its run dir and its output."""
+
+    def __init__(self, cwd: Path, run_dir: Path, proc: subprocess.CompletedProcess):
+        self.cwd, self.run_dir, self.proc = cwd, run_dir, proc
+
+
+@pytest.fixture(scope="session")
+def trained_run(tmp_path_factory) -> TrainedRun:
+    """One tiny training on random 10x10 instances, started from a foreign directory with Hydra's default run dir."""
+    cwd = tmp_path_factory.mktemp("trained")
+    proc = run_cli("train", *TRAINED_RUN_ARGS, cwd=cwd)
+    run_dirs = sorted(p.parent for p in cwd.glob("outputs/*/*/checkpoint.pt"))
+    assert len(run_dirs) == 1, f"expected one run dir below {cwd}/outputs, found {run_dirs}"
+    return TrainedRun(cwd, run_dirs[0], proc)

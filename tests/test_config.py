@@ -1,0 +1,201 @@
+"""Hydra config: every group option composes, groups map one-to-one onto the registries, the schema is strict."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+import mapf_torchrl.cli as cli
+from mapf_torchrl import builders as B
+from mapf_torchrl.config import TrainConfig
+from mapf_torchrl.envs.rewards import HEURISTICS
+from mapf_torchrl.exploration import EXPLORATIONS
+from mapf_torchrl.models import MODELS
+
+CONF = Path(cli.CONFIG_DIR)
+
+#: Group → (the config key naming the registry entry, the registry).
+REGISTRIES = {
+    "env": ("kind", B.ENV_KINDS),
+    "heuristic": ("name", HEURISTICS),
+    "model": ("name", MODELS),
+    "exploration": ("name", EXPLORATIONS),
+    "target_update": ("name", B.TARGET_UPDATERS),
+    "replay": ("name", B.SAMPLERS),
+    "logger": ("name", B.LOGGERS),
+    "collector": ("name", B.COLLECTORS),
+}
+
+
+def options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+
+
+def compose_train(*overrides: str, **kwargs):
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        return compose("config", overrides=list(overrides), **kwargs)
+
+
+ALL_OPTIONS = [(g, o) for g in REGISTRIES for o in options(g)]
+
+
+def test_every_group_has_options_and_a_registry():
+    groups = sorted(p.name for p in CONF.iterdir() if p.is_dir() and p.name != "hydra")
+    assert groups == sorted(REGISTRIES)
+    for group in groups:
+        assert options(group), f"conf/{group}/ has no options"
+
+
+def test_defaults_compose_to_the_schema():
+    cfg = compose_train()
+    container = OmegaConf.to_container(cfg, resolve=True)
+    schema = OmegaConf.to_container(OmegaConf.structured(TrainConfig))
+    assert set(container) == set(schema), "config.yaml adds or drops top-level keys against TrainConfig"
+    for group in REGISTRIES:
+        assert set(container[group]) == set(schema[group]), group
+
+
+@pytest.mark.parametrize("group,option", ALL_OPTIONS, ids=[f"{g}={o}" for g, o in ALL_OPTIONS])
+def test_every_option_composes(group, option):
+    cfg = compose_train(f"{group}={option}")
+    OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
+    key, registry = REGISTRIES[group]
+    assert cfg[group][key] in registry, f"conf/{group}/{option}.yaml: {key}={cfg[group][key]!r} is not a registry key"
+
+
+@pytest.mark.parametrize("group", sorted(REGISTRIES))
+def test_group_options_map_one_to_one_onto_registry(group):
+    key, registry = REGISTRIES[group]
+    names = [compose_train(f"{group}={o}")[group][key] for o in options(group)]
+    if group == "env":  # several env options may share a kind, but every kind has one
+        assert set(names) == set(registry), f"env kinds {sorted(set(names))} vs ENV_KINDS {sorted(registry)}"
+    else:
+        assert sorted(names) == sorted(registry), f"conf/{group}/ names {sorted(names)} vs registry {sorted(registry)}"
+
+
+def _torchrl_extension_loads() -> bool:
+    """torchrl's C++ extension (PrioritizedSampler's segment trees) is built against one torch release."""
+    try:
+        import torchrl._torchrl  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+PRIORITIZED_BROKEN = pytest.mark.xfail(
+    not _torchrl_extension_loads(), raises=ValueError, strict=True,
+    reason="torchrl._torchrl does not load with this torch build, so PrioritizedSampler cannot be made; "
+    "builders.make_replay must then say so in one ValueError",
+)
+
+
+@pytest.mark.parametrize(
+    "group,option",
+    [
+        pytest.param(g, o, id=f"{g}={o}", marks=[PRIORITIZED_BROKEN] if (g, o) == ("replay", "prioritized") else [])
+        for g, o in ALL_OPTIONS
+        if g in ("env", "heuristic", "model", "exploration", "target_update", "replay")
+    ],
+)
+def test_every_option_builds(group, option):
+    """The composed option is accepted by its builder (env, actor, exploration, loss, target updater, replay)."""
+    cfg = compose_train(f"{group}={option}", "replay.memory_capacity=256", "replay.batch_size=32")
+    env = B.make_env(cfg, num_envs=2, device=torch.device("cpu"))
+    td = env.reset()
+    actor = B.make_actor(cfg, env)
+    policy = B.make_policy(actor, B.make_exploration(cfg, env))
+    td = env.step(policy(td))
+    assert td["action"].shape == env.batch_size
+    loss = B.make_loss(cfg, actor)
+    B.make_target_updater(cfg, loss)
+    replay = B.make_replay(cfg, torch.device("cpu"))
+    replay.extend(td.select(*B.REPLAY_KEYS).reshape(-1))
+    assert len(replay) == 2
+
+
+@pytest.mark.parametrize("option", ["csv", "tensorboard"])
+def test_loggers_build(option, tmp_path):
+    if option == "tensorboard":
+        pytest.importorskip("tensorboard")
+    logger = B.make_logger(compose_train(f"logger={option}"), tmp_path)
+    logger.log_scalar("train/loss", 1.0, step=1)
+    assert (tmp_path / "logs").is_dir()
+
+
+@pytest.mark.parametrize(
+    "group,builder",
+    [
+        ("env", lambda cfg: B.make_source(cfg.env)),
+        ("exploration", lambda cfg: B.make_exploration(cfg, B.make_env(cfg, num_envs=1))),
+        ("target_update", lambda cfg: B.make_target_updater(cfg, None)),
+        ("replay", lambda cfg: B.make_replay(cfg, torch.device("cpu"))),
+        ("logger", lambda cfg: B.make_logger(cfg, "/nonexistent")),
+        ("collector", lambda cfg: B.make_collector(cfg, None, None, 1, torch.device("cpu"))),
+        ("model", lambda cfg: B.make_actor(cfg, B.make_env(cfg, num_envs=1))),
+        ("heuristic", lambda cfg: B.make_env(cfg, num_envs=1)),
+    ],
+)
+def test_unknown_registry_name_is_a_clear_error(group, builder):
+    key = REGISTRIES[group][0]
+    cfg = compose_train(f"{group}.{key}=nope")
+    with pytest.raises(ValueError, match="nope"):
+        builder(cfg)
+
+
+@pytest.mark.parametrize(
+    "override",
+    ["foo=1", "env.foo=1", "model.width=3", "total_frames=abc", "lr=fast", "model.hidden=abc", "double_dqn=maybe",
+     "env=nope", "heuristic=nope"],
+)
+def test_unknown_key_or_wrong_type_is_an_error(override):
+    with pytest.raises(Exception) as info:
+        compose_train(override)
+    key, value = override.split("=")
+    message = f"{info.value} {info.value.__cause__}"
+    assert (value if value == "nope" else key) in message
+
+
+def test_group_yaml_is_typed_by_the_schema(tmp_path):
+    """A group option with an unknown key or a wrong type fails to compose (the schema types every group)."""
+    (tmp_path / "env").mkdir()
+    (tmp_path / "env" / "badkey.yaml").write_text("kind: seed\nfoo: 1\n")
+    (tmp_path / "env" / "badtype.yaml").write_text("kind: seed\nnum_agents: two\n")
+    search = f"hydra.searchpath=[file://{tmp_path}]"
+    assert compose_train(search, "env=seed_2").env.kind == "seed"
+    for option in ("badkey", "badtype"):
+        with pytest.raises(Exception, match=option):
+            compose_train(search, f"env={option}")
+
+
+def test_joblib_launcher_composes():
+    cfg = compose_train("hydra/launcher=joblib_local", return_hydra_config=True)
+    launcher = cfg.hydra.launcher
+    assert launcher._target_ == "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
+    assert launcher.n_jobs >= 1
+
+
+def test_check_overrides_ignores_hydra_settings_but_checks_the_rest(capsys):
+    """``hydra.run.dir=…`` must not switch the pre-check off (it did: any ``hydra.`` override skipped it)."""
+    cfg = cli.check_overrides("config", ["hydra.run.dir=/tmp/x", "hydra/launcher=joblib_local", "seed=3"])
+    assert cfg.seed == 3
+    with pytest.raises(SystemExit) as info:
+        cli.check_overrides("config", ["hydra.run.dir=/tmp/x", "foo=1"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and "foo" in err
+    assert cli.check_overrides("config", ["--multirun", "seed=0,1"]) is None
+
+
+def test_clean_errors_turns_value_error_into_one_line(capsys):
+    @cli.clean_errors
+    def task(cfg):
+        raise ValueError(f"bad {cfg}")
+
+    with pytest.raises(SystemExit) as info:
+        task("thing")
+    assert info.value.code == 2
+    assert capsys.readouterr().err == "error: bad thing\n"

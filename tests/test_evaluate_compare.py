@@ -1,0 +1,154 @@
+"""``python -m mapf_torchrl.evaluate`` on a finished run and ``python -m mapf_torchrl.compare`` on a multirun."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import pytest
+import yaml
+
+from conftest import run_cli, tiny
+from mapf_torchrl import compare as C
+
+METRICS = ("success_rate", "sum_of_costs", "optimal_sum_of_costs", "soc_ratio", "makespan", "collisions_per_episode")
+
+
+def evaluate_dirs(run_dir: Path) -> set[Path]:
+    return {p for p in (run_dir / "evaluate").glob("*") if p.is_dir()} if (run_dir / "evaluate").is_dir() else set()
+
+
+# --------------------------------------------------------------------------------------------- evaluate
+
+
+@pytest.mark.parametrize(
+    "args,seed,env_kind",
+    [
+        (["episodes=4", "seed=123"], 123, "random"),  # held-out random 10x10 instances of another stream
+        (["episodes=2", "env=seed_2", "gif=false"], None, "seed"),  # another env option with the same grid size
+    ],
+    ids=["random_seed123", "env_seed_2"],
+)
+def test_evaluate_reloads_the_checkpoint_and_writes_its_files(trained_run, tmp_path, args, seed, env_kind):
+    run = trained_run.run_dir
+    proc = run_cli("evaluate", f"run_dir={run}", *args, cwd=tmp_path)
+    assert "Traceback" not in proc.stderr
+    summary = proc.stdout.strip().splitlines()[-1]
+    out = Path(summary.split("|")[-1].strip())  # the summary line ends with the output dir
+    assert out.parent == run / "evaluate" and out.is_dir(), summary
+    result = json.loads((out / "eval.json").read_text())
+    for key in METRICS:
+        assert key in result, f"evaluate eval.json lacks {key}"
+    assert result["episodes"] == int(args[0].split("=")[1])
+    assert result["env"]["kind"] == env_kind
+    assert result["frames"] == 2048
+    if seed is not None:
+        assert result["seed"] == seed
+    assert 0.0 <= result["success_rate"] <= 1.0 and result["optimal_sum_of_costs"] > 0
+    assert (out / "soc_ratio_hist.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "rollout.gif").is_file() == ("gif=false" not in args)
+    assert not (tmp_path / "outputs").exists(), "evaluate writes only below the run dir"
+    # The training run itself is left untouched.
+    assert json.loads((run / "eval.json").read_text())["frames"] == 2048
+
+
+@pytest.mark.parametrize("case", ["missing_run_dir", "corrupt_checkpoint", "grid_size_mismatch", "no_run_dir"])
+def test_evaluate_bad_input_is_one_error_line(trained_run, tmp_path, case):
+    if case == "missing_run_dir":
+        target = tmp_path / "no_such_run"
+        args, needles = [f"run_dir={target}"], ("run_dir=", "no_such_run")
+    elif case == "corrupt_checkpoint":
+        target = tmp_path / "garbled"
+        target.mkdir()
+        (target / "config.yaml").write_text((trained_run.run_dir / "config.yaml").read_text())
+        (target / "checkpoint.pt").write_bytes(b"not a checkpoint at all" * 8)
+        args, needles = [f"run_dir={target}"], ("garbled", "corrupt")
+    elif case == "grid_size_mismatch":  # trained on 10x10, tiny_4x4 is 6x6
+        args, needles = [f"run_dir={trained_run.run_dir}", "env=tiny_4x4", "episodes=1"], ("tiny", "ascii")
+    else:
+        args, needles = [], ("run_dir",)
+    before = evaluate_dirs(trained_run.run_dir)
+    proc = run_cli("evaluate", *args, cwd=tmp_path, check=False)
+    assert proc.returncode != 0
+    assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1, proc.stderr[-3000:]
+    assert any(n in errors[0] for n in needles), errors[0]
+    if case == "missing_run_dir":
+        assert not target.exists(), "evaluate must not create the missing run dir"
+    assert not any((p / "eval.json").exists() for p in evaluate_dirs(trained_run.run_dir) - before)
+
+
+# --------------------------------------------------------------------------------------------- compare
+
+
+def test_multirun_heuristics_then_compare(tmp_path):
+    sweep = tmp_path / "multi"
+    run_cli("train", "--multirun", "heuristic=none,manhattan", "seed=0,1", "env=tiny_4x4",
+            *tiny("total_frames=1024", "gif=false"), f"hydra.sweep.dir={sweep}", cwd=tmp_path)
+    results = [json.loads(p.read_text()) for p in sorted(sweep.glob("*/eval.json"))]
+    assert sorted((r["heuristic"], r["seed"]) for r in results) == [
+        ("manhattan", 0), ("manhattan", 1), ("none", 0), ("none", 1)]
+
+    proc = run_cli("compare", str(sweep), cwd=tmp_path)
+    assert "Traceback" not in proc.stderr
+    for name in ("compare.md", "compare.csv"):
+        assert (sweep / name).is_file() and (sweep / name).read_text().strip()
+    assert (sweep / "compare_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rows = {r["group"]: r for r in csv.DictReader((sweep / "compare.csv").open())}
+    assert sorted(rows) == ["heuristic=manhattan", "heuristic=none"]
+    for group, row in rows.items():
+        assert int(row["seeds"]) == 2
+        heuristic = group.split("=")[1]
+        finals = [r["success_rate"] for r in results if r["heuristic"] == heuristic]
+        assert math.isclose(float(row["success_rate_mean"]), sum(finals) / 2)
+        for col in ("success_rate", "soc_ratio", "frames_to_success", "wall_s_to_success"):
+            assert {f"{col}_mean", f"{col}_std"} <= set(row)
+    md = (sweep / "compare.md").read_text()
+    assert "heuristic=none" in md and "heuristic=manhattan" in md and "±" in md
+
+
+def _fake_job(root: Path, num: int, heuristic: str, seed: int, curve: list[tuple[int, float, float]], soc: float):
+    job = root / str(num)
+    (job / ".hydra").mkdir(parents=True)
+    (job / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump([f"heuristic={heuristic}", f"seed={seed}"]))
+    points = [{"frames": f, "wall_time_s": w, "success_rate": s} for f, w, s in curve]
+    result = {"success_rate": curve[-1][2], "soc_ratio": soc, "heuristic": heuristic, "seed": seed, "curve": points}
+    (job / "eval.json").write_text(json.dumps(result))
+    return job
+
+
+def test_compare_aggregates_mean_std_over_seeds(tmp_path):
+    """Known numbers: mean ± std per heuristic, and frames/wall time to the first 100 % evaluation."""
+    _fake_job(tmp_path, 0, "bfs", 0, [(1000, 1.0, 0.5), (2000, 2.0, 1.0), (3000, 3.0, 1.0)], 1.2)
+    _fake_job(tmp_path, 1, "bfs", 1, [(1000, 1.5, 1.0), (2000, 3.0, 1.0), (3000, 4.5, 1.0)], 1.0)
+    _fake_job(tmp_path, 2, "none", 0, [(1000, 1.0, 0.0), (2000, 2.0, 0.5), (3000, 3.0, 0.5)], 1.5)
+    job = _fake_job(tmp_path, 3, "none", 1, [(1000, 1.0, 0.0), (2000, 2.0, 1.0), (3000, 3.0, 1.0)], 1.1)
+    # An evaluate/ output inside a run dir is not a training job and must be ignored.
+    (job / "evaluate" / "2026-01-01_00-00-00").mkdir(parents=True)
+    (job / "evaluate" / "2026-01-01_00-00-00" / "eval.json").write_text(json.dumps({"success_rate": 0.0}))
+
+    C.main([str(tmp_path)])
+    rows = {r["group"]: r for r in csv.DictReader((tmp_path / "compare.csv").open())}
+    assert sorted(rows) == ["heuristic=bfs", "heuristic=none"]
+    bfs, none = rows["heuristic=bfs"], rows["heuristic=none"]
+    assert int(bfs["seeds"]) == 2 and int(none["seeds"]) == 2
+    assert float(bfs["success_rate_mean"]) == 1.0 and float(bfs["success_rate_std"]) == 0.0
+    assert math.isclose(float(bfs["soc_ratio_mean"]), 1.1) and math.isclose(float(bfs["soc_ratio_std"]), 0.1)
+    assert float(bfs["frames_to_success_mean"]) == 1500.0 and float(bfs["frames_to_success_std"]) == 500.0
+    assert float(bfs["wall_s_to_success_mean"]) == 1.75
+    assert float(none["success_rate_mean"]) == 0.75
+    assert float(none["frames_to_success_mean"]) == 2000.0 and int(none["frames_to_success_n"]) == 1
+    md = (tmp_path / "compare.md").read_text()
+    assert "1500 ± 500" in md and "(1/2)" in md
+    assert (tmp_path / "compare_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_compare_on_a_missing_dir_is_one_error_line(tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        C.main([str(tmp_path / "nope")])
+    assert info.value.code != 0
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1

@@ -1,0 +1,299 @@
+"""``python -m mapf_torchrl.train`` from outside: outputs, determinism, signals and resume, bad input, sweeps, learning."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import signal
+import time
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+from conftest import TINY, TRAINED_RUN_ARGS, popen_cli, run_cli, tiny
+from mapf_torchrl.config import TrainConfig
+
+EVAL_KEYS = ("success_rate", "sum_of_costs", "optimal_sum_of_costs", "soc_ratio", "makespan",
+             "collisions_per_episode", "frames", "wall_time_s")
+WALL_TIME_KEYS = {"wall_time_s"}
+
+
+def scalars(run_dir: Path) -> Path:
+    return run_dir / "logs" / "metrics" / "scalars"
+
+
+def csv_rows(path: Path) -> list[tuple[int, float]]:
+    """The (step, value) rows of a TorchRL CSVLogger file."""
+    rows = []
+    for line in path.read_text().splitlines():
+        if line.strip():
+            step, value = line.split(",")[:2]
+            rows.append((int(float(step)), float(value)))
+    return rows
+
+
+def without_wall_time(result: dict) -> dict:
+    out = {k: v for k, v in result.items() if k not in WALL_TIME_KEYS}
+    out["curve"] = [{k: v for k, v in p.items() if k not in WALL_TIME_KEYS} for p in result.get("curve", [])]
+    return out
+
+
+def assert_no_traceback(proc_stderr: str) -> None:
+    assert "Traceback" not in proc_stderr, proc_stderr[-3000:]
+
+
+# --------------------------------------------------------------------------------------------- outputs
+
+
+def test_run_writes_its_files_into_the_hydra_run_dir(trained_run):
+    run = trained_run.run_dir
+    assert run.is_relative_to(trained_run.cwd / "outputs"), "the default run dir is relative to the caller's cwd"
+    for name in ("config.yaml", "checkpoint.pt", "eval.json", "learning_curve.png", "rollout.gif"):
+        assert (run / name).is_file(), f"{name} missing in {run}"
+    assert (run / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (run / "rollout.gif").read_bytes()[:4] == b"GIF8"
+
+    saved = yaml.safe_load((run / "config.yaml").read_text())
+    assert saved["env"]["kind"] == "random" and saved["total_frames"] == 2048 and saved["seed"] == 0
+    assert set(saved) >= {f.name for f in dataclasses.fields(TrainConfig)}
+
+    for group, name in (("train", "loss"), ("train", "epsilon"), ("train", "return"), ("eval", "success_rate"),
+                        ("eval", "soc_ratio"), ("time", "wall_s"), ("time", "frames_per_s")):
+        path = scalars(run) / group / f"{name}.csv"
+        assert path.is_file() and csv_rows(path), f"{path} missing or empty"
+    assert [s for s, _ in csv_rows(scalars(run) / "train" / "loss.csv")] == [512, 1024, 1536, 2048]
+    assert [s for s, _ in csv_rows(scalars(run) / "eval" / "success_rate.csv")] == [1024, 2048]
+
+    result = json.loads((run / "eval.json").read_text())
+    for key in EVAL_KEYS:
+        assert key in result, f"eval.json lacks {key}"
+    assert result["frames"] == 2048
+    assert 0.0 <= result["success_rate"] <= 1.0
+    assert result["optimal_sum_of_costs"] > 0 and result["wall_time_s"] > 0
+    assert [p["frames"] for p in result["curve"]] == [1024, 2048]
+
+    ckpt = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=True)
+    assert ckpt["counters"]["frames"] == 2048 and ckpt["counters"]["updates"] == 4
+
+    lines = [line for line in trained_run.proc.stdout.splitlines() if line.strip()]
+    assert lines[-1].startswith("done: 2048 frames") and str(run) in lines[-1], "one-line summary at the end"
+    assert_no_traceback(trained_run.proc.stderr)
+    assert sorted(p.name for p in trained_run.cwd.iterdir()) == ["outputs"], "nothing else lands in the cwd"
+
+
+def test_same_seed_same_config_gives_identical_metrics(trained_run, tmp_path):
+    run_cli("train", *TRAINED_RUN_ARGS, f"hydra.run.dir={tmp_path / 'again'}", cwd=tmp_path)
+    a, b = trained_run.run_dir, tmp_path / "again"
+    for group in ("train", "eval"):
+        names = sorted(p.name for p in (scalars(a) / group).glob("*.csv"))
+        assert names == sorted(p.name for p in (scalars(b) / group).glob("*.csv"))
+        for name in names:
+            assert (scalars(a) / group / name).read_text() == (scalars(b) / group / name).read_text(), f"{group}/{name}"
+    ra, rb = (json.loads((d / "eval.json").read_text()) for d in (a, b))
+    assert json.dumps(without_wall_time(ra), sort_keys=True) == json.dumps(without_wall_time(rb), sort_keys=True)
+    wa, wb = (torch.load(d / "checkpoint.pt", weights_only=True)["actor"] for d in (a, b))
+    assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+# --------------------------------------------------------------------------------------------- signals
+
+
+def start_until_first_batch(tmp_path: Path, run_dir: Path, *extra: str):
+    """Start a long training and wait until its first metrics row is on disk (the signal handlers are set)."""
+    out, err = open(tmp_path / "stdout.txt", "w"), open(tmp_path / "stderr.txt", "w")
+    proc = popen_cli("train", "env=tiny_4x4", *tiny("total_frames=100000000", "gif=false"),
+                     f"hydra.run.dir={run_dir}", *extra, cwd=tmp_path, stdout=out, stderr=err)
+    first = scalars(run_dir) / "train" / "epsilon.csv"
+    deadline = time.monotonic() + 120
+    while not (first.is_file() and first.read_text().strip()):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            proc.wait()
+            pytest.fail(f"training ended or stalled before its first batch:\n{(tmp_path / 'stderr.txt').read_text()[-3000:]}")
+        time.sleep(0.1)
+    return proc, out, err
+
+
+def interrupt(tmp_path: Path, run_dir: Path, signum: int) -> tuple[int, str]:
+    proc, out, err = start_until_first_batch(tmp_path, run_dir)
+    proc.send_signal(signum)
+    try:
+        code = proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        out.close(), err.close()
+    return code, (tmp_path / "stderr.txt").read_text()
+
+
+def assert_clean_interrupt(run_dir: Path, code: int, stderr: str, signum: int) -> dict:
+    """Exit 0, no traceback, the hint to resume, and a checkpoint taken after the last logged batch."""
+    assert code == 0, stderr[-3000:]
+    assert_no_traceback(stderr)
+    assert f"{signal.Signals(signum).name}: checkpoint written" in stderr
+    assert f"resume={run_dir}" in stderr
+    counters = torch.load(run_dir / "checkpoint.pt", map_location="cpu", weights_only=True)["counters"]
+    assert 0 < counters["frames"] < 100_000_000 and counters["frames"] % 512 == 0
+    steps = [s for s, _ in csv_rows(scalars(run_dir) / "train" / "epsilon.csv")]
+    assert steps[-1] == counters["frames"], "the checkpoint is taken after the last logged batch"
+    return counters
+
+
+def test_sigterm_writes_a_checkpoint_and_exits_cleanly(tmp_path):
+    run_dir = tmp_path / "run"
+    code, stderr = interrupt(tmp_path, run_dir, signal.SIGTERM)
+    assert_clean_interrupt(run_dir, code, stderr, signal.SIGTERM)
+
+
+def test_sigint_then_resume_continues_counters_and_csvs_to_exactly_total_frames(tmp_path):
+    run_dir = tmp_path / "run"
+    code, stderr = interrupt(tmp_path, run_dir, signal.SIGINT)
+    before = assert_clean_interrupt(run_dir, code, stderr, signal.SIGINT)
+    frames = before["frames"]
+    # A crash between logging and checkpointing leaves rows past the checkpoint; resume must drop them.
+    stale = 12345.0
+    for path in scalars(run_dir).rglob("*.csv"):
+        with path.open("a") as f:
+            f.write(f"{frames + 512},{stale}\n")
+
+    # Not a multiple of frames_per_batch=512: the run rounds up to the next batch, F + 1024.
+    total = frames + 1000
+    proc = run_cli("train", f"resume={run_dir}", f"total_frames={total}",
+                   f"hydra.run.dir={tmp_path / 'resume_hydra'}", cwd=tmp_path)
+    assert_no_traceback(proc.stderr)
+    expected = frames + 1024
+    result = json.loads((run_dir / "eval.json").read_text())
+    assert result["frames"] == expected
+    assert result["updates"] == before["updates"] + 2  # updates_per_batch=1, two more batches
+    assert result["episodes"] >= before["episodes"]
+    assert result["wall_time_s"] >= before["wall_time_s"]
+    after = torch.load(run_dir / "checkpoint.pt", map_location="cpu", weights_only=True)["counters"]
+    assert after["frames"] == expected
+    saved = yaml.safe_load((run_dir / "config.yaml").read_text())
+    assert saved["resume"] is None and saved["total_frames"] == 100_000_000, "config.yaml stays the original run's"
+
+    for group in ("train", "eval", "time"):
+        files = sorted((scalars(run_dir) / group).glob("*.csv"))
+        assert files, group
+        for path in files:
+            rows = csv_rows(path)
+            steps = [s for s, _ in rows]
+            assert steps == sorted(set(steps)), f"{path}: steps not strictly increasing / duplicated: {steps}"
+            assert stale not in [v for _, v in rows], f"{path}: a row logged after the checkpoint survived"
+            assert steps[-1] <= expected
+    for name in ("epsilon", "loss"):
+        steps = [s for s, _ in csv_rows(scalars(run_dir) / "train" / f"{name}.csv")]
+        assert steps == list(range(512, expected + 1, 512)), f"train/{name}.csv has gaps or duplicates"
+    assert csv_rows(scalars(run_dir) / "eval" / "success_rate.csv")[-1][0] == expected
+    assert proc.stdout.strip().splitlines()[-1].startswith(f"done: {expected} frames")
+
+
+# --------------------------------------------------------------------------------------------- bad input
+
+
+def _corrupt_run(trained_run, tmp_path: Path) -> Path:
+    bad = tmp_path / "garbled"
+    bad.mkdir()
+    (bad / "config.yaml").write_text((trained_run.run_dir / "config.yaml").read_text())
+    (bad / "checkpoint.pt").write_bytes(b"\x00garbage, not a checkpoint\xff" * 16)
+    return bad
+
+
+#: case → (overrides on top of TINY, words the error line must contain)
+BAD_TRAIN = {
+    "unknown_group_option": (["env=nope"], ("env", "nope")),
+    "unknown_key": (["foo=1"], ("foo",)),
+    "wrong_type": (["total_frames=abc"], ("total_frames", "abc")),
+    "zero_total_frames": (["total_frames=0"], ("total_frames",)),
+    "negative_total_frames": (["total_frames=-512"], ("total_frames",)),
+    "memory_below_batch": (["replay.memory_capacity=32", "replay.batch_size=64"], ("memory_capacity", "batch_size")),
+    "cuda_without_gpu": (["device=cuda"], ("cuda",)),
+    "resume_nowhere": (["resume={tmp}/nowhere"], ("resume=", "nowhere")),
+    "resume_corrupt": (["resume={corrupt}"], ("garbled", "corrupt")),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_TRAIN))
+def test_bad_input_is_one_error_line(case, tmp_path, trained_run):
+    if case == "cuda_without_gpu" and torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    args, needles = BAD_TRAIN[case]
+    corrupt = _corrupt_run(trained_run, tmp_path) if case == "resume_corrupt" else None
+    args = [a.format(tmp=tmp_path, corrupt=corrupt) for a in args]
+    before = corrupt.joinpath("checkpoint.pt").read_bytes() if corrupt else None
+    proc = run_cli("train", *tiny(*args), f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path, check=False)
+    assert proc.returncode != 0
+    assert_no_traceback(proc.stderr)
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1, proc.stderr[-3000:]
+    assert all(n in errors[0] for n in needles), errors[0]
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+    if corrupt:
+        assert corrupt.joinpath("checkpoint.pt").read_bytes() == before, "a corrupt checkpoint is left as it was"
+
+
+# --------------------------------------------------------------------------------------------- sweeps
+
+
+def test_joblib_multirun(tmp_path):
+    sweep = tmp_path / "multi"
+    proc = run_cli("train", "--multirun", "hydra/launcher=joblib_local", "seed=0,1", "env=tiny_4x4",
+                   *tiny("total_frames=1024", "gif=false"), f"hydra.sweep.dir={sweep}", cwd=tmp_path)
+    assert_no_traceback(proc.stderr)
+    seeds = sorted(json.loads(p.read_text())["seed"] for p in sweep.glob("*/eval.json"))
+    assert seeds == [0, 1]
+    for job in sweep.glob("*/eval.json"):
+        assert json.loads(job.read_text())["frames"] == 1024
+        assert (job.parent / "checkpoint.pt").is_file() and (job.parent / "config.yaml").is_file()
+    assert not (tmp_path / "outputs").exists() and not (tmp_path / "multirun").exists()
+
+
+# --------------------------------------------------------------------------------------------- learning
+
+
+#: Settings the schema may or may not have (added while the defaults are tuned): pinned where they exist,
+#: at the values under which the configuration below was found.
+OPTIONAL_PINS = {("n_steps",): "1", ("reward_scale",): "1.0", ("model", "dueling"): "false"}
+
+
+def _has_field(path: tuple[str, ...]) -> bool:
+    cls = TrainConfig
+    for name in path:
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        if name not in fields:
+            return False
+        cls = fields[name].default_factory if fields[name].default_factory is not dataclasses.MISSING else None
+    return True
+
+
+def _learning_args() -> list[str]:
+    """A configuration pinned here (not the tuned defaults) that learns tiny_4x4 for seeds 0-5 in ≤ 35k frames."""
+    args = [
+        "env=tiny_4x4", "env.num_envs=64", "heuristic=bfs", "heuristic.weight=1.0",
+        "model=mlp", "model.hidden=[256,256]", "model.input=onehot", "model.init_std=null",
+        "exploration=linear", "exploration.eps_init=1.0", "exploration.eps_end=0.05",
+        "exploration.annealing_frames=30000", "target_update=hard", "target_update.interval=100",
+        "replay=uniform", "replay.memory_capacity=100000", "replay.batch_size=256",
+        "collector=single", "lr=0.001", "gamma=0.99", "double_dqn=true", "loss_function=smooth_l1",
+        "max_grad_norm=10.0", "init_random_frames=0", "frames_per_batch=512", "updates_per_batch=8",
+        "total_frames=81920", "eval_interval=2048", "eval_episodes=2", "stop_on_success=true",
+        "stop_soc_ratio=100", "checkpoint_interval=1000000", "seed=0", "progress=false", "gif=false",
+    ]
+    args += [f"{'.'.join(k)}={v}" for k, v in OPTIONAL_PINS.items() if _has_field(k)]
+    return args
+
+
+def test_learns_tiny_4x4_within_a_frame_budget(tmp_path):
+    run_dir = tmp_path / "run"
+    run_cli("train", *_learning_args(), f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    result = json.loads((run_dir / "eval.json").read_text())
+    assert result["success_rate"] == 1.0, f"greedy policy did not solve tiny_4x4 in 81920 frames: {result['curve']}"
+    assert result["frames"] < 81920, "stop_on_success stops at the first solved evaluation"
+    assert math.isfinite(result["soc_ratio"]) and result["soc_ratio"] >= 1.0
+    assert result["sum_of_costs"] >= result["optimal_sum_of_costs"] == 12.0
+    first = next(p["frames"] for p in result["curve"] if p["success_rate"] == 1.0)
+    assert first == result["frames"]
