@@ -184,10 +184,12 @@ def _make_single(make_env_fn, policy, frames, cfg, device):
 
 
 def _make_multisync(make_env_fn, policy, frames, cfg, device):
-    return MultiSyncCollector(
+    collector = MultiSyncCollector(
         [make_env_fn] * cfg.collector.num_workers, policy, frames_per_batch=cfg.frames_per_batch,
         total_frames=frames, init_random_frames=cfg.init_random_frames, device=device,
     )
+    collector.set_seed(cfg.seed)  # distinct seeds per worker, or their random instances would repeat
+    return collector
 
 
 COLLECTORS = {"single": _make_single, "multisync": _make_multisync}

@@ -120,6 +120,7 @@ class TrainConfig:
     eval_episodes: int = 32
     stop_on_success: bool = True  #: stop once every greedy evaluation episode succeeds at SOC ≤ stop_soc_ratio × optimal
     stop_soc_ratio: float = 1.05
+    time_limit_s: Optional[float] = None  #: stop training (then evaluate and save) after this much wall time
     checkpoint_interval: int = 51_200  #: frames between periodic checkpoints
     cbs_time_limit: float = 10.0
     gif: bool = True

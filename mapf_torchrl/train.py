@@ -170,7 +170,8 @@ def train(cfg, run_dir: Path) -> dict:
             if stop.signal or step - last_ckpt >= cfg.checkpoint_interval or (cfg.stop_on_success and solved):
                 checkpoint()
                 last_ckpt = step
-            if stop.signal or (cfg.stop_on_success and solved):
+            out_of_time = cfg.time_limit_s is not None and counters["wall_time_s"] >= cfg.time_limit_s
+            if stop.signal or (cfg.stop_on_success and solved) or out_of_time:
                 break
     finally:
         stop.restore()

@@ -394,3 +394,15 @@ def test_random_instances_reachable_at_high_density():
 def test_random_instances_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         RandomInstances(**kwargs)
+
+
+def test_infeasible_density_raises_instead_of_placing_agents_on_blocks():
+    from mapf_torchrl.envs.grid import sample_random_instances
+
+    g = torch.Generator().manual_seed(0)
+    with pytest.raises(ValueError, match="lower the density"):
+        sample_random_instances(8, 10, 10, 4, 0.95, g)
+    blocked, starts, goals = sample_random_instances(64, 10, 10, 4, 0.6, g)
+    b = torch.arange(64).unsqueeze(-1)
+    assert not bool(blocked[b, starts[..., 0], starts[..., 1]].any())
+    assert not bool(blocked[b, goals[..., 0], goals[..., 1]].any())

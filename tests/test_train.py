@@ -7,6 +7,7 @@ import json
 import math
 import signal
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -217,23 +218,42 @@ BAD_TRAIN = {
 }
 
 
+def _bad_cases() -> list[str]:
+    return [c for c in BAD_TRAIN if not (c == "cuda_without_gpu" and torch.cuda.is_available())]
+
+
+@pytest.fixture(scope="module")
+def bad_train_runs(trained_run, tmp_path_factory):
+    """Every bad-input case run once, two processes at a time (each is mostly torch's import time)."""
+    root = tmp_path_factory.mktemp("bad_input")
+    corrupt = _corrupt_run(trained_run, root)
+    corrupt_bytes = (corrupt / "checkpoint.pt").read_bytes()
+
+    def one(case: str):
+        cwd = root / case
+        cwd.mkdir()
+        args = [a.format(tmp=cwd, corrupt=corrupt) for a in BAD_TRAIN[case][0]]
+        return cwd, run_cli("train", *tiny(*args), f"hydra.run.dir={cwd / 'run'}", cwd=cwd, check=False)
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        runs = dict(zip(_bad_cases(), pool.map(one, _bad_cases())))
+    return runs, corrupt, corrupt_bytes
+
+
 @pytest.mark.parametrize("case", list(BAD_TRAIN))
-def test_bad_input_is_one_error_line(case, tmp_path, trained_run):
-    if case == "cuda_without_gpu" and torch.cuda.is_available():
+def test_bad_input_is_one_error_line(case, bad_train_runs):
+    runs, corrupt, corrupt_bytes = bad_train_runs
+    if case not in runs:
         pytest.skip("this machine has a GPU")
-    args, needles = BAD_TRAIN[case]
-    corrupt = _corrupt_run(trained_run, tmp_path) if case == "resume_corrupt" else None
-    args = [a.format(tmp=tmp_path, corrupt=corrupt) for a in args]
-    before = corrupt.joinpath("checkpoint.pt").read_bytes() if corrupt else None
-    proc = run_cli("train", *tiny(*args), f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path, check=False)
+    cwd, proc = runs[case]
+    needles = BAD_TRAIN[case][1]
     assert proc.returncode != 0
     assert_no_traceback(proc.stderr)
     errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 1, proc.stderr[-3000:]
     assert all(n in errors[0] for n in needles), errors[0]
-    assert not (tmp_path / "run" / "checkpoint.pt").exists()
-    if corrupt:
-        assert corrupt.joinpath("checkpoint.pt").read_bytes() == before, "a corrupt checkpoint is left as it was"
+    assert not (cwd / "run" / "checkpoint.pt").exists()
+    assert (corrupt / "checkpoint.pt").read_bytes() == corrupt_bytes, "a corrupt checkpoint is left as it was"
 
 
 # --------------------------------------------------------------------------------------------- sweeps

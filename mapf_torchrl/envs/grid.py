@@ -17,6 +17,7 @@ import torch
 import torch.nn.functional as F
 
 UNREACHABLE = 1 << 20  #: distance assigned to cells that cannot reach the source
+MAX_REDRAWS = 100  #: random grids redrawn at most this often before the density is called infeasible
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,7 +167,7 @@ def largest_component(free: torch.Tensor) -> torch.Tensor:
     counts = torch.zeros(B, H * W + 1, dtype=torch.long, device=free.device)
     counts.scatter_add_(1, flat, torch.ones_like(flat))
     counts[:, 0] = 0
-    return labels == counts.argmax(1).view(B, 1, 1)
+    return (labels == counts.argmax(1).view(B, 1, 1)) & free  # & free: a grid with no free cell has none
 
 
 def sample_random_instances(
@@ -193,12 +194,19 @@ def sample_random_instances(
     blocked = torch.empty(count, H, W, dtype=torch.bool, device=device)
     comp = torch.empty_like(blocked)
     todo = torch.arange(count, device=device)
-    while len(todo):
+    for _ in range(MAX_REDRAWS):
         b = torch.rand(len(todo), H, W, generator=generator, device=device) < density
         b[:, 0, :] = b[:, -1, :] = b[:, :, 0] = b[:, :, -1] = True
         c = largest_component(~b)
         blocked[todo], comp[todo] = b, c
         todo = todo[c.view(len(todo), -1).sum(1) < 2 * n]
+        if not len(todo):
+            break
+    if len(todo):
+        raise ValueError(
+            f"density={density} leaves fewer than {2 * n} connected free cells for {n} agents' starts and "
+            f"goals in {MAX_REDRAWS} draws of a {H}x{W} grid; lower the density or the agent count"
+        )
     scores = torch.rand(count, H * W, generator=generator, device=device)
     scores = scores.masked_fill(~comp.view(count, -1), -1.0)
     cells = scores.topk(2 * n, dim=1).indices

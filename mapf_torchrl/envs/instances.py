@@ -117,7 +117,7 @@ class RandomInstances(InstanceSource):
     width: int = 10
     num_agents: int = 2
     density: float = 0.15
-    chunk: int = 4096
+    chunk: int = 1024
 
     def __post_init__(self):
         if not 0.0 <= self.density < 1.0:
