@@ -59,7 +59,7 @@ def first_success(curve: list[dict]) -> tuple[float, float]:
 
 
 def _mean_std(values: list[float]) -> tuple[float, float, int]:
-    vals = [v for v in values if not math.isnan(v)]
+    vals = [v for v in values if v is not None and not math.isnan(v)]  # eval.json writes NaN as null
     if not vals:
         return math.nan, math.nan, 0
     return float(np.mean(vals)), float(np.std(vals)), len(vals)
@@ -115,13 +115,14 @@ def to_csv(rows: list[dict]) -> str:
 
 def plot_curves(runs: list[dict], path: Path) -> None:
     """Mean ± std greedy success against frames, per group (curves interpolated on a common grid)."""
-    from .plots import atomic_path, plt
+    from .plots import Figure, save_figure
 
     groups: dict[str, list[dict]] = defaultdict(list)
     for r in runs:
         if r["curve"]:
             groups[r["label"]].append(r)
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = Figure(figsize=(7, 4))
+    ax = fig.subplots()
     for label, rs in sorted(groups.items()):
         end = max(r["curve"][-1]["frames"] for r in rs)
         grid = np.linspace(0, end, 100)
@@ -134,9 +135,7 @@ def plot_curves(runs: list[dict], path: Path) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def compare(root: str | Path) -> list[dict]:

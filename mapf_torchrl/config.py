@@ -39,7 +39,7 @@ class EnvConfig:
 
 @dataclasses.dataclass
 class HeuristicConfig:
-    name: str = "none"
+    name: str = "bfs"
     weight: float = 1.0
 
 
@@ -49,7 +49,7 @@ class ModelConfig:
     hidden: list[int] = field(default_factory=lambda: [256, 256])
     input: str = "onehot"  #: "scale" (x / max code) or "onehot" (block, goal and one plane per agent)
     init_std: Optional[float] = None  #: N(0, std) weights (seed §3.1 uses 0.1); None = PyTorch default
-    dueling: bool = False  #: V + A − mean(A) head
+    dueling: bool = True  #: V + A − mean(A) head
 
 
 @dataclasses.dataclass

@@ -7,7 +7,9 @@ step), log, ``update_policy_weights_()``, evaluate greedily now and then.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import random
 import signal
 import sys
@@ -61,6 +63,47 @@ class StopFlag:
             signal.signal(s, h)
 
 
+@dataclasses.dataclass
+class Learner:
+    """What the loop trains: the greedy actor, ε-greedy exploration, DQN loss, target updater, optimizer, buffer."""
+
+    actor: torch.nn.Module
+    explore: torch.nn.Module
+    loss: torch.nn.Module
+    target: object
+    optim: torch.optim.Optimizer
+    replay: object
+
+    @classmethod
+    def build(cls, cfg, env) -> "Learner":
+        actor = B.make_actor(cfg, env)
+        loss = B.make_loss(cfg, actor)
+        return cls(actor, B.make_exploration(cfg, env), loss, B.make_target_updater(cfg, loss),
+                   torch.optim.Adam(loss.parameters(), lr=cfg.lr), B.make_replay(cfg, env.device))
+
+    def update(self, cfg) -> float:
+        """One optimizer step on a replay sample, then one target-updater step; returns the loss."""
+        sample = self.replay.sample()
+        loss = self.loss(sample)["loss"]
+        self.optim.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.max_grad_norm:
+            torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
+        self.optim.step()
+        self.target.step()
+        if cfg.replay.name == "prioritized":
+            self.replay.update_tensordict_priority(sample)
+        return loss.detach()
+
+    def state_dict(self) -> dict:
+        return {"actor": self.actor.state_dict(), "loss": self.loss.state_dict(),
+                "optim": self.optim.state_dict(), "exploration": self.explore.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actor.load_state_dict(state["actor"]), self.loss.load_state_dict(state["loss"])
+        self.optim.load_state_dict(state["optim"]), self.explore.load_state_dict(state["exploration"])
+
+
 def train(cfg, run_dir: Path) -> dict:
     """Train, evaluate and write the run's files into ``run_dir``; returns the final metrics."""
     validate(cfg)
@@ -68,110 +111,75 @@ def train(cfg, run_dir: Path) -> dict:
     ckpt = load_checkpoint(cfg.resume) if cfg.resume else None
     torch.set_num_threads(cfg.threads)
     random.seed(cfg.seed), np.random.seed(cfg.seed), torch.manual_seed(cfg.seed)
-
     env = B.make_env(cfg, device=device)
-    actor = B.make_actor(cfg, env)
-    explore = B.make_exploration(cfg, env)
-    policy = B.make_policy(actor, explore)
-    loss = B.make_loss(cfg, actor)
-    target = B.make_target_updater(cfg, loss)
-    optim = torch.optim.Adam(loss.parameters(), lr=cfg.lr)
-    replay = B.make_replay(cfg, device)
     eval_env = B.make_env(cfg, num_envs=cfg.eval_episodes, seed=cfg.env.eval_seed, device=device)
-    optimum = OptimumCache(cfg.cbs_time_limit)
-    counters = {"frames": 0, "updates": 0, "episodes": 0, "wall_time_s": 0.0}
+    learner, optimum = Learner.build(cfg, env), OptimumCache(cfg.cbs_time_limit)
+    counters = {"frames": 0, "updates": 0, "train_episodes": 0, "wall_time_s": 0.0}
     curve: list[dict] = []
     if ckpt is not None:
-        actor.load_state_dict(ckpt["actor"]), loss.load_state_dict(ckpt["loss"])
-        optim.load_state_dict(ckpt["optim"]), explore.load_state_dict(ckpt["exploration"])
+        learner.load_state_dict(ckpt)
         counters, curve = ckpt["counters"], ckpt["curve"]
         set_rng_state(ckpt["rng"], env._rng)
         if (run_dir / REPLAY_DIR).is_dir():
-            replay.loads(run_dir / REPLAY_DIR)
-    total = -(-cfg.total_frames // cfg.frames_per_batch) * cfg.frames_per_batch
+            learner.replay.loads(run_dir / REPLAY_DIR)
+        if cfg.logger.name == "csv":
+            truncate_csv_logs(run_dir, counters["frames"])
+    else:
+        write_text_atomic(run_dir / "config.yaml", OmegaConf.to_yaml(cfg))  # what resume= reads back
     logger = B.make_logger(cfg, run_dir)
-    if ckpt is not None and cfg.logger.name == "csv":
-        truncate_csv_logs(run_dir, counters["frames"])
 
     def checkpoint():
-        payload = {
-            "actor": actor.state_dict(), "loss": loss.state_dict(), "optim": optim.state_dict(),
-            "exploration": explore.state_dict(), "counters": dict(counters), "curve": curve,
-            "rng": rng_state(env._rng), "config": OmegaConf.to_container(cfg, resolve=True),
-        }
-        save_checkpoint(run_dir, payload, replay if cfg.replay.save else None)
+        save_checkpoint(run_dir, {**learner.state_dict(), "counters": dict(counters), "curve": curve,
+                                  "rng": rng_state(env._rng), "config": OmegaConf.to_container(cfg, resolve=True)},
+                        learner.replay if cfg.replay.save else None)
 
     def run_eval():
-        metrics, rollout = evaluate(actor, eval_env, cfg.eval_episodes, optimum)
-        point = {"frames": counters["frames"], "wall_time_s": counters["wall_time_s"]}
-        point.update({k: v for k, v in metrics.items() if k != "soc_ratios"})
-        curve.append(point)
+        metrics, _ = evaluate(learner.actor, eval_env, cfg.eval_episodes, optimum)
+        curve.append({"frames": counters["frames"], "wall_time_s": counters["wall_time_s"],
+                      **{k: v for k, v in metrics.items() if k != "soc_ratios"}})
         for k in ("success_rate", "soc_ratio", "sum_of_costs", "makespan", "collisions_per_episode", "isr"):
             logger.log_scalar(f"eval/{k}", metrics[k], step=counters["frames"])
-        return metrics, rollout
+        return metrics
 
-    collector = B.make_collector(
-        cfg, lambda: TransformedEnv(env, Compose(RewardSum(), RewardScaling(0.0, cfg.reward_scale))), policy, total - counters["frames"], device
-    )
+    total = -(-cfg.total_frames // cfg.frames_per_batch) * cfg.frames_per_batch  # whole batches
+    train_env = lambda: TransformedEnv(env, Compose(RewardSum(), RewardScaling(0.0, cfg.reward_scale)))  # noqa: E731
+    collector = B.make_collector(cfg, train_env, B.make_policy(learner.actor, learner.explore),
+                                 total - counters["frames"], device)
     multistep = MultiStep(cfg.gamma, cfg.n_steps) if cfg.n_steps > 1 else None
     replay_keys = B.REPLAY_KEYS + (("steps_to_next_obs",) if multistep is not None else ())
-    stop = StopFlag()
-    bar = progress_bar(cfg, total, counters["frames"])
+    stop, bar = StopFlag(), progress_bar(cfg, total, counters["frames"])
     start, last_eval, last_ckpt = time.perf_counter() - counters["wall_time_s"], counters["frames"], counters["frames"]
     metrics = None
     try:
         for batch in collector:
-            t0 = time.perf_counter()
-            frames, ended = batch.numel(), batch["next", "done"].squeeze(-1)
-            counters["frames"] += frames
-            counters["episodes"] += int(ended.sum())
-            if multistep is not None:
-                stats = batch.select(("next", "episode_reward"), ("next", "terminated"))
-                batch = multistep(batch)
-            else:
-                stats = batch
-            replay.extend(batch.select(*replay_keys).reshape(-1))
-            explore.step(frames, episodes=int(ended.sum()))
-            losses = []
-            if counters["frames"] >= cfg.init_random_frames:
-                for _ in range(cfg.updates_per_batch):
-                    sample = replay.sample().to(device)
-                    loss_td = loss(sample)
-                    optim.zero_grad(set_to_none=True)
-                    loss_td["loss"].backward()
-                    if cfg.max_grad_norm:
-                        torch.nn.utils.clip_grad_norm_(loss.parameters(), cfg.max_grad_norm)
-                    optim.step()
-                    target.step()
-                    if cfg.replay.name == "prioritized":
-                        replay.update_tensordict_priority(sample)
-                    losses.append(loss_td["loss"].detach())
-                    counters["updates"] += 1
+            ended = batch["next", "done"].squeeze(-1)
+            counters["frames"] += batch.numel()
+            counters["train_episodes"] += int(ended.sum())
+            log_batch(logger, batch, ended, counters["frames"])
+            learner.replay.extend((multistep(batch) if multistep else batch).select(*replay_keys).reshape(-1))
+            learner.explore.step(batch.numel(), episodes=int(ended.sum()))
+            if counters["frames"] >= cfg.init_random_frames and cfg.updates_per_batch:
+                losses = torch.stack([learner.update(cfg) for _ in range(cfg.updates_per_batch)])
+                counters["updates"] += cfg.updates_per_batch
+                logger.log_scalar("train/loss", float(losses.mean()), step=counters["frames"])
             collector.update_policy_weights_()
             counters["wall_time_s"] = time.perf_counter() - start
-            step = counters["frames"]
-            if losses:
-                logger.log_scalar("train/loss", float(torch.stack(losses).mean()), step=step)
-            logger.log_scalar("train/epsilon", float(explore.eps), step=step)
-            if bool(ended.any()):
-                logger.log_scalar("train/return", float(stats["next", "episode_reward"][ended].mean()), step=step)
-                logger.log_scalar("train/success_rate", float(stats["next", "terminated"].squeeze(-1)[ended].float().mean()), step=step)
-            fps = step / max(counters["wall_time_s"], 1e-9)
-            logger.log_scalar("time/frames_per_s", fps, step=step)
+            step, eps = counters["frames"], float(learner.explore.eps)
+            logger.log_scalar("train/epsilon", eps, step=step)
+            logger.log_scalar("time/frames_per_s", step / counters["wall_time_s"], step=step)
             logger.log_scalar("time/wall_s", counters["wall_time_s"], step=step)
-            logger.log_scalar("time/update_s", time.perf_counter() - t0, step=step)
             if step - last_eval >= cfg.eval_interval or step >= total:
-                metrics, _ = run_eval()
-                last_eval = step
+                metrics, last_eval = run_eval(), step
             if bar is not None:
-                bar.update(frames)
-                bar.set_postfix(eps=f"{float(explore.eps):.2f}", success=f"{curve[-1]['success_rate']:.2f}" if curve else "-", fps=f"{fps:,.0f}")
-            solved = curve and curve[-1]["frames"] == step and curve[-1]["success_rate"] == 1.0 and curve[-1]["soc_ratio"] <= cfg.stop_soc_ratio
-            if stop.signal or step - last_ckpt >= cfg.checkpoint_interval or (cfg.stop_on_success and solved):
+                bar.update(batch.numel())
+                bar.set_postfix(eps=f"{eps:.2f}", success=f"{curve[-1]['success_rate']:.2f}" if curve else "-",
+                                fps=f"{step / counters['wall_time_s']:,.0f}")
+            solved = cfg.stop_on_success and last_eval == step and is_solved(curve[-1], cfg.stop_soc_ratio)
+            out_of_time = cfg.time_limit_s is not None and counters["wall_time_s"] >= cfg.time_limit_s
+            if stop.signal or solved or step - last_ckpt >= cfg.checkpoint_interval:
                 checkpoint()
                 last_ckpt = step
-            out_of_time = cfg.time_limit_s is not None and counters["wall_time_s"] >= cfg.time_limit_s
-            if stop.signal or (cfg.stop_on_success and solved) or out_of_time:
+            if stop.signal or solved or out_of_time:
                 break
     finally:
         stop.restore()
@@ -179,29 +187,55 @@ def train(cfg, run_dir: Path) -> dict:
         if bar is not None:
             bar.close()
     if stop.signal:
-        print(f"{stop.signal}: checkpoint written at {counters['frames']} frames; continue with resume={run_dir}", file=sys.stderr)
+        print(f"{stop.signal}: checkpoint written at {counters['frames']} frames; "
+              f"continue with resume={run_dir}", file=sys.stderr)
         return {"interrupted": stop.signal, **counters}
-    if metrics is None or curve[-1]["frames"] != counters["frames"]:
-        metrics, _ = run_eval()
+    if last_eval != counters["frames"] or metrics is None:
+        metrics = run_eval()
     checkpoint()
-    _, rollout = evaluate(actor, B.make_env(cfg, num_envs=1, seed=cfg.env.eval_seed, device=device), 1, optimum)
-    return finish(cfg, run_dir, metrics, counters, curve, rollout, eval_env)
+    gif_env = B.make_env(cfg, num_envs=1, seed=cfg.env.eval_seed, device=device)
+    _, rollout = evaluate(learner.actor, gif_env, 1, optimum)
+    return finish(cfg, run_dir, metrics, counters, curve, rollout, gif_env)
+
+
+def is_solved(point: dict, soc_ratio: float) -> bool:
+    """Every greedy evaluation episode succeeded, at SOC within ``soc_ratio`` × optimal."""
+    return point["success_rate"] == 1.0 and point["soc_ratio"] <= soc_ratio
+
+
+def log_batch(logger, batch, ended, step: int) -> None:
+    """Training return and success of the episodes that ended in this batch (raw, unscaled reward)."""
+    if bool(ended.any()):
+        logger.log_scalar("train/return", float(batch["next", "episode_reward"][ended].mean()), step=step)
+        logger.log_scalar("train/success_rate", float(batch["next", "terminated"][ended].float().mean()), step=step)
+
+
+def _json_safe(value):
+    """NaN (no solved episode) becomes null, so eval.json is strict JSON."""
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    return value
 
 
 def finish(cfg, run_dir: Path, metrics: dict, counters: dict, curve: list, rollout, env) -> dict:
     """Write eval.json, learning_curve.png and rollout.gif; print the one-line summary."""
-    result = {**metrics, "frames": counters["frames"], "updates": counters["updates"],
-              "episodes": counters["episodes"], "wall_time_s": counters["wall_time_s"],
+    result = {**{k: v for k, v in metrics.items() if k != "soc_ratios"}, **counters,
               "env": cfg.env.kind, "num_agents": cfg.env.num_agents, "heuristic": cfg.heuristic.name,
               "model": cfg.model.name, "seed": cfg.seed, "curve": curve}
-    write_text_atomic(run_dir / "eval.json", json.dumps(result, indent=2, default=float))
-    save_learning_curve(curve, run_dir / "learning_curve.png", title=f"{cfg.env.kind} n={cfg.env.num_agents} heuristic={cfg.heuristic.name}")
+    write_text_atomic(run_dir / "eval.json", json.dumps(_json_safe(result), indent=2))
+    save_learning_curve(curve, run_dir / "learning_curve.png",
+                        title=f"{cfg.env.kind} n={cfg.env.num_agents} heuristic={cfg.heuristic.name}")
     if cfg.gif:
         render_rollout_gif(rollout, env, run_dir / "rollout.gif")
     print(
         f"done: {counters['frames']} frames in {counters['wall_time_s']:.1f}s | success {metrics['success_rate']:.2f} "
-        f"| SOC {metrics['sum_of_costs']:.1f} (optimal {metrics['optimal_sum_of_costs']:.1f}, ratio {metrics['soc_ratio']:.3f}) "
-        f"| makespan {metrics['makespan']:.1f} | collisions/ep {metrics['collisions_per_episode']:.2f} | {run_dir}"
+        f"| SOC {metrics['sum_of_costs']:.1f} (optimal {metrics['optimal_sum_of_costs']:.1f}, "
+        f"ratio {metrics['soc_ratio']:.3f}) | makespan {metrics['makespan']:.1f} "
+        f"| collisions/ep {metrics['collisions_per_episode']:.2f} | {run_dir}"
     )
     return result
 
@@ -238,10 +272,7 @@ def resumed_config(cfg: DictConfig) -> DictConfig:
 def _main(cfg: DictConfig) -> None:
     if cfg.resume:
         cfg = resumed_config(cfg)
-    run_dir = run_dir_of(cfg)
-    if not cfg.resume:
-        write_text_atomic(run_dir / "config.yaml", OmegaConf.to_yaml(cfg))
-    train(cfg, run_dir)
+    train(cfg, run_dir_of(cfg))
 
 
 def main() -> None:

@@ -170,7 +170,7 @@ def test_sigint_then_resume_continues_counters_and_csvs_to_exactly_total_frames(
     result = json.loads((run_dir / "eval.json").read_text())
     assert result["frames"] == expected
     assert result["updates"] == before["updates"] + 2  # updates_per_batch=1, two more batches
-    assert result["episodes"] >= before["episodes"]
+    assert result["train_episodes"] >= before["train_episodes"]
     assert result["wall_time_s"] >= before["wall_time_s"]
     after = torch.load(run_dir / "checkpoint.pt", map_location="cpu", weights_only=True)["counters"]
     assert after["frames"] == expected

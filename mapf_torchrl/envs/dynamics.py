@@ -89,7 +89,8 @@ def framed_free_cells(blocked: torch.Tensor) -> torch.Tensor:
 
 def framed_cells(positions: torch.Tensor, width: int) -> torch.Tensor:
     """``(..., 2)`` (row, col) cells of a grid ``width`` wide to framed cell ids ``(...)``."""
-    return (positions[..., 0] + 1) * (width + 2) + (positions[..., 1] + 1)
+    # (row + 1)·(W + 2) + (col + 1), in two kernels.
+    return torch.add(positions[..., 1], positions[..., 0], alpha=width + 2) + (width + 3)
 
 
 @functools.lru_cache(maxsize=None)

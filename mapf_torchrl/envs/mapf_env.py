@@ -168,7 +168,10 @@ class MAPFEnv(EnvBase):
         self._starts = torch.zeros(N, n, 2, dtype=torch.long, device=dev)
         self._goals = torch.zeros(N, n, 2, dtype=torch.long, device=dev)
         self._dist = torch.zeros(N, n, H * W, dtype=torch.float32, device=dev)
-        self._static_obs = torch.zeros(N, H * W, dtype=torch.float32, device=dev)
+        # The observation without agents, kept as uint8 (every code fits): building the float
+        # observation from it reads a quarter of the memory, which shows at large batches.
+        self._static_obs = torch.zeros(N, H * W, dtype=torch.uint8, device=dev)
+        # Materialised rather than expanded: scatter from an expanded source is slower.
         self._agent_codes = (AGENT + torch.arange(n, dtype=torch.float32, device=dev)).repeat(N, 1)
         self._last: TensorDictBase | None = None
         # The step works on framed cell ids (see mapf_torchrl.envs.dynamics): per instance the
@@ -180,7 +183,6 @@ class MAPFEnv(EnvBase):
         inside = (row >= 0) & (row < H) & (col >= 0) & (col < W)
         #: framed cell id -> index into the flat observation of its batch element (-1 on the frame).
         self._obs_index = torch.where(inside, row * W + col, -1)
-        self._obs_offsets = torch.arange(N, device=dev).unsqueeze(-1) * (H * W)
         self._num_joint_actions = num_joint_actions(n)
         self._joint_actions = decode_joint_action(torch.arange(self._num_joint_actions, device=dev), n)
 
@@ -208,7 +210,8 @@ class MAPFEnv(EnvBase):
 
     def _observe(self, cells: torch.Tensor) -> torch.Tensor:
         """The observation with the agents on framed cells ``cells`` ``(N, n)``."""
-        return self._static_obs.scatter(1, table_lookup(self._obs_index, cells), self._agent_codes)
+        obs = self._static_obs.to(torch.float32)
+        return obs.scatter_(1, table_lookup(self._obs_index, cells), self._agent_codes)
 
     def _distances(self, positions: torch.Tensor, cells: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         manhattan = (positions - self._goals).abs().sum(-1).to(torch.float32)
@@ -253,7 +256,8 @@ class MAPFEnv(EnvBase):
             self._free[idx], self._goal_cells[idx] = framed_free_cells(blocked), framed_cells(goals, self.width)
             self._dist[idx] = dist.reshape(len(idx), n, -1).to(torch.float32)
             static = torch.where(blocked.reshape(len(idx), -1), BLOCK, FREE)
-            self._static_obs[idx] = static.scatter(1, goals[..., 0] * self.width + goals[..., 1], GOAL)
+            static = static.scatter(1, goals[..., 0] * self.width + goals[..., 1], GOAL)
+            self._static_obs[idx] = static.to(self._static_obs.dtype)
         k, dev = len(idx), self.device
         starts = self._starts[idx]
         at_goal = (starts == self._goals[idx]).all(-1)

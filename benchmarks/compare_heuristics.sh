@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# The seed's central experiment: does heuristic shaping speed learning?
+# Trains every heuristic on the seed instance with 5 seeds, then writes the compare table.
+#   bash benchmarks/compare_heuristics.sh seed_2        # or seed_3; extra overrides may follow
+# Add hydra/launcher=joblib_local to run two jobs at a time (timings then share the cores).
+set -euo pipefail
+env=${1:-seed_2}; shift || true
+out=benchmarks/results/heuristics_${env}
+python -m mapf_torchrl.train --multirun env="$env" heuristic=none,manhattan,inverse,bfs,potential \
+  seed=0,1,2,3,4 progress=false gif=false hydra.sweep.dir="$out" "$@"
+python -m mapf_torchrl.compare "$out"
