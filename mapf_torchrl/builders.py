@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector, MultiSyncCollector
-from torchrl.data import LazyTensorStorage, PrioritizedSampler, RandomSampler, TensorDictReplayBuffer
+from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate, ValueEstimators
@@ -25,6 +25,7 @@ from .envs import MAPFEnv, RandomInstances, parse_ascii_map, seed_instance, vali
 from .envs.instances import InstancePool, movingai_pool
 from .exploration import EXPLORATIONS
 from .models import make_qnet
+from .samplers import PrioritizedSampler
 
 DATA_DIR = Path(__file__).parent / "data" / "movingai"
 
@@ -146,19 +147,9 @@ def make_target_updater(cfg, loss):
     return TARGET_UPDATERS[c.name](loss, c)
 
 
-def _prioritized_sampler(c):
-    try:
-        return PrioritizedSampler(c.memory_capacity, alpha=c.alpha, beta=c.beta)
-    except RuntimeError as err:  # torchrl's C++ segment trees (torchrl._torchrl) did not load
-        raise ValueError(
-            f"replay=prioritized is unavailable: torchrl's compiled extension does not load with torch "
-            f"{torch.__version__} ({str(err).split('.')[0]}); use replay=uniform"
-        ) from None
-
-
 SAMPLERS = {
     "uniform": lambda c: RandomSampler(),
-    "prioritized": _prioritized_sampler,
+    "prioritized": lambda c: PrioritizedSampler(c.memory_capacity, alpha=c.alpha, beta=c.beta),
 }
 
 

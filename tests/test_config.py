@@ -77,26 +77,10 @@ def test_group_options_map_one_to_one_onto_registry(group):
         assert sorted(names) == sorted(registry), f"conf/{group}/ names {sorted(names)} vs registry {sorted(registry)}"
 
 
-def _torchrl_extension_loads() -> bool:
-    """torchrl's C++ extension (PrioritizedSampler's segment trees) is built against one torch release."""
-    try:
-        import torchrl._torchrl  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-PRIORITIZED_BROKEN = pytest.mark.xfail(
-    not _torchrl_extension_loads(), raises=ValueError, strict=True,
-    reason="torchrl._torchrl does not load with this torch build, so PrioritizedSampler cannot be made; "
-    "builders.make_replay must then say so in one ValueError",
-)
-
-
 @pytest.mark.parametrize(
     "group,option",
     [
-        pytest.param(g, o, id=f"{g}={o}", marks=[PRIORITIZED_BROKEN] if (g, o) == ("replay", "prioritized") else [])
+        pytest.param(g, o, id=f"{g}={o}")
         for g, o in ALL_OPTIONS
         if g in ("env", "heuristic", "model", "exploration", "target_update", "replay")
     ],

@@ -1,0 +1,53 @@
+"""TorchRL's ``PrioritizedSampler`` with a pure-torch fallback for its segment trees.
+
+TorchRL keeps the priorities of ``PrioritizedSampler`` in C++ segment trees
+(``torchrl._torchrl``). Where that compiled extension does not load — it is built
+against one torch release, and torchrl 0.14.1 beside torch 2.13 is such a case —
+:class:`PrioritizedSampler` below swaps in :class:`TensorTree`, a flat tensor with
+the same four operations. Sampling, importance weights and priority updates stay
+TorchRL's own code; only the data structure changes (O(N) queries instead of
+O(log N), fine for the buffer sizes used here).
+"""
+
+from __future__ import annotations
+
+import torch
+from torchrl.data import PrioritizedSampler as _TorchRLPrioritizedSampler
+from torchrl.data.replay_buffers.samplers import prioritized as _prioritized
+
+
+class TensorTree:
+    """Flat-tensor stand-in for TorchRL's Sum/MinSegmentTree: item get/set, ``query``, ``scan_lower_bound``."""
+
+    def __init__(self, capacity: int, reduce: str, dtype=torch.float32):
+        self.reduce = reduce
+        self.neutral = 0.0 if reduce == "sum" else float("inf")
+        self.values = torch.full((capacity,), self.neutral, dtype=dtype)
+
+    def __getitem__(self, index):
+        return self.values[torch.as_tensor(index, dtype=torch.long)]
+
+    def __setitem__(self, index, value) -> None:
+        self.values[torch.as_tensor(index, dtype=torch.long)] = torch.as_tensor(value, dtype=self.values.dtype)
+
+    def query(self, left: int, right: int) -> float:
+        part = self.values[int(left) : int(right)]
+        return float(part.sum() if self.reduce == "sum" else part.min())
+
+    def scan_lower_bound(self, mass) -> torch.Tensor:
+        """Smallest indices whose inclusive prefix sum exceeds ``mass``."""
+        cumsum = self.values.to(torch.float64).cumsum(0)
+        return torch.searchsorted(cumsum, torch.as_tensor(mass, dtype=torch.float64), right=True)
+
+
+class PrioritizedSampler(_TorchRLPrioritizedSampler):
+    """``torchrl.data.PrioritizedSampler``; uses :class:`TensorTree` when the compiled trees are missing."""
+
+    def _init(self) -> None:
+        compiled = _prioritized.SumSegmentTreeFp32 is not None and _prioritized.MinSegmentTreeFp32 is not None
+        on_cuda = self._device is not None and self._device.type == "cuda"
+        if compiled or on_cuda:
+            return super()._init()
+        dtype = torch.float64 if self.dtype in (torch.double, torch.float64) else torch.float32
+        self._sum_tree = TensorTree(self._max_capacity, "sum", dtype)
+        self._min_tree = TensorTree(self._max_capacity, "min", dtype)
