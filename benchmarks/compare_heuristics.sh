@@ -6,6 +6,7 @@
 set -euo pipefail
 env=${1:-seed_2}; shift || true
 out=benchmarks/results/heuristics_${env}
-python -m mapf_torchrl.train --multirun env="$env" heuristic=none,manhattan,inverse,bfs,potential \
-  seed=0,1,2,3,4 progress=false gif=false hydra.sweep.dir="$out" "$@"
+# seed first: Hydra varies the last parameter fastest, so an interrupted sweep still covers every heuristic.
+python -m mapf_torchrl.train --multirun env="$env" seed=0,1,2,3,4 heuristic=none,manhattan,inverse,bfs,potential \
+  progress=false gif=false hydra.sweep.dir="$out" "$@"
 python -m mapf_torchrl.compare "$out"

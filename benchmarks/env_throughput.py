@@ -129,20 +129,26 @@ def write_json_atomically(path: str, data: dict) -> None:
         raise
 
 
+def int_list(text: str) -> list[int]:
+    return [int(v) for v in text.split(",") if v]
+
+
 def fmt(rate: float | None) -> str:
     return "n/a" if rate is None else f"{rate:,.0f}"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description="MAPFEnv vs POGEMA environment throughput (agent-steps/s).")
-    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 64, 1024, 8192])
-    parser.add_argument("--agents", type=int, nargs="+", default=[2, 4])
+    parser.add_argument("--batch-sizes", type=int_list, nargs="+", default=[[1, 64, 1024, 8192]], help="e.g. 1 64 or 1,64")
+    parser.add_argument("--agents", type=int_list, nargs="+", default=[[2, 4]], help="e.g. 2 4 or 2,4")
     parser.add_argument("--steps", type=int, default=500, help="timed calls per run (POGEMA: 40x as many steps)")
     parser.add_argument("--warmup", type=int, default=50, help="untimed calls before timing")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs per configuration; the best is kept")
     parser.add_argument("--skip-pogema", action="store_true", help="do not measure POGEMA")
     parser.add_argument("--json", metavar="OUT", help="also write the results to this JSON file (atomically)")
     args = parser.parse_args()
+    args.batch_sizes = [b for group in args.batch_sizes for b in group]
+    args.agents = [n for group in args.agents for n in group]
 
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     info = {

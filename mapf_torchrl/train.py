@@ -272,7 +272,9 @@ def resumed_config(cfg: DictConfig) -> DictConfig:
 def _main(cfg: DictConfig) -> None:
     if cfg.resume:
         cfg = resumed_config(cfg)
-    train(cfg, run_dir_of(cfg))
+    result = train(cfg, run_dir_of(cfg))
+    if "interrupted" in result:
+        raise SystemExit(0)  # a signal ends the whole sweep, not only this job of it
 
 
 def main() -> None:

@@ -317,3 +317,27 @@ def test_learns_tiny_4x4_within_a_frame_budget(tmp_path):
     assert result["sum_of_costs"] >= result["optimal_sum_of_costs"] == 12.0
     first = next(p["frames"] for p in result["curve"] if p["success_rate"] == 1.0)
     assert first == result["frames"]
+
+
+def test_sigint_ends_the_whole_multirun_not_only_its_current_job(tmp_path):
+    sweep = tmp_path / "sweep"
+    out, err = open(tmp_path / "stdout.txt", "w"), open(tmp_path / "stderr.txt", "w")
+    proc = popen_cli("train", "--multirun", "seed=0,1", "env=tiny_4x4", *tiny("total_frames=100000000", "gif=false"),
+                     f"hydra.sweep.dir={sweep}", cwd=tmp_path, stdout=out, stderr=err)
+    first = sweep / "0" / "logs" / "metrics" / "scalars" / "train" / "epsilon.csv"
+    deadline = time.monotonic() + 120
+    while not (first.is_file() and first.read_text().strip()):
+        assert proc.poll() is None and time.monotonic() < deadline, (tmp_path / "stderr.txt").read_text()[-3000:]
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    try:
+        code = proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        out.close(), err.close()
+    stderr = (tmp_path / "stderr.txt").read_text()
+    assert code == 0 and "SIGINT: checkpoint written" in stderr, stderr[-3000:]
+    assert_no_traceback(stderr)
+    assert (sweep / "0" / "checkpoint.pt").is_file()
+    assert not (sweep / "1").exists(), "the sweep went on to its next job after Ctrl-C"
