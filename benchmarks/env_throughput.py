@@ -139,7 +139,9 @@ def fmt(rate: float | None) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description="MAPFEnv vs POGEMA environment throughput (agent-steps/s).")
-    parser.add_argument("--batch-sizes", type=int_list, nargs="+", default=[[1, 64, 1024, 8192]], help="e.g. 1 64 or 1,64")
+    parser.add_argument(
+        "--batch-sizes", type=int_list, nargs="+", default=[[1, 64, 1024, 8192]], help="e.g. 1 64 or 1,64"
+    )
     parser.add_argument("--agents", type=int_list, nargs="+", default=[[2, 4]], help="e.g. 2 4 or 2,4")
     parser.add_argument("--steps", type=int, default=500, help="timed calls per run (POGEMA: 40x as many steps)")
     parser.add_argument("--warmup", type=int, default=50, help="untimed calls before timing")

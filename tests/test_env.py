@@ -608,3 +608,11 @@ def test_instance_and_source_are_exclusive():
 def test_bad_random_source(kwargs, match):
     with pytest.raises(ValueError, match=match):
         MAPFEnv.random(**kwargs)
+
+
+def test_reset_does_not_rewrite_goals_of_earlier_outputs():
+    env = MAPFEnv.random(num_agents=2, batch_size=(4,), seed=0)
+    td = env.reset()
+    kept = td["goals"].clone()
+    env.reset()
+    assert torch.equal(td["goals"], kept)

@@ -252,7 +252,9 @@ class MAPFEnv(EnvBase):
         idx = mask.nonzero().squeeze(-1) if partial else torch.arange(N, device=self.device)
         if len(idx):
             blocked, starts, goals, dist = self.source.sample(len(idx), self._rng, self.device)
-            self._blocked[idx], self._starts[idx], self._goals[idx] = blocked, starts, goals
+            self._blocked[idx], self._starts[idx] = blocked, starts
+            # Out of place: earlier outputs hand out ``_goals`` itself as "goals", so keep theirs intact.
+            self._goals = self._goals.index_copy(0, idx, goals)
             self._free[idx], self._goal_cells[idx] = framed_free_cells(blocked), framed_cells(goals, self.width)
             self._dist[idx] = dist.reshape(len(idx), n, -1).to(torch.float32)
             static = torch.where(blocked.reshape(len(idx), -1), BLOCK, FREE)
