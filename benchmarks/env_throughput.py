@@ -20,7 +20,8 @@ Usage::
     python benchmarks/env_throughput.py --json results.json
 
 Each number is the best of ``--repeats`` timed runs of ``--steps`` calls after
-``--warmup`` untimed ones; torch keeps its default thread count. CUDA rows are
+``--warmup`` untimed ones. ``--threads`` sets torch's CPU threads (default 1, as
+training uses: on 2 cores a second thread only adds synchronisation). CUDA rows are
 added when a GPU is available.
 """
 
@@ -146,9 +147,11 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=500, help="timed calls per run (POGEMA: 40x as many steps)")
     parser.add_argument("--warmup", type=int, default=50, help="untimed calls before timing")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs per configuration; the best is kept")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     parser.add_argument("--skip-pogema", action="store_true", help="do not measure POGEMA")
     parser.add_argument("--json", metavar="OUT", help="also write the results to this JSON file (atomically)")
     args = parser.parse_args()
+    torch.set_num_threads(args.threads)
     args.batch_sizes = [b for group in args.batch_sizes for b in group]
     args.agents = [n for group in args.agents for n in group]
 
