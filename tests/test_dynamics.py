@@ -401,9 +401,8 @@ def check_step(blocked, before, after, actions, collided):
     assert not bool(swapped.any()), "two agents swapped cells"
 
 
-@settings(max_examples=150, **SETTINGS)
-@given(scenarios())
-def test_resolve_moves_properties(scenario):
+def run_against_reference(scenario):
+    """Step a batch of scenarios with resolve_moves; check the invariants and the pure-Python reference."""
     grids, starts, actions = scenario
     blocked = torch.tensor(grids, dtype=torch.bool)
     pos = torch.tensor(starts, dtype=torch.long)
@@ -421,18 +420,15 @@ def test_resolve_moves_properties(scenario):
 
 
 @settings(max_examples=150, **SETTINGS)
+@given(scenarios())
+def test_resolve_moves_properties(scenario):
+    run_against_reference(scenario)
+
+
+@settings(max_examples=150, **SETTINGS)
 @given(scenarios(max_side=3, max_agents=6, max_batch=1, max_steps=3))
 def test_resolve_moves_matches_reference_on_crowded_grids(scenario):
-    grids, starts, actions = scenario
-    blocked = torch.tensor(grids, dtype=torch.bool)
-    pos = torch.tensor(starts, dtype=torch.long)
-    for step_actions in actions:
-        act = torch.tensor(step_actions, dtype=torch.long)
-        new, collided = resolve_moves(pos, act, blocked)
-        ref_new, ref_collided = reference_resolve(grids[0], pos[0].tolist(), act[0].tolist())
-        assert [tuple(p) for p in new[0].tolist()] == ref_new
-        assert collided[0].tolist() == ref_collided
-        pos = new
+    run_against_reference(scenario)
 
 
 def _component(grid, start):
