@@ -14,7 +14,7 @@ import pytest
 import torch
 import yaml
 
-from conftest import TINY, TRAINED_RUN_ARGS, popen_cli, run_cli, tiny
+from conftest import TRAINED_RUN_ARGS, popen_cli, run_cli, tiny
 from mapf_torchrl.config import TrainConfig
 
 EVAL_KEYS = ("success_rate", "sum_of_costs", "optimal_sum_of_costs", "soc_ratio", "makespan",
