@@ -20,7 +20,6 @@ def _config_dir() -> Path:
 
 
 CONFIG_DIR = _config_dir()
-_HYDRA_FLAGS = ("-m", "--multirun", "--help", "-h", "--hydra-help", "--cfg", "-c", "--info", "-i", "--shell-completion")
 
 
 def run_dir_of(cfg) -> Path:
@@ -39,7 +38,7 @@ def check_overrides(config_name: str, argv: list[str]):
     left to Hydra and the rest is checked. Skipped for multirun and Hydra's own flags,
     whose sweeps Hydra itself parses. Returns the composed config (``None`` if skipped).
     """
-    if any(a in _HYDRA_FLAGS or a.startswith("-") for a in argv):
+    if any(a.startswith("-") for a in argv):  # -m/--multirun, --cfg, --help, …
         return None
     task = [a for a in argv if not _is_hydra_override(a)]
     try:

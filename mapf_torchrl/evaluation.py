@@ -66,7 +66,8 @@ def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None =
 
     Returns:
         ``(metrics, rollout)``: a dict of floats (``success_rate``, ``sum_of_costs`` and
-        ``makespan`` over solved episodes, ``optimal_sum_of_costs`` on the same episodes,
+        ``makespan`` over solved episodes, ``optimal_sum_of_costs`` on the same episodes
+        (on all episodes when none is solved, so the optimum is still shown),
         ``soc_ratio`` / ``makespan_ratio`` as means of per-episode ratios, ``csr``,
         ``isr``, ``collisions_per_episode``, ``optimal_solved``) and the first batch's rollout.
     """

@@ -37,22 +37,3 @@ def finished_episodes(rollout: TensorDictBase) -> TensorDictBase:
     done = nxt.get("done").squeeze(-1)
     return nxt[done]
 
-
-def summarize(final: TensorDictBase) -> dict[str, float]:
-    """Mean metrics over finished episodes; SOC and makespan are averaged over solved ones only."""
-    m = episode_metrics(final)
-    solved = m["success"]
-    count = int(solved.numel())
-    out = {
-        "episodes": count,
-        "success_rate": float(solved.float().mean()) if count else float("nan"),
-        "csr": float(solved.float().mean()) if count else float("nan"),
-        "isr": float(m["isr"].mean()) if count else float("nan"),
-        "collisions_per_episode": float(m["collisions"].float().mean()) if count else float("nan"),
-    }
-    if bool(solved.any()):
-        out["sum_of_costs"] = float(m["sum_of_costs"][solved].float().mean())
-        out["makespan"] = float(m["makespan"][solved].float().mean())
-    else:
-        out["sum_of_costs"] = out["makespan"] = float("nan")
-    return out
