@@ -1,8 +1,12 @@
 # mapf_torchrl training config. Every group below is typed by the dataclass
 # schemas in mapf_torchrl/config.py: unknown keys and wrong types are errors.
+# _self_ comes before the groups, and env after the others, so that an env option may
+# carry its own recipe: other groups' choices (`override /model: cnn`) and top-level
+# values (see conf/env/random_10x10.yaml). The command line still overrides both.
 defaults:
   - schema
-  - env: seed_2
+  - _self_
+  - observation: seed
   - heuristic: bfs
   - model: mlp
   - exploration: linear
@@ -10,7 +14,7 @@ defaults:
   - replay: uniform
   - logger: csv
   - collector: single
-  - _self_
+  - env: seed_2
 
 seed: 0
 device: auto

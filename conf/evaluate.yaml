@@ -1,8 +1,12 @@
-# python -m mapf_torchrl.evaluate run_dir=<training run dir> [episodes=N] [env=<option>] [seed=S]
+# python -m mapf_torchrl.evaluate run_dir=<training run dir> [episodes=N] [env=<option>] [density=D] [seed=S]
+# The observation and model groups are here only so that env options that carry a training
+# recipe (`override /model: cnn`, see conf/env/random_10x10.yaml) compose; evaluate ignores them.
 defaults:
   - evaluate_schema
-  - optional env: null
   - _self_
+  - optional observation: null
+  - optional model: null
+  - optional env: null
 
 hydra:
   run:

@@ -1,7 +1,7 @@
 """Config → objects. The only module below ``train.py`` that reads the Hydra config.
 
 Each Hydra group maps one-to-one onto a registry: ``env.kind`` → :data:`ENV_KINDS`,
-``heuristic.name`` → ``HEURISTICS``, ``model.name`` → ``MODELS``,
+``observation.name`` → ``OBSERVATIONS``, ``heuristic.name`` → ``HEURISTICS``, ``model.name`` → ``MODELS``,
 ``exploration.name`` → ``EXPLORATIONS``, ``target_update.name`` →
 :data:`TARGET_UPDATERS`, ``replay.name`` → :data:`SAMPLERS`, ``logger.name`` →
 :data:`LOGGERS`, ``collector.name`` → :data:`COLLECTORS`.
@@ -22,7 +22,7 @@ from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate, ValueEstimators
 from torchrl.record.loggers import get_logger
 
 from .envs import MAPFEnv, RandomInstances, parse_ascii_map, seed_instance, validate_instance
-from .envs.instances import InstancePool, movingai_pool
+from .envs.instances import InstancePool, ScenarioInstances, movingai_pool
 from .exploration import EXPLORATIONS
 from .models import make_qnet
 from .samplers import PrioritizedSampler
@@ -38,6 +38,13 @@ REPLAY_KEYS = (
     ("next", "done"),
     ("next", "terminated"),
 )
+
+
+def replay_keys(cfg) -> tuple:
+    """:data:`REPLAY_KEYS`, plus the action masks (now and next) when the env masks actions."""
+    if cfg.env.action_mask:
+        return REPLAY_KEYS + ("action_mask", ("next", "action_mask"))
+    return REPLAY_KEYS
 
 
 def resolve_device(name: str) -> torch.device:
@@ -59,37 +66,44 @@ def _data_file(name: str) -> str:
     return str(path)
 
 
-def _movingai_source(c):
+def _movingai_source(c, split):
     if not c.map or not c.scens:
         raise ValueError("env.kind=movingai needs env.map and at least one file in env.scens")
-    return movingai_pool(_data_file(c.map), [_data_file(s) for s in c.scens], c.num_agents)
+    scens = [_data_file(s) for s in c.scens]
+    if c.agents == "random":
+        return ScenarioInstances(_data_file(c.map), scens, c.num_agents, split=split)
+    if c.agents != "first":
+        raise ValueError(f"env.agents must be 'first' or 'random', got {c.agents!r}")
+    return movingai_pool(_data_file(c.map), scens, c.num_agents)
 
 
-def _ascii_source(c):
+def _ascii_source(c, split):
     if len(c.starts) != c.num_agents:
         raise ValueError(f"env.kind=ascii: env.num_agents={c.num_agents} but {len(c.starts)} starts are given")
     return InstancePool([validate_instance(parse_ascii_map(c.rows), c.starts, c.goals)])
 
 
+#: ``(env config, split) -> InstanceSource``; fixed instances ignore the split (their task is the instance).
 ENV_KINDS = {
-    "seed": lambda c: InstancePool([seed_instance(c.num_agents)]),
+    "seed": lambda c, split: InstancePool([seed_instance(c.num_agents)]),
     "ascii": _ascii_source,
-    "random": lambda c: RandomInstances(c.height, c.width, c.num_agents, c.density),
+    "random": lambda c, split: RandomInstances(c.height, c.width, c.num_agents, c.density, split=split),
     "movingai": _movingai_source,
 }
 
 
-def make_source(env_cfg):
-    """The instance source of ``env_cfg.kind``."""
+def make_source(env_cfg, split: str = "train"):
+    """The instance source of ``env_cfg.kind``; random ones keep only their ``split`` part."""
     if env_cfg.kind not in ENV_KINDS:
         raise ValueError(f"unknown env.kind {env_cfg.kind!r}; choose one of {sorted(ENV_KINDS)}")
-    return ENV_KINDS[env_cfg.kind](env_cfg)
+    return ENV_KINDS[env_cfg.kind](env_cfg, split)
 
 
-def make_env(cfg, *, num_envs: int | None = None, seed: int | None = None, device=None) -> MAPFEnv:
-    """The batched training env (or, with ``seed=cfg.env.eval_seed``, the evaluation one)."""
+def make_env(cfg, *, num_envs: int | None = None, seed: int | None = None, device=None,
+             split: str = "train") -> MAPFEnv:
+    """The batched training env, or with ``split="eval"`` the held-out evaluation one."""
     return MAPFEnv(
-        source=make_source(cfg.env),
+        source=make_source(cfg.env, split),
         batch_size=(num_envs or cfg.env.num_envs,),
         max_steps=cfg.env.max_steps,
         heuristic=cfg.heuristic.name,
@@ -97,7 +111,17 @@ def make_env(cfg, *, num_envs: int | None = None, seed: int | None = None, devic
         gamma=cfg.gamma,
         device=device,
         seed=cfg.seed if seed is None else seed,
+        observation=cfg.observation.name,
+        action_mask=cfg.env.action_mask,
     )
+
+
+def set_curriculum(cfg, env: MAPFEnv, frames: int) -> None:
+    """Density of the curriculum after ``frames`` training frames (linear ramp; a no-op when off)."""
+    c = cfg.env
+    if c.curriculum_frames > 0:
+        progress = min(1.0, frames / c.curriculum_frames)
+        env.source.density = c.curriculum_density + progress * (c.density - c.curriculum_density)
 
 
 def make_actor(cfg, env: EnvBase) -> QValueActor:
@@ -105,22 +129,27 @@ def make_actor(cfg, env: EnvBase) -> QValueActor:
     spec = env.action_spec_unbatched
     net = make_qnet(
         cfg.model.name,
-        env.height * env.width,
+        env.observation_spec["observation"].shape[len(env.batch_size):],
         env.num_agents,
         spec.space.n,
+        observation=cfg.observation.name,
         hidden=list(cfg.model.hidden),
         input=cfg.model.input,
         init_std=cfg.model.init_std,
         dueling=cfg.model.dueling,
+        channels=list(cfg.model.channels),
+        radius=cfg.model.radius,
     )
-    return QValueActor(net, in_keys=["observation"], spec=spec).to(env.device)
+    mask = "action_mask" if env.action_mask else None
+    return QValueActor(net, in_keys=["observation"], spec=spec, action_mask_key=mask).to(env.device)
 
 
 def make_exploration(cfg, env: EnvBase):
     c = cfg.exploration
     if c.name not in EXPLORATIONS:
         raise ValueError(f"unknown exploration {c.name!r}; choose one of {sorted(EXPLORATIONS)}")
-    return EXPLORATIONS[c.name](env.action_spec_unbatched, c).to(env.device)
+    mask = "action_mask" if env.action_mask else None
+    return EXPLORATIONS[c.name](env.action_spec_unbatched, c, mask).to(env.device)
 
 
 def make_policy(actor, exploration) -> TensorDictSequential:

@@ -20,7 +20,11 @@ from hydra.core.config_store import ConfigStore
 
 @dataclasses.dataclass
 class EnvConfig:
-    """Where instances come from (``kind``: seed, random, movingai or ascii) and episode settings."""
+    """Where instances come from (``kind``: seed, random, movingai or ascii) and episode settings.
+
+    Random sources (``random``, and ``movingai`` with ``agents=random``) split their instances in
+    two: training draws from the ``train`` part, evaluation from the held-out ``eval`` part.
+    """
 
     kind: str = "seed"
     num_agents: int = 2
@@ -28,13 +32,22 @@ class EnvConfig:
     width: int = 10
     density: float = 0.15
     map: Optional[str] = None  #: MovingAI .map (a path, or a file name shipped in mapf_torchrl/data/movingai)
-    scens: list[str] = field(default_factory=list)  #: MovingAI .scen files: one instance each
+    scens: list[str] = field(default_factory=list)  #: MovingAI .scen files
+    agents: str = "first"  #: movingai: "first" num_agents of each file (a fixed pool) or "random" per episode
     rows: list[str] = field(default_factory=list)  #: ascii: the map, '#' block and '.' free
     starts: list[list[int]] = field(default_factory=list)  #: ascii: (row, col) per agent
     goals: list[list[int]] = field(default_factory=list)  #: ascii: (row, col) per agent
     max_steps: int = 64
     num_envs: int = 64  #: batch size B of the training env
-    eval_seed: int = 1_000_003  #: seeds the evaluation instance stream, disjoint from training
+    eval_seed: int = 1_000_003  #: seeds the evaluation instance stream (held out from training)
+    action_mask: bool = False  #: mask joint actions that move an agent into a block (exploration and Q argmax)
+    curriculum_frames: int = 0  #: random: raise the density from curriculum_density to density over these frames
+    curriculum_density: float = 0.0
+
+
+@dataclasses.dataclass
+class ObservationConfig:
+    name: str = "seed"  #: seed (flat seed encoding), channels or distance (stacked planes)
 
 
 @dataclasses.dataclass
@@ -49,6 +62,8 @@ class ModelConfig:
     hidden: list[int] = field(default_factory=lambda: [256, 256])
     input: str = "onehot"  #: "scale" (x / max code) or "onehot" (block, goal and one plane per agent)
     init_std: Optional[float] = None  #: N(0, std) weights (seed §3.1 uses 0.1); None = PyTorch default
+    channels: list[int] = field(default_factory=list)  #: cnn: widths of its 3x3 convolutions
+    radius: int = 2  #: cnn: the (2r+1)x(2r+1) window read out around each agent
     dueling: bool = True  #: V + A − mean(A) head
 
 
@@ -94,6 +109,7 @@ class CollectorConfig:
 @dataclasses.dataclass
 class TrainConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
     heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
@@ -118,8 +134,9 @@ class TrainConfig:
     max_grad_norm: Optional[float] = 10.0
     eval_interval: int = 8192  #: frames between greedy evaluations
     eval_episodes: int = 32
-    stop_on_success: bool = True  #: stop once every greedy evaluation episode succeeds at SOC ≤ stop_soc_ratio × optimal
+    stop_on_success: bool = True  #: stop once greedy evaluation succeeds (see below) at SOC ≤ stop_soc_ratio × optimal
     stop_soc_ratio: float = 1.05
+    stop_success_rate: float = 1.0  #: ... and a greedy success rate of at least this
     time_limit_s: Optional[float] = None  #: stop training (then evaluate and save) after this much wall time
     checkpoint_interval: int = 51_200  #: frames between periodic checkpoints
     cbs_time_limit: float = 10.0

@@ -1,10 +1,12 @@
-"""``python -m mapf_torchrl.evaluate run_dir=<dir> [episodes=N] [env=<option>] [seed=S]``.
+"""``python -m mapf_torchrl.evaluate run_dir=<dir> [episodes=N] [env=<option>] [density=D] [seed=S]``.
 
 Reloads a run's checkpoint (``torch.load(..., weights_only=True)``), runs the
-greedy policy on ``episodes`` episodes, each compared with its CBS optimum, and
-writes ``eval.json``, ``rollout.gif`` and ``soc_ratio_hist.png`` into
-``<run_dir>/evaluate/<timestamp>/``. ``env=`` evaluates on other instances than
-the training ones (e.g. held-out random instances: ``seed=`` picks the stream).
+greedy policy on ``episodes`` held-out episodes, each compared with its CBS
+optimum, and writes ``eval.json`` (with per-density and per-optimal-makespan
+tables), ``breakdown.md``, ``rollout.gif`` and ``soc_ratio_hist.png`` into
+``<run_dir>/evaluate/<timestamp>/``. Random instances come from the ``eval`` part
+of their stream, never seen in training; ``seed=`` picks another stream of it,
+``env=`` another env option (same agent count), ``density=`` another obstacle density.
 """
 
 from __future__ import annotations
@@ -23,22 +25,27 @@ from . import builders as B
 from .checkpoint import CHECKPOINT, load_checkpoint
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
 from .config import EnvConfig, TrainConfig
-from .evaluation import OptimumCache, evaluate
+from .evaluation import OptimumCache, breakdown, evaluate, scalar_metrics
 from .plots import save_ratio_histogram
 from .render import render_rollout_gif
-from .utils import write_text_atomic
+from .utils import json_safe, write_text_atomic
 
 
 @dataclasses.dataclass
-class EvaluateConfig:
+class EvaluateConfig(TrainConfig):
+    """What ``evaluate`` reads: the keys below, plus ``device``, ``cbs_time_limit`` and ``gif``.
+
+    It extends :class:`TrainConfig` so that an ``env=`` option carrying its own training
+    recipe (other groups' choices, top-level values) composes here too; of all that,
+    only the ``env`` node is used. Observation and model come from the run itself.
+    """
+
     run_dir: str = MISSING  #: a training run directory holding checkpoint.pt and config.yaml
     episodes: int = 100
     env: Optional[EnvConfig] = None  #: another env option than the run's (``env=random_10x10``)
+    density: Optional[float] = None  #: another obstacle density for random instances
     seed: Optional[int] = None  #: instance stream seed; default the run's env.eval_seed
     batch: int = 256  #: episodes run side by side
-    cbs_time_limit: float = 10.0
-    device: str = "auto"
-    gif: bool = True
 
 
 ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
@@ -53,21 +60,29 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
         if cfg.env.num_agents != train_cfg.env.num_agents:
             raise ValueError(
                 f"the run was trained with {train_cfg.env.num_agents} agents; env.num_agents={cfg.env.num_agents} "
-                "needs another joint action space"
+                f"needs another joint action space (add env.num_agents={train_cfg.env.num_agents})"
             )
         train_cfg.env = cfg.env
+    if cfg.density is not None:
+        if train_cfg.env.kind != "random":
+            raise ValueError(f"density= applies to random instances, the env is {train_cfg.env.kind!r}")
+        train_cfg.env.density = cfg.density
     device = B.resolve_device(cfg.device)
     seed = train_cfg.env.eval_seed if cfg.seed is None else cfg.seed
-    env = B.make_env(train_cfg, num_envs=min(cfg.batch, cfg.episodes), seed=seed, device=device)
+    env = B.make_env(train_cfg, num_envs=min(cfg.batch, cfg.episodes), seed=seed, device=device, split="eval")
     actor = B.make_actor(train_cfg, env)
     try:
         actor.load_state_dict(ckpt["actor"])
     except RuntimeError:
         raise ValueError(f"{cfg.run_dir}: checkpoint does not match env {train_cfg.env.kind} (grid size)") from None
     metrics, rollout = evaluate(actor, env, cfg.episodes, OptimumCache(cfg.cbs_time_limit))
-    result = {**{k: v for k, v in metrics.items() if k != "soc_ratios"}, "run_dir": str(cfg.run_dir),
-              "env": OmegaConf.to_container(train_cfg.env), "seed": seed, "frames": ckpt["counters"]["frames"]}
-    write_text_atomic(out_dir / "eval.json", json.dumps({**result, "soc_ratios": metrics["soc_ratios"]}, indent=2))
+    tables = breakdown(metrics["rows"])
+    result = {**scalar_metrics(metrics), "run_dir": str(cfg.run_dir), "env": OmegaConf.to_container(train_cfg.env),
+              "observation": train_cfg.observation.name, "model": train_cfg.model.name, "seed": seed,
+              "frames": ckpt["counters"]["frames"], **tables}
+    write_text_atomic(out_dir / "eval.json",
+                      json.dumps(json_safe({**result, "soc_ratios": metrics["soc_ratios"]}), indent=2))
+    write_text_atomic(out_dir / "breakdown.md", breakdown_markdown(tables))
     save_ratio_histogram(metrics["soc_ratios"], out_dir / "soc_ratio_hist.png")
     if cfg.gif:
         render_rollout_gif(rollout, env, out_dir / "rollout.gif")
@@ -77,6 +92,17 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
         f"{metrics['collisions_per_episode']:.2f} | {out_dir}"
     )
     return result
+
+
+def breakdown_markdown(tables: dict) -> str:
+    """The per-density and per-optimal-makespan tables of :func:`~mapf_torchrl.evaluation.breakdown` as markdown."""
+    lines = []
+    for title, rows in (("obstacle density", tables["by_density"]),
+                        ("optimal makespan", tables["by_optimal_makespan"])):
+        lines += [f"| {title} | episodes | success | SOC/optimal |", "|---|---|---|---|"]
+        lines += [f"| {r['bin']} | {r['episodes']} | {r['success_rate']:.3f} | {r['soc_ratio']:.3f} |" for r in rows]
+        lines.append("")
+    return "\n".join(lines)
 
 
 def check_run_dir(cfg: DictConfig) -> None:

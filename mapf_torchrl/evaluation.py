@@ -12,7 +12,7 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import step_mdp
 
 from .baselines import solve_optimal
-from .envs.mapf_env import BLOCK, MAPFEnv
+from .envs.mapf_env import MAPFEnv
 from .metrics import episode_metrics
 
 
@@ -41,9 +41,16 @@ def greedy_rollout(policy, env: MAPFEnv) -> tuple[TensorDictBase, TensorDictBase
     return torch.stack(steps, dim=1), final
 
 
-def _instance_of(first: TensorDictBase, env: MAPFEnv, b: int):
-    grid = (first["observation"][b].reshape(env.height, env.width) == BLOCK).cpu().numpy().astype(np.int64)
+def _instance_of(first: TensorDictBase, b: int):
+    grid = first["grid"][b].cpu().numpy().astype(np.int64)
     return grid, first["positions"][b].cpu().numpy(), first["goals"][b].cpu().numpy()
+
+
+def obstacle_density(grid: np.ndarray) -> float:
+    """Fraction of blocked cells, inside the outer ring when that ring is all blocks (the random maps)."""
+    ring = np.concatenate([grid[0], grid[-1], grid[:, 0], grid[:, -1]])
+    inner = grid[1:-1, 1:-1] if ring.all() and min(grid.shape) > 2 else grid
+    return float(inner.mean())
 
 
 class OptimumCache:
@@ -61,8 +68,10 @@ class OptimumCache:
         return self._cache[key]
 
 
-def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None = None):
+def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None = None, seed: int | None = None):
     """Greedy metrics over ``episodes`` episodes, each judged against its CBS optimum.
+
+    ``seed`` reseeds ``env`` first, so that repeated calls see the same instances.
 
     Returns:
         ``(metrics, rollout)``: a dict of floats (``success_rate``, ``sum_of_costs`` and
@@ -72,13 +81,16 @@ def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None =
         ``isr``, ``collisions_per_episode``, ``optimal_solved``) and the first batch's rollout.
     """
     optimum = optimum or OptimumCache()
+    if seed is not None:
+        env.set_seed(seed)
     rows, first_rollout = [], None
     while len(rows) < episodes:
         rollout, final = greedy_rollout(policy, env)
         first_rollout = rollout if first_rollout is None else first_rollout
         m = {k: v.cpu() for k, v in episode_metrics(final).items()}
         for b in range(min(env.batch_size[0], episodes - len(rows))):
-            plan = optimum(*_instance_of(rollout[:, 0], env, b))
+            grid, starts, goals = _instance_of(rollout[:, 0], b)
+            plan = optimum(grid, starts, goals)
             rows.append(
                 dict(
                     success=bool(m["success"][b]),
@@ -88,6 +100,7 @@ def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None =
                     collisions=int(m["collisions"][b]),
                     opt_soc=plan.sum_of_costs if plan.solved else None,
                     opt_makespan=plan.makespan if plan.solved else None,
+                    density=obstacle_density(grid),
                 )
             )
     return summarize_rows(rows), first_rollout
@@ -113,4 +126,40 @@ def summarize_rows(rows: list[dict]) -> dict:
         "collisions_per_episode": mean([r["collisions"] for r in rows]),
         "optimal_solved": mean([r["opt_soc"] is not None for r in rows]),
         "soc_ratios": [r["soc"] / r["opt_soc"] for r in ref],
+        "rows": rows,
+    }
+
+
+#: Per-episode entries of the metrics dict; :func:`scalar_metrics` drops them.
+PER_EPISODE = ("soc_ratios", "rows")
+
+
+def scalar_metrics(metrics: dict) -> dict:
+    """The aggregate numbers of :func:`evaluate`'s metrics, without the per-episode lists."""
+    return {k: v for k, v in metrics.items() if k not in PER_EPISODE}
+
+
+#: Bin edges of :func:`breakdown`: obstacle density and the optimal makespan (longest optimal path).
+DENSITY_BINS = (0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30, 1.0)
+MAKESPAN_BINS = (1, 4, 7, 10, 13, 16, 20, 1_000_000)
+
+
+def breakdown(rows: list[dict]) -> dict[str, list[dict]]:
+    """Success and SOC/optimal per obstacle-density bin and per optimal-makespan bin (empty bins left out)."""
+
+    def table(key, edges, fmt):
+        out = []
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            part = [r for r in rows if r[key] is not None and lo <= r[key] < hi]
+            if part:
+                m = summarize_rows(part)
+                out.append({"bin": fmt(lo, hi), "episodes": len(part), "success_rate": m["success_rate"],
+                            "soc_ratio": m["soc_ratio"], "makespan_ratio": m["makespan_ratio"]})
+        return out
+
+    return {
+        "by_density": table("density", DENSITY_BINS, lambda lo, hi: f"[{lo:.2f}, {hi:.2f})"),
+        "by_optimal_makespan": table(
+            "opt_makespan", MAKESPAN_BINS, lambda lo, hi: f"{lo}-{hi - 1}" if hi < 1_000_000 else f">={lo}"
+        ),
     }

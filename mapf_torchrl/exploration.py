@@ -44,7 +44,12 @@ class StaircaseEGreedyModule(EGreedyModule):
         self.eps.fill_(max(float(self.eps_end), float(self.eps_init) - 0.1 * stairs))
 
 
+#: ``(action spec, exploration config, action-mask key or None) -> EGreedyModule``.
 EXPLORATIONS = {
-    "linear": lambda spec, c: LinearEGreedyModule(spec, c.eps_init, c.eps_end, c.annealing_frames),
-    "staircase": lambda spec, c: StaircaseEGreedyModule(spec, c.eps_init, c.eps_end, c.every_episodes),
+    "linear": lambda spec, c, mask: LinearEGreedyModule(
+        spec, c.eps_init, c.eps_end, c.annealing_frames, action_mask_key=mask
+    ),
+    "staircase": lambda spec, c, mask: StaircaseEGreedyModule(
+        spec, c.eps_init, c.eps_end, c.every_episodes, action_mask_key=mask
+    ),
 }

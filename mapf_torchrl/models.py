@@ -1,27 +1,32 @@
 """Q-networks over the joint action space, one registry (the ``model`` Hydra group).
 
-Every network reads the seed's flat encoding unchanged (free 1, block 2,
-goal 5, agent 100 + i) and turns it into features inside the model:
+A network is ``features → MLP (ReLU) → one Q-value per joint action`` (no output
+activation). The features depend on the env's observation
+(:mod:`mapf_torchrl.envs.observations`):
 
-* ``input="scale"``: divide by the largest code, ``100 + n - 1`` (the seed's raw input, normalised);
-* ``input="onehot"``: one plane for blocks, one for goals, one per agent — the
-  agent planes tell agents apart, which the scaled values (1.00 vs 0.99) hardly do.
+* the seed's flat encoding (``observation=seed``, values up to 100 + n) is turned into
+  features inside the model, so the encoding itself stays the observation:
+  ``input="scale"`` divides by the largest code (the seed's raw input, normalised);
+  ``input="onehot"`` makes one plane for blocks, one for goals, one per agent — the
+  agent planes tell agents apart, which the scaled values (1.00 vs 0.99) hardly do;
+* stacked planes (``channels``, ``distance``) are flattened (``mlp``) or convolved (``cnn``).
 """
 
 from __future__ import annotations
 
+import math
 from typing import Callable, Sequence
 
 import torch
 from torch import nn
 
-from .envs.mapf_env import AGENT, BLOCK, GOAL
+from .envs.observations import AGENT, BLOCK, GOAL
 
 MODELS: dict[str, Callable[..., nn.Module]] = {}
 
 
 def register_model(name: str):
-    """Register a Q-network factory ``(num_cells, num_agents, num_actions, **cfg) -> nn.Module``."""
+    """Register a factory ``(obs_shape, num_agents, num_actions, observation, **cfg) -> nn.Module``."""
 
     def deco(fn):
         MODELS[name] = fn
@@ -51,8 +56,72 @@ class SeedEncoding(nn.Module):
         return planes.flatten(-2)
 
 
+def _check_planes(obs_shape: Sequence[int]) -> None:
+    if len(obs_shape) != 3:
+        raise ValueError(
+            f"this model reads stacked planes (C, H, W), the observation is {tuple(obs_shape)}: "
+            "use observation=channels or observation=distance"
+        )
+
+
+class PlaneFeatures(nn.Module):
+    """Stacked planes ``(..., C, H, W)`` flattened."""
+
+    def __init__(self, obs_shape: Sequence[int]):
+        super().__init__()
+        _check_planes(obs_shape)
+        self.out_features = math.prod(obs_shape)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs.flatten(-3)
+
+
+class AgentConvFeatures(nn.Module):
+    """3×3 convolutions (ReLU, same size) over the planes, read out in a window around each agent.
+
+    Agent ``i``'s features are the ``(2r + 1)²`` cells around its position (found through its
+    position plane, channel ``1 + i``) of every input plane and of every convolution feature:
+    its neighbourhood — blocks, other agents, the slope of each distance field — wherever it is.
+    A window readout of a stack of convolutions is the CNN evaluated only at the agents' cells,
+    so it costs a gather, not a dense layer over the whole grid; ``channels=[]`` reads the raw planes.
+    Output: ``n · (C + Σ channels) · (2r + 1)²`` features.
+    """
+
+    def __init__(self, obs_shape: Sequence[int], num_agents: int, channels: Sequence[int] = (), radius: int = 2):
+        super().__init__()
+        _check_planes(obs_shape)
+        if radius < 0:
+            raise ValueError(f"model.radius must be >= 0, got {radius}")
+        C, H, W = obs_shape
+        self.convs = nn.ModuleList()
+        width = C
+        for c in channels:
+            self.convs.append(nn.Conv2d(C, c, 3, padding=1))
+            C, width = c, width + c
+        self.num_agents, self.radius, self.grid = num_agents, radius, (H, W)
+        side = 2 * radius + 1
+        rows, cols = torch.meshgrid(torch.arange(side), torch.arange(side), indexing="ij")
+        # Offsets of the window's cells in the padded grid, relative to its top-left corner.
+        self.register_buffer("window", (rows * (W + 2 * radius) + cols).flatten(), persistent=False)
+        self.out_features = num_agents * width * side * side
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        lead, n, r = obs.shape[:-3], self.num_agents, self.radius
+        (H, W), x = self.grid, obs.reshape(-1, *obs.shape[-3:])
+        planes = [x]
+        for conv in self.convs:
+            planes.append(torch.relu(conv(planes[-1])))
+        f = nn.functional.pad(torch.cat(planes, 1), (r, r, r, r)).flatten(-2)  # (B, C', (H+2r)(W+2r))
+        cell = x[:, 1 : 1 + n].flatten(-2).argmax(-1)  # (B, n): flat cell of each agent
+        corner = (cell // W) * (W + 2 * r) + cell % W  # the window's top-left cell, padded coordinates
+        index = (corner.unsqueeze(-1) + self.window).flatten(1)  # (B, n·K)
+        patches = f.gather(2, index.unsqueeze(1).expand(-1, f.shape[1], -1))  # (B, C', n·K)
+        patches = patches.reshape(len(x), f.shape[1], n, -1).transpose(1, 2)  # (B, n, C', K)
+        return patches.reshape(*lead, self.out_features)
+
+
 class QNetwork(nn.Module):
-    """``SeedEncoding`` → MLP (ReLU) → one Q-value per joint action (no output activation).
+    """``features`` → MLP (ReLU) → one Q-value per joint action.
 
     With ``dueling=True`` the head is split into a state value and advantages,
     ``Q = V + A − mean(A)`` (Wang et al., 2016): the value of a MAPF state is large
@@ -61,18 +130,16 @@ class QNetwork(nn.Module):
 
     def __init__(
         self,
-        num_cells: int,
-        num_agents: int,
+        features: nn.Module,
         num_actions: int,
         hidden: Sequence[int] = (256, 256),
-        input: str = "onehot",
         init_std: float | None = None,
         dueling: bool = False,
     ):
         super().__init__()
-        self.encoding = SeedEncoding(num_cells, num_agents, input)
+        self.encoding = features
         layers: list[nn.Module] = []
-        width = self.encoding.out_features
+        width = features.out_features
         for h in hidden:
             layers += [nn.Linear(width, h), nn.ReLU()]
             width = h
@@ -81,7 +148,7 @@ class QNetwork(nn.Module):
         self.value = nn.Linear(width, 1) if dueling else None
         if init_std is not None:
             for m in self.modules():
-                if isinstance(m, nn.Linear):
+                if isinstance(m, (nn.Linear, nn.Conv2d)):
                     nn.init.normal_(m.weight, 0.0, init_std)
                     nn.init.normal_(m.bias, 0.0, init_std)
 
@@ -93,20 +160,39 @@ class QNetwork(nn.Module):
         return q
 
 
+def input_features(obs_shape: Sequence[int], num_agents: int, observation: str, input: str) -> nn.Module:
+    """The features an MLP reads: :class:`SeedEncoding` of the seed's encoding, else the flattened planes."""
+    if observation == "seed":
+        return SeedEncoding(math.prod(obs_shape), num_agents, input)
+    return PlaneFeatures(obs_shape)
+
+
 @register_model("seed")
-def seed_qnet(num_cells, num_agents, num_actions, hidden=(20, 40), input="scale", init_std=0.1, dueling=False):
+def seed_qnet(obs_shape, num_agents, num_actions, observation="seed", hidden=(20, 40), input="scale",
+              init_std=0.1, dueling=False, **_):
     """Seed §3.1: H·W → 20 → 40 → 5ⁿ, ReLU, weights N(0, 0.1)."""
-    return QNetwork(num_cells, num_agents, num_actions, hidden, input, init_std, dueling)
+    features = input_features(obs_shape, num_agents, observation, input)
+    return QNetwork(features, num_actions, hidden, init_std, dueling)
 
 
 @register_model("mlp")
-def mlp_qnet(num_cells, num_agents, num_actions, hidden=(256, 256), input="onehot", init_std=None, dueling=True):
-    """A wider dueling MLP on one-hot planes (the default: see the README's model comparison)."""
-    return QNetwork(num_cells, num_agents, num_actions, hidden, input, init_std, dueling)
+def mlp_qnet(obs_shape, num_agents, num_actions, observation="seed", hidden=(256, 256), input="onehot",
+             init_std=None, dueling=True, **_):
+    """A wider dueling MLP (the default on the seed instances: see the README's model comparison)."""
+    features = input_features(obs_shape, num_agents, observation, input)
+    return QNetwork(features, num_actions, hidden, init_std, dueling)
 
 
-def make_qnet(name: str, num_cells: int, num_agents: int, num_actions: int, **kwargs) -> nn.Module:
+@register_model("cnn")
+def cnn_qnet(obs_shape, num_agents, num_actions, observation="distance", hidden=(256, 256), channels=(16,),
+             radius=2, init_std=None, dueling=True, **_):
+    """3×3 convolutions over stacked planes read out around the agents' cells, then a dueling MLP head."""
+    features = AgentConvFeatures(obs_shape, num_agents, channels, radius)
+    return QNetwork(features, num_actions, hidden, init_std, dueling)
+
+
+def make_qnet(name: str, obs_shape: Sequence[int], num_agents: int, num_actions: int, **kwargs) -> nn.Module:
     """Build ``MODELS[name]``; ``ValueError`` naming the known models otherwise."""
     if name not in MODELS:
         raise ValueError(f"unknown model {name!r}; choose one of {sorted(MODELS)}")
-    return MODELS[name](num_cells, num_agents, num_actions, **kwargs)
+    return MODELS[name](tuple(obs_shape), num_agents, num_actions, **kwargs)

@@ -129,7 +129,8 @@ def render_frame(observation, positions, goals, height: int, width: int, cell: i
     """Draw one unbatched MAPF state.
 
     Args:
-        observation: ``(H*W,)`` or ``(H, W)`` seed encoding (torch or numpy); blocks are its 2s.
+        observation: the blocks, as a bool ``(H, W)`` grid (an env state's ``"grid"``) or as
+            the ``(H*W,)`` / ``(H, W)`` seed encoding, whose blocks are its 2s (torch or numpy).
         positions: ``(n, 2)`` (row, col) agent cells.
         goals: ``(n, 2)`` (row, col) goal cells, in agent order.
         height: grid rows ``H``.
@@ -139,15 +140,16 @@ def render_frame(observation, positions, goals, height: int, width: int, cell: i
     Returns:
         uint8 RGB image ``(H*cell, W*cell, 3)``.
     """
-    obs = _np(observation).astype(np.float32)
+    obs = _np(observation)
     if obs.size != height * width:
         raise ValueError(f"observation has {obs.size} values, a {height}x{width} grid needs {height * width}")
+    blocked = obs.reshape(height, width) if obs.dtype == bool else obs.reshape(height, width) == BLOCK_VALUE
     positions, goals = _np(positions).astype(np.int64), _np(goals).astype(np.int64)
     if positions.ndim != 2 or positions.shape[-1] != 2 or goals.shape != positions.shape:
         raise ValueError(f"positions and goals must both be (n, 2), got {positions.shape} and {goals.shape}")
     if cell < 4:
         raise ValueError(f"cell must be at least 4 pixels, got {cell}")
-    img = _background(obs.reshape(height, width) == BLOCK_VALUE, cell)
+    img = _background(blocked, cell)
 
     border, inset = max(2, cell // 10), max(1, cell // 8)
     square = np.zeros((cell, cell), dtype=np.float32)
@@ -193,7 +195,12 @@ def render_state(td, env, index: int | None = None, cell: int = 32) -> np.ndarra
         td = td[0 if index is None else index]
     if td.batch_dims:
         raise ValueError(f"render_state takes one state or a (B,) batch, got batch_size {tuple(td.batch_size)}")
-    return render_frame(td["observation"], td["positions"], td["goals"], env.height, env.width, cell)
+    return render_frame(_blocks(td), td["positions"], td["goals"], env.height, env.width, cell)
+
+
+def _blocks(td):
+    """The ``"grid"`` of a state, or its seed-encoded ``"observation"`` for states without one."""
+    return td["grid"] if "grid" in td.keys() else td["observation"]
 
 
 def rollout_frames(rollout, height: int, width: int, index: int = 0, cell: int = 32) -> list[np.ndarray]:
@@ -214,12 +221,12 @@ def rollout_frames(rollout, height: int, width: int, index: int = 0, cell: int =
     elif rollout.batch_dims != 1:
         raise ValueError(f"expected a (T,) or (B, T) rollout, got batch_size {tuple(rollout.batch_size)}")
     T = rollout.batch_size[0]
-    obs, pos, goals = (_np(rollout[k]) for k in ("observation", "positions", "goals"))
+    obs, pos, goals = _np(_blocks(rollout)), _np(rollout["positions"]), _np(rollout["goals"])
     frames = [render_frame(obs[0], pos[0], goals[0], height, width, cell)]
     if "next" not in rollout.keys():
         return frames
     nxt = rollout["next"]
-    n_obs, n_pos, n_goals = (_np(nxt[k]) for k in ("observation", "positions", "goals"))
+    n_obs, n_pos, n_goals = _np(_blocks(nxt)), _np(nxt["positions"]), _np(nxt["goals"])
     done = _np(nxt["done"]).reshape(T, -1).any(-1) if "done" in nxt.keys() else np.zeros(T, dtype=bool)
     for t in range(T):
         frames.append(render_frame(n_obs[t], n_pos[t], n_goals[t], height, width, cell))

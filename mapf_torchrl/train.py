@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import random
 import signal
 import sys
@@ -28,10 +27,10 @@ from . import builders as B
 from .checkpoint import REPLAY_DIR, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from .config import TrainConfig
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors, run_dir_of
-from .evaluation import OptimumCache, evaluate
+from .evaluation import OptimumCache, evaluate, scalar_metrics
 from .plots import save_learning_curve
 from .render import render_rollout_gif
-from .utils import write_text_atomic
+from .utils import json_safe, write_text_atomic
 
 
 def validate(cfg) -> None:
@@ -46,6 +45,9 @@ def validate(cfg) -> None:
         raise ValueError(f"n_steps must be >= 1, got {cfg.n_steps}")
     if cfg.updates_per_batch < 0:
         raise ValueError(f"updates_per_batch must be >= 0, got {cfg.updates_per_batch}")
+    if cfg.env.curriculum_frames > 0 and (cfg.env.kind != "random" or cfg.collector.name != "single"):
+        raise ValueError("env.curriculum_frames needs env.kind=random and collector=single (it changes the "
+                         "density of the env in this process)")
 
 
 class StopFlag:
@@ -112,7 +114,7 @@ def train(cfg, run_dir: Path) -> dict:
     torch.set_num_threads(cfg.threads)
     random.seed(cfg.seed), np.random.seed(cfg.seed), torch.manual_seed(cfg.seed)
     env = B.make_env(cfg, device=device)
-    eval_env = B.make_env(cfg, num_envs=cfg.eval_episodes, seed=cfg.env.eval_seed, device=device)
+    eval_env = B.make_env(cfg, num_envs=cfg.eval_episodes, seed=cfg.env.eval_seed, device=device, split="eval")
     learner, optimum = Learner.build(cfg, env), OptimumCache(cfg.cbs_time_limit)
     counters = {"frames": 0, "updates": 0, "train_episodes": 0, "wall_time_s": 0.0}
     curve: list[dict] = []
@@ -134,9 +136,10 @@ def train(cfg, run_dir: Path) -> dict:
                         learner.replay if cfg.replay.save else None)
 
     def run_eval():
-        metrics, _ = evaluate(learner.actor, eval_env, cfg.eval_episodes, optimum)
+        # The same held-out instances every time (reseeded), so the curve compares like with like.
+        metrics, _ = evaluate(learner.actor, eval_env, cfg.eval_episodes, optimum, seed=cfg.env.eval_seed)
         curve.append({"frames": counters["frames"], "wall_time_s": counters["wall_time_s"],
-                      **{k: v for k, v in metrics.items() if k != "soc_ratios"}})
+                      **scalar_metrics(metrics)})
         for k in ("success_rate", "soc_ratio", "sum_of_costs", "makespan", "collisions_per_episode", "isr"):
             logger.log_scalar(f"eval/{k}", metrics[k], step=counters["frames"])
         return metrics
@@ -146,7 +149,7 @@ def train(cfg, run_dir: Path) -> dict:
     collector = B.make_collector(cfg, train_env, B.make_policy(learner.actor, learner.explore),
                                  total - counters["frames"], device)
     multistep = MultiStep(cfg.gamma, cfg.n_steps) if cfg.n_steps > 1 else None
-    replay_keys = B.REPLAY_KEYS + (("steps_to_next_obs",) if multistep is not None else ())
+    replay_keys = B.replay_keys(cfg) + (("steps_to_next_obs",) if multistep is not None else ())
     stop, bar = StopFlag(), progress_bar(cfg, total, counters["frames"])
     start, last_eval, last_ckpt = time.perf_counter() - counters["wall_time_s"], counters["frames"], counters["frames"]
     metrics = None
@@ -158,6 +161,7 @@ def train(cfg, run_dir: Path) -> dict:
             log_batch(logger, batch, ended, counters["frames"])
             learner.replay.extend((multistep(batch) if multistep else batch).select(*replay_keys).reshape(-1))
             learner.explore.step(batch.numel(), episodes=int(ended.sum()))
+            B.set_curriculum(cfg, env, counters["frames"])
             if counters["frames"] >= cfg.init_random_frames and cfg.updates_per_batch:
                 losses = torch.stack([learner.update(cfg) for _ in range(cfg.updates_per_batch)])
                 counters["updates"] += cfg.updates_per_batch
@@ -174,7 +178,7 @@ def train(cfg, run_dir: Path) -> dict:
                 bar.update(batch.numel())
                 bar.set_postfix(eps=f"{eps:.2f}", success=f"{curve[-1]['success_rate']:.2f}" if curve else "-",
                                 fps=f"{step / counters['wall_time_s']:,.0f}")
-            solved = cfg.stop_on_success and last_eval == step and is_solved(curve[-1], cfg.stop_soc_ratio)
+            solved = cfg.stop_on_success and last_eval == step and is_solved(curve[-1], cfg)
             out_of_time = cfg.time_limit_s is not None and counters["wall_time_s"] >= cfg.time_limit_s
             if stop.signal or solved or step - last_ckpt >= cfg.checkpoint_interval:
                 checkpoint()
@@ -193,14 +197,14 @@ def train(cfg, run_dir: Path) -> dict:
     if last_eval != counters["frames"] or metrics is None:
         metrics = run_eval()
     checkpoint()
-    gif_env = B.make_env(cfg, num_envs=1, seed=cfg.env.eval_seed, device=device)
+    gif_env = B.make_env(cfg, num_envs=1, seed=cfg.env.eval_seed, device=device, split="eval")
     _, rollout = evaluate(learner.actor, gif_env, 1, optimum)
     return finish(cfg, run_dir, metrics, counters, curve, rollout, gif_env)
 
 
-def is_solved(point: dict, soc_ratio: float) -> bool:
-    """Every greedy evaluation episode succeeded, at SOC within ``soc_ratio`` × optimal."""
-    return point["success_rate"] == 1.0 and point["soc_ratio"] <= soc_ratio
+def is_solved(point: dict, cfg) -> bool:
+    """Greedy success of at least ``stop_success_rate``, at SOC within ``stop_soc_ratio`` × optimal."""
+    return point["success_rate"] >= cfg.stop_success_rate and point["soc_ratio"] <= cfg.stop_soc_ratio
 
 
 def log_batch(logger, batch, ended, step: int) -> None:
@@ -210,23 +214,12 @@ def log_batch(logger, batch, ended, step: int) -> None:
         logger.log_scalar("train/success_rate", float(batch["next", "terminated"][ended].float().mean()), step=step)
 
 
-def _json_safe(value):
-    """NaN (no solved episode) becomes null, so eval.json is strict JSON."""
-    if isinstance(value, float) and math.isnan(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_json_safe(v) for v in value]
-    return value
-
-
 def finish(cfg, run_dir: Path, metrics: dict, counters: dict, curve: list, rollout, env) -> dict:
     """Write eval.json, learning_curve.png and rollout.gif; print the one-line summary."""
-    result = {**{k: v for k, v in metrics.items() if k != "soc_ratios"}, **counters,
+    result = {**scalar_metrics(metrics), **counters,
               "env": cfg.env.kind, "num_agents": cfg.env.num_agents, "heuristic": cfg.heuristic.name,
               "model": cfg.model.name, "seed": cfg.seed, "curve": curve}
-    write_text_atomic(run_dir / "eval.json", json.dumps(_json_safe(result), indent=2))
+    write_text_atomic(run_dir / "eval.json", json.dumps(json_safe(result), indent=2))
     save_learning_curve(curve, run_dir / "learning_curve.png",
                         title=f"{cfg.env.kind} n={cfg.env.num_agents} heuristic={cfg.heuristic.name}")
     if cfg.gif:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import sys
 import tempfile
@@ -42,3 +43,14 @@ def fail(message: str, code: int = 2) -> None:
     """Print one line ``error: message`` on stderr and exit with ``code`` (user mistakes, no traceback)."""
     print(f"error: {message}", file=sys.stderr)
     raise SystemExit(code)
+
+
+def json_safe(value):
+    """NaN (e.g. no solved episode) becomes null, recursively, so JSON output is strict JSON."""
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value

@@ -12,6 +12,7 @@ from omegaconf import OmegaConf
 import mapf_torchrl.cli as cli
 from mapf_torchrl import builders as B
 from mapf_torchrl.config import TrainConfig
+from mapf_torchrl.envs.observations import OBSERVATIONS
 from mapf_torchrl.envs.rewards import HEURISTICS
 from mapf_torchrl.exploration import EXPLORATIONS
 from mapf_torchrl.models import MODELS
@@ -21,6 +22,7 @@ CONF = Path(cli.CONFIG_DIR)
 #: Group → (the config key naming the registry entry, the registry).
 REGISTRIES = {
     "env": ("kind", B.ENV_KINDS),
+    "observation": ("name", OBSERVATIONS),
     "heuristic": ("name", HEURISTICS),
     "model": ("name", MODELS),
     "exploration": ("name", EXPLORATIONS),
@@ -87,7 +89,8 @@ def test_group_options_map_one_to_one_onto_registry(group):
 )
 def test_every_option_builds(group, option):
     """The composed option is accepted by its builder (env, actor, exploration, loss, target updater, replay)."""
-    cfg = compose_train(f"{group}={option}", "replay.memory_capacity=256", "replay.batch_size=32")
+    needs = ["observation=distance"] if (group, option) == ("model", "cnn") else []  # cnn reads planes
+    cfg = compose_train(f"{group}={option}", "replay.memory_capacity=256", "replay.batch_size=32", *needs)
     env = B.make_env(cfg, num_envs=2, device=torch.device("cpu"))
     td = env.reset()
     actor = B.make_actor(cfg, env)
@@ -97,7 +100,7 @@ def test_every_option_builds(group, option):
     loss = B.make_loss(cfg, actor)
     B.make_target_updater(cfg, loss)
     replay = B.make_replay(cfg, torch.device("cpu"))
-    replay.extend(td.select(*B.REPLAY_KEYS).reshape(-1))
+    replay.extend(td.select(*B.replay_keys(cfg)).reshape(-1))
     assert len(replay) == 2
 
 

@@ -54,7 +54,7 @@ def test_evaluate_reloads_the_checkpoint_and_writes_its_files(trained_run, tmp_p
     assert json.loads((run / "eval.json").read_text())["frames"] == 2048
 
 
-@pytest.mark.parametrize("case", ["missing_run_dir", "corrupt_checkpoint", "grid_size_mismatch", "no_run_dir"])
+@pytest.mark.parametrize("case", ["missing_run_dir", "corrupt_checkpoint", "agent_count_mismatch", "no_run_dir"])
 def test_evaluate_bad_input_is_one_error_line(trained_run, tmp_path, case):
     if case == "missing_run_dir":
         target = tmp_path / "no_such_run"
@@ -65,8 +65,8 @@ def test_evaluate_bad_input_is_one_error_line(trained_run, tmp_path, case):
         (target / "config.yaml").write_text((trained_run.run_dir / "config.yaml").read_text())
         (target / "checkpoint.pt").write_bytes(b"not a checkpoint at all" * 8)
         args, needles = [f"run_dir={target}"], ("garbled", "corrupt")
-    elif case == "grid_size_mismatch":  # trained on 10x10, tiny_4x4 is 6x6
-        args, needles = [f"run_dir={trained_run.run_dir}", "env=tiny_4x4", "episodes=1"], ("tiny", "ascii")
+    elif case == "agent_count_mismatch":  # trained with 2 agents: another joint action space
+        args, needles = [f"run_dir={trained_run.run_dir}", "env=seed_3", "episodes=1"], ("2 agents",)
     else:
         args, needles = [], ("run_dir",)
     before = evaluate_dirs(trained_run.run_dir)

@@ -140,6 +140,26 @@ def resolve_framed_moves(
     return torch.where(going, target, here), moving & ~going
 
 
+def framed_valid_moves(here: torch.Tensor, free: torch.Tensor, width: int) -> torch.Tensor:
+    """``(B, n, 5)`` bool: which actions of each agent on framed cells ``here`` do not run into a block or off the grid.
+
+    Stay is always valid. Conflicts with other agents are not known before the joint move is chosen.
+    """
+    target = here.unsqueeze(-1) + _framed_steps(width, here.device)
+    return free.gather(1, target.flatten(1)).reshape(target.shape)
+
+
+def joint_action_mask(valid: torch.Tensor, joint_actions: torch.Tensor) -> torch.Tensor:
+    """``(B, 5ⁿ)`` bool: joint actions whose every per-agent action is valid in ``valid`` ``(B, n, 5)``.
+
+    ``joint_actions`` is the ``(5ⁿ, n)`` table of :func:`decode_joint_action` over all joint ids.
+    """
+    mask = valid[:, 0, joint_actions[:, 0]]
+    for i in range(1, valid.shape[1]):
+        mask = mask & valid[:, i, joint_actions[:, i]]
+    return mask
+
+
 def _cancel_conflicts(here: torch.Tensor, target: torch.Tensor, going: torch.Tensor) -> torch.Tensor:
     """The agents of ``going`` ``(B, n)`` whose moves ``here -> target`` survive the conflict rules."""
     n, on_cuda = here.shape[1], here.is_cuda

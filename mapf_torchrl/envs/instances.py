@@ -9,13 +9,24 @@ seed paper's 10×10 map (its Fig. 1 is not in the text); see the README picture.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 from typing import Sequence
 
 import numpy as np
 import torch
 
-from .grid import Instance, as_grid, bfs_distances, movingai_instance, sample_random_instances, validate_instance
+from .grid import (
+    UNREACHABLE,
+    Instance,
+    as_grid,
+    bfs_distances,
+    movingai_instance,
+    read_map,
+    read_scen,
+    sample_random_instances,
+    validate_instance,
+)
 
 #: The seed map: a walled 10×10 room split by a wall with two one-cell doors
 #: (row 4, columns 3 and 6), so agents crossing between halves must share them.
@@ -104,13 +115,86 @@ class InstancePool(InstanceSource):
         return tuple(t[idx] for t in tensors)
 
 
-@dataclasses.dataclass
-class RandomInstances(InstanceSource):
-    """Random walled grids at ``density`` with ``num_agents`` agents, generated in chunks.
+#: Parts of a random instance stream: ``train`` and ``eval`` never share an instance (see :func:`instance_split`).
+SPLITS = ("all", "train", "eval")
 
-    Generation is vectorized and amortised: ``chunk`` instances (with their BFS
-    fields) are made at once and handed out in order, so a partial reset costs
-    an index, not a search. The stream is reproducible from the env's seed.
+
+@functools.lru_cache(maxsize=None)
+def _hash_weights(height: int, width: int, num_agents: int, device: torch.device) -> torch.Tensor:
+    g = torch.Generator().manual_seed(height * 1_000_003 + width * 1009 + num_agents)
+    return torch.randint(-(2**62), 2**62, (height * width + 2 * num_agents,), generator=g).to(device)
+
+
+def instance_hash(blocked: torch.Tensor, starts: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+    """A deterministic int64 hash ``(k,)`` of ``k`` instances (the same on every device and run)."""
+    k, H, W = blocked.shape
+    n = starts.shape[1]
+    w = _hash_weights(H, W, n, blocked.device)
+    cells = torch.cat([starts[..., 0] * W + starts[..., 1], goals[..., 0] * W + goals[..., 1]], 1) + 1
+    h = (blocked.reshape(k, -1).long() * w[: H * W]).sum(1) + (cells * w[H * W :]).sum(1)  # wraps mod 2^64
+    for shift, mult in ((31, 0x5EB7C2A13F4D9E57), (29, 0x14B5E8D3C2A9F671)):  # avalanche the sum's bits
+        h = (h ^ (h >> shift)) * mult
+    return h ^ (h >> 32)
+
+
+def instance_split(blocked: torch.Tensor, starts: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+    """``(k,)`` bool: True for instances of the ``eval`` part, False for ``train`` (about half each).
+
+    The split is a function of the instance alone, so a training stream and an
+    evaluation stream drawn with any seeds can never hold the same instance.
+    """
+    return ((instance_hash(blocked, starts, goals) >> 11) & 1).bool()
+
+
+class InstanceStream(InstanceSource):
+    """Base of random sources: instances drawn in chunks (with their BFS fields) and handed out in order.
+
+    Generation is amortised: ``chunk`` instances are made at once, so a partial
+    reset costs an index, not a search. ``split`` keeps only the ``train`` or the
+    ``eval`` part of the stream (``all``: both). Reproducible from the env's seed.
+    """
+
+    chunk: int = 1024
+    split: str = "all"
+
+    def _check_split(self) -> None:
+        if self.split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
+
+    def _draw(self, count: int, generator: torch.Generator, device) -> tuple[torch.Tensor, ...]:
+        """``count`` candidate instances ``(blocked, starts, goals)``, before the split."""
+        raise NotImplementedError
+
+    def reseed(self) -> None:
+        self._buffer: tuple[torch.Tensor, ...] | None = None
+        self._next = 0
+
+    def sample(self, count, generator, device):
+        if self._buffer is None or self._next + count > len(self._buffer[0]):
+            self._buffer = self._fill(max(count, self.chunk), generator, device)
+            self._next = 0
+        out = tuple(t[self._next : self._next + count] for t in self._buffer)
+        self._next += count
+        return out
+
+    def _fill(self, size: int, generator, device) -> tuple[torch.Tensor, ...]:
+        parts, have = [], 0
+        while have < size:
+            blocked, starts, goals = self._draw(size, generator, device)
+            if self.split != "all":
+                keep = instance_split(blocked, starts, goals) == (self.split == "eval")
+                blocked, starts, goals = blocked[keep], starts[keep], goals[keep]
+            parts.append((blocked, starts, goals))
+            have += len(blocked)
+        blocked, starts, goals = (torch.cat(p)[:size] for p in zip(*parts))
+        return blocked, starts, goals, bfs_distances(blocked, goals)
+
+
+@dataclasses.dataclass
+class RandomInstances(InstanceStream):
+    """Random walled grids at ``density`` with ``num_agents`` agents (see :func:`sample_random_instances`).
+
+    ``density`` may be changed between samples (a curriculum); it applies from the next chunk on.
     """
 
     height: int = 10
@@ -118,8 +202,10 @@ class RandomInstances(InstanceSource):
     num_agents: int = 2
     density: float = 0.15
     chunk: int = 1024
+    split: str = "all"
 
     def __post_init__(self):
+        self._check_split()
         if not 0.0 <= self.density < 1.0:
             raise ValueError(f"density must be in [0, 1), got {self.density}")
         if not isinstance(self.num_agents, (int, np.integer)) or self.num_agents < 1:
@@ -134,21 +220,57 @@ class RandomInstances(InstanceSource):
             )
         self.reseed()
 
-    def reseed(self) -> None:
-        self._buffer: tuple[torch.Tensor, ...] | None = None
-        self._next = 0
+    def _draw(self, count, generator, device):
+        return sample_random_instances(count, self.height, self.width, self.num_agents, self.density, generator, device)
 
-    def sample(self, count, generator, device):
-        if self._buffer is None or self._next + count > len(self._buffer[0]):
-            size = max(count, self.chunk)
-            blocked, starts, goals = sample_random_instances(
-                size, self.height, self.width, self.num_agents, self.density, generator, device
-            )
-            self._buffer = (blocked, starts, goals, bfs_distances(blocked, goals))
-            self._next = 0
-        out = tuple(t[self._next : self._next + count] for t in self._buffer)
-        self._next += count
-        return out
+
+class ScenarioInstances(InstanceStream):
+    """MovingAI instances drawn per episode: a ``.scen`` file, then ``num_agents`` distinct agents of it.
+
+    Agents of one scenario file have distinct starts and distinct goals, so any
+    subset is a valid instance; ``split`` separates training from held-out ones.
+    """
+
+    def __init__(self, map_path, scen_paths: Sequence, num_agents: int, split: str = "all", chunk: int = 1024):
+        self.split, self.chunk, self.num_agents = split, chunk, int(num_agents)
+        self._check_split()
+        if not scen_paths:
+            raise ValueError("ScenarioInstances needs at least one .scen file")
+        self.grid = read_map(map_path)
+        self.height, self.width = self.grid.shape
+        scens = [read_scen(p) for p in scen_paths]
+        fewest = min(len(s) for s, _ in scens)
+        if fewest < self.num_agents:
+            raise ValueError(f"a scenario file has {fewest} agents, fewer than num_agents={self.num_agents}")
+        # (files, agents, 2): the first ``fewest`` agents of each file.
+        self._starts = torch.as_tensor(np.stack([s[:fewest] for s, _ in scens]))
+        self._goals = torch.as_tensor(np.stack([g[:fewest] for _, g in scens]))
+        self._check_agents(scen_paths)
+        self.reseed()
+
+    def _check_agents(self, scen_paths) -> None:
+        """What :func:`validate_instance` checks, for every agent of every file at once."""
+        grid = torch.as_tensor(self.grid)
+        H, W = grid.shape
+        for path, starts, goals in zip(scen_paths, self._starts, self._goals):
+            for name, cells in (("start", starts), ("goal", goals)):
+                inside = (cells >= 0).all(-1) & (cells[:, 0] < H) & (cells[:, 1] < W)
+                if not bool(inside.all()) or bool(grid[cells[:, 0], cells[:, 1]].any()):
+                    raise ValueError(f"{path}: an agent's {name} is off the {H}x{W} map or on a block")
+                if len(torch.unique(cells, dim=0)) != len(cells):
+                    raise ValueError(f"{path}: two agents share a {name}")
+            dist = bfs_distances(grid.unsqueeze(0), goals.unsqueeze(0))[0]
+            if bool((dist[torch.arange(len(starts)), starts[:, 0], starts[:, 1]] >= UNREACHABLE).any()):
+                raise ValueError(f"{path}: an agent's goal is unreachable from its start")
+
+    def _draw(self, count, generator, device):
+        files, agents = self._starts.shape[:2]
+        f = torch.randint(files, (count,), generator=generator, device=device)
+        pick = torch.rand(count, agents, generator=generator, device=device).argsort(1)[:, : self.num_agents]
+        starts, goals = self._starts.to(device)[f.unsqueeze(1), pick], self._goals.to(device)[f.unsqueeze(1), pick]
+        keep = ~(starts == goals).all(-1).all(-1)  # an instance solved at reset would end its episode at once
+        blocked = torch.as_tensor(self.grid, device=device).expand(int(keep.sum()), self.height, self.width)
+        return blocked, starts[keep], goals[keep]
 
 
 def movingai_pool(

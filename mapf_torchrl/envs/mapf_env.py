@@ -14,16 +14,17 @@ from .dynamics import (
     framed_cell_positions,
     framed_cells,
     framed_free_cells,
+    framed_valid_moves,
+    joint_action_mask,
     num_joint_actions,
     resolve_framed_moves,
     table_lookup,
 )
 from .grid import validate_instance
 from .instances import InstancePool, InstanceSource, RandomInstances, movingai_pool
+from .observations import AGENT, BLOCK, FREE, GOAL, get_observation  # noqa: F401  (re-exported)
 from .rewards import RewardConfig, ShapingInputs, get_heuristic, no_shaping, reward_components
 
-#: Seed Table 1 values of the observation.
-FREE, BLOCK, GOAL, AGENT = 1.0, 2.0, 5.0, 100.0
 REWARD_KEYS = ("collision", "arrival", "step", "heuristic")
 DEFAULT_MAX_JOINT_ACTIONS = 5**6
 
@@ -50,14 +51,22 @@ class MAPFEnv(EnvBase):
         source: an :class:`InstanceSource` instead of ``grid/starts/goals``.
         device: torch device of every tensor.
         seed: seeds the env's ``torch.Generator`` (see :meth:`set_seed`).
+        observation: encoding of ``"observation"``, a name in
+            :data:`~mapf_torchrl.envs.observations.OBSERVATIONS` (``seed``, ``channels``, ``distance``).
+        action_mask: also emit ``"action_mask"``, the joint actions in which no agent
+            moves into a block or off the grid.
 
     Specs:
         With ``n`` agents on an ``H×W`` grid and batch ``*B``:
 
         - observation_spec (Composite):
-            - ``"observation"``: float32 ``(*B, H·W)``, row-major seed encoding:
-              free 1, block 2, goal 5, agent ``i`` as ``100 + i`` (0-based, so agent 0
-              is the seed's 100); an agent on its goal shows as the agent.
+            - ``"observation"``: float32. ``observation="seed"`` (default): ``(*B, H·W)``,
+              row-major seed encoding: free 1, block 2, goal 5, agent ``i`` as ``100 + i``
+              (0-based, so agent 0 is the seed's 100); an agent on its goal shows as the agent.
+              ``"channels"`` / ``"distance"``: ``(*B, 1 + 2n, H, W)`` planes (blocks, each
+              agent's position, each agent's goal or goal distance field).
+            - ``"grid"``: bool ``(*B, H, W)``, the blocks of the instance.
+            - ``"action_mask"`` (with ``action_mask=True``): bool ``(*B, 5ⁿ)``.
             - ``"positions"``, ``"goals"``: int64 ``(*B, n, 2)`` as (row, col).
             - ``"at_goal"``: bool ``(*B, n)``, agent on its goal now.
             - ``"reached"``: bool ``(*B, n)``, the agent has stood on its goal this episode.
@@ -92,6 +101,8 @@ class MAPFEnv(EnvBase):
         source: InstanceSource | None = None,
         device: torch.device | str | None = None,
         seed: int | None = None,
+        observation: str = "seed",
+        action_mask: bool = False,
     ):
         if source is None:
             if grid is None or starts is None or goals is None:
@@ -112,6 +123,7 @@ class MAPFEnv(EnvBase):
                 f"use fewer agents or raise max_joint_actions deliberately"
             )
         self._heuristic = get_heuristic(heuristic)
+        self._obs_kind = get_observation(observation)
         super().__init__(device=device, batch_size=batch_size)
         if self.device is None:
             self._device = torch.device("cpu")
@@ -119,6 +131,8 @@ class MAPFEnv(EnvBase):
         self.height, self.width = source.height, source.width
         self.max_steps, self.heuristic_name = int(max_steps), heuristic
         self.heuristic_weight, self.gamma, self.rewards = float(heuristic_weight), float(gamma), rewards
+        self.observation, self.action_mask = observation, bool(action_mask)
+        self._obs_shape = self._obs_kind.shape(n, self.height, self.width)
         self._num_envs = batch_size.numel()
         self._make_specs()
         self._alloc_instances()
@@ -142,8 +156,11 @@ class MAPFEnv(EnvBase):
         B, n, HW = self.batch_size, self.num_agents, self.height * self.width
         cell = dict(low=0, high=max(self.height, self.width) - 1, shape=(*B, n, 2), dtype=torch.long)
         per_agent = lambda: Binary(shape=(*B, n), dtype=torch.bool)  # noqa: E731
+        extra = {"action_mask": Binary(shape=(*B, num_joint_actions(n)), dtype=torch.bool)} if self.action_mask else {}
         self.observation_spec = Composite(
-            observation=Unbounded(shape=(*B, HW), dtype=torch.float32),
+            observation=Unbounded(shape=(*B, *self._obs_shape), dtype=torch.float32),
+            grid=Binary(shape=(*B, self.height, self.width), dtype=torch.bool),
+            **extra,
             positions=Bounded(**cell),
             goals=Bounded(**cell),
             at_goal=per_agent(),
@@ -168,11 +185,12 @@ class MAPFEnv(EnvBase):
         self._starts = torch.zeros(N, n, 2, dtype=torch.long, device=dev)
         self._goals = torch.zeros(N, n, 2, dtype=torch.long, device=dev)
         self._dist = torch.zeros(N, n, H * W, dtype=torch.float32, device=dev)
-        # The observation without agents, kept as uint8 (every code fits): building the float
-        # observation from it reads a quarter of the memory, which shows at large batches.
-        self._static_obs = torch.zeros(N, H * W, dtype=torch.uint8, device=dev)
-        # Materialised rather than expanded: scatter from an expanded source is slower.
-        self._agent_codes = (AGENT + torch.arange(n, dtype=torch.float32, device=dev)).repeat(N, 1)
+        # The observation without agents (see mapf_torchrl.envs.observations), per instance.
+        empty = self._obs_kind.static(
+            torch.zeros(1, H, W, dtype=torch.bool, device=dev), torch.zeros(1, n, 2, dtype=torch.long, device=dev),
+            torch.zeros(1, n, H * W, device=dev),
+        )
+        self._static_obs = torch.zeros(N, *empty.shape[1:], dtype=empty.dtype, device=dev)
         self._last: TensorDictBase | None = None
         # The step works on framed cell ids (see mapf_torchrl.envs.dynamics): per instance the
         # free cells of its framed grid and its agents' goal cells, plus constant tables.
@@ -210,8 +228,7 @@ class MAPFEnv(EnvBase):
 
     def _observe(self, cells: torch.Tensor) -> torch.Tensor:
         """The observation with the agents on framed cells ``cells`` ``(N, n)``."""
-        obs = self._static_obs.to(torch.float32)
-        return obs.scatter_(1, table_lookup(self._obs_index, cells), self._agent_codes)
+        return self._obs_kind.observe(self._static_obs, table_lookup(self._obs_index, cells), self._obs_shape)
 
     def _distances(self, positions: torch.Tensor, cells: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         manhattan = (positions - self._goals).abs().sum(-1).to(torch.float32)
@@ -224,6 +241,7 @@ class MAPFEnv(EnvBase):
         truncated = (state["step_count"] >= self.max_steps) & ~terminated
         out = {
             "observation": self._observe(cells),
+            "grid": self._blocked,
             "goals": self._goals,
             **state,
             "reward_components": TensorDict._new_unsafe(
@@ -235,6 +253,8 @@ class MAPFEnv(EnvBase):
         }
         if reward is not None:
             out["reward"] = reward
+        if self.action_mask:
+            out["action_mask"] = joint_action_mask(framed_valid_moves(cells, self._free, self.width), self._joint_actions)
         # Every entry is built here with its spec's shape, dtype and device: skip TensorDict's checks.
         return TensorDict._new_unsafe(
             {k: v if isinstance(v, TensorDictBase) else self._shaped(v) for k, v in out.items()},
@@ -252,14 +272,13 @@ class MAPFEnv(EnvBase):
         idx = mask.nonzero().squeeze(-1) if partial else torch.arange(N, device=self.device)
         if len(idx):
             blocked, starts, goals, dist = self.source.sample(len(idx), self._rng, self.device)
-            self._blocked[idx], self._starts[idx] = blocked, starts
-            # Out of place: earlier outputs hand out ``_goals`` itself as "goals", so keep theirs intact.
+            self._starts[idx] = starts
+            # Out of place: earlier outputs hand out ``_goals`` and ``_blocked`` themselves, so keep theirs intact.
             self._goals = self._goals.index_copy(0, idx, goals)
+            self._blocked = self._blocked.index_copy(0, idx, blocked)
             self._free[idx], self._goal_cells[idx] = framed_free_cells(blocked), framed_cells(goals, self.width)
             self._dist[idx] = dist.reshape(len(idx), n, -1).to(torch.float32)
-            static = torch.where(blocked.reshape(len(idx), -1), BLOCK, FREE)
-            static = static.scatter(1, goals[..., 0] * self.width + goals[..., 1], GOAL)
-            self._static_obs[idx] = static.to(self._static_obs.dtype)
+            self._static_obs[idx] = self._obs_kind.static(blocked, goals, self._dist[idx]).to(self._static_obs.dtype)
         k, dev = len(idx), self.device
         starts = self._starts[idx]
         at_goal = (starts == self._goals[idx]).all(-1)
