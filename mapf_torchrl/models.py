@@ -184,7 +184,7 @@ def mlp_qnet(obs_shape, num_agents, num_actions, observation="seed", hidden=(256
 
 
 @register_model("cnn")
-def cnn_qnet(obs_shape, num_agents, num_actions, observation="distance", hidden=(256, 256), channels=(16,),
+def cnn_qnet(obs_shape, num_agents, num_actions, observation="distance", hidden=(256, 256), channels=(),
              radius=2, init_std=None, dueling=True, **_):
     """3×3 convolutions over stacked planes read out around the agents' cells, then a dueling MLP head."""
     features = AgentConvFeatures(obs_shape, num_agents, channels, radius)

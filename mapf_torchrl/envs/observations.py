@@ -5,7 +5,8 @@
 * ``channels``: stacked planes ``(1 + 2n, H, W)``: blocks; agent ``i``'s position for each ``i``;
   agent ``i``'s goal for each ``i``.
 * ``distance``: as ``channels``, with agent ``i``'s goal plane replaced by the BFS distance field
-  of that goal divided by ``H + W`` (0 on the goal; blocks read :data:`BLOCKED_DISTANCE`).
+  of that goal, :data:`DISTANCE_STEP` per step (0 on the goal; blocks, and cells further than
+  the cap, read :data:`BLOCKED_DISTANCE`).
 
 Each kind splits into a per-instance part made once at reset (:meth:`Observation.static`) and
 the agents, scattered in at every step (:meth:`Observation.observe`), so a step costs a copy and
@@ -20,8 +21,12 @@ import torch
 
 #: Seed Table 1 values of the ``seed`` observation.
 FREE, BLOCK, GOAL, AGENT = 1.0, 2.0, 5.0, 100.0
-#: What the ``distance`` planes read on blocks: further than any normalised distance on a free cell.
-BLOCKED_DISTANCE = 2.0
+#: ``distance`` planes: one step of BFS distance reads this much. Small steps (e.g. 1 / (H + W))
+#: leave the slope an agent must descend too faint to learn from quickly.
+DISTANCE_STEP = 0.25
+#: What the ``distance`` planes read on blocks, and the cap of far (or unreachable) cells: 16 steps.
+#: A tighter cap keeps blocks and far cells close to the scale of the slope (cap 8.0 learnt 3x slower).
+BLOCKED_DISTANCE = 4.0
 
 
 class Observation:
@@ -80,7 +85,7 @@ class ChannelObservation(Observation):
         n = goals.shape[1]
         walls = blocked.reshape(k, 1, H * W).to(torch.float32)
         if self.distance:
-            scaled = (dist.to(torch.float32) / (H + W)).clamp(max=BLOCKED_DISTANCE)  # unreachable cells too
+            scaled = (dist.to(torch.float32) * DISTANCE_STEP).clamp(max=BLOCKED_DISTANCE)  # unreachable cells too
             targets = torch.where(walls.bool(), BLOCKED_DISTANCE, scaled)
         else:
             targets = torch.zeros(k, n, H * W, device=blocked.device)
