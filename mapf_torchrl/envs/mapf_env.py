@@ -10,6 +10,7 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from .dynamics import (
+    NUM_ACTIONS,
     decode_joint_action,
     framed_cell_positions,
     framed_cells,
@@ -27,13 +28,16 @@ from .rewards import RewardConfig, ShapingInputs, get_heuristic, no_shaping, rew
 
 REWARD_KEYS = ("collision", "arrival", "step", "heuristic")
 DEFAULT_MAX_JOINT_ACTIONS = 5**6
+ACTION_MODES = ("joint", "factored")
 
 
 class MAPFEnv(EnvBase):
     """Centralized multi-agent path finding on a 4-connected grid (seed §2–4).
 
     One joint action per step moves all ``n`` agents under the classic MAPF
-    rules of :mod:`mapf_torchrl.envs.dynamics`. ``B`` instances step together
+    rules of :mod:`mapf_torchrl.envs.dynamics`; with ``action_mode="factored"`` each agent
+    chooses its own action instead, under TorchRL's multi-agent conventions (an ``"agents"``
+    group), and the same dynamics apply. ``B`` instances step together
     in one vectorized call; each batch element may hold a different instance
     (random or MovingAI sources), redrawn on its reset.
 
@@ -54,7 +58,9 @@ class MAPFEnv(EnvBase):
         observation: encoding of ``"observation"``, a name in
             :data:`~mapf_torchrl.envs.observations.OBSERVATIONS` (``seed``, ``channels``, ``distance``).
         action_mask: also emit ``"action_mask"``, the joint actions in which no agent
-            moves into a block or off the grid.
+            moves into a block or off the grid (factored: ``("agents", "action_mask")``, per agent).
+        action_mode: ``"joint"`` (one action id over ``5ⁿ`` joint actions) or ``"factored"``
+            (one ``Categorical(5)`` action per agent; no ``max_joint_actions`` limit).
 
     Specs:
         With ``n`` agents on an ``H×W`` grid and batch ``*B``:
@@ -81,6 +87,18 @@ class MAPFEnv(EnvBase):
         - reward_spec: float32 ``(*B, 1)``, team reward = sum of ``reward_components``.
         - done_spec: bool ``(*B, 1)`` ``done``, ``terminated`` (all agents on their
           goals at once), ``truncated`` (``step_count == max_steps`` and not terminated).
+
+        With ``action_mode="factored"`` (observation ``channels`` or ``distance``) the
+        specs above stay, except the action, and an ``"agents"`` group of batch ``(*B, n)`` is added:
+
+        - ``("agents", "observation")``: float32 ``(*B, n, 5, H, W)``, agent ``i``'s view
+          ``[blocks, own position, own goal plane or distance field, others' positions,
+          others' goals]`` (:mod:`mapf_torchrl.envs.observations`);
+        - ``("agents", "action_mask")`` (with ``action_mask=True``): bool ``(*B, n, 5)``;
+        - action: ``("agents", "action")``, Categorical(5) int64 ``(*B, n)``, seed Table 2 order;
+        - reward: ``("agents", "reward")`` float32 ``(*B, n, 1)``, each agent's summed
+          components, and the team ``"reward"`` ``(*B, 1)``, their sum (what the mixers learn);
+        - done, terminated, truncated: shared, at the root, as above.
     """
 
     batch_locked = True
@@ -103,6 +121,7 @@ class MAPFEnv(EnvBase):
         seed: int | None = None,
         observation: str = "seed",
         action_mask: bool = False,
+        action_mode: str = "joint",
     ):
         if source is None:
             if grid is None or starts is None or goals is None:
@@ -116,11 +135,14 @@ class MAPFEnv(EnvBase):
         if max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
         n = source.num_agents
-        if num_joint_actions(n) > max_joint_actions:
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        self.factored = action_mode == "factored"
+        if not self.factored and num_joint_actions(n) > max_joint_actions:
             raise ValueError(
                 f"{n} agents make a joint action space of 5**{n} = {num_joint_actions(n)} actions, above "
                 f"max_joint_actions={max_joint_actions}: one Q-network output per joint action does not scale; "
-                f"use fewer agents or raise max_joint_actions deliberately"
+                f"use fewer agents, action_mode='factored', or raise max_joint_actions deliberately"
             )
         self._heuristic = get_heuristic(heuristic)
         self._obs_kind = get_observation(observation)
@@ -131,8 +153,9 @@ class MAPFEnv(EnvBase):
         self.height, self.width = source.height, source.width
         self.max_steps, self.heuristic_name = int(max_steps), heuristic
         self.heuristic_weight, self.gamma, self.rewards = float(heuristic_weight), float(gamma), rewards
-        self.observation, self.action_mask = observation, bool(action_mask)
+        self.observation, self.action_mask, self.action_mode = observation, bool(action_mask), action_mode
         self._obs_shape = self._obs_kind.shape(n, self.height, self.width)
+        self._agent_obs_shape = self._obs_kind.agent_shape(self.height, self.width) if self.factored else None
         self._num_envs = batch_size.numel()
         self._make_specs()
         self._alloc_instances()
@@ -156,7 +179,14 @@ class MAPFEnv(EnvBase):
         B, n, HW = self.batch_size, self.num_agents, self.height * self.width
         cell = dict(low=0, high=max(self.height, self.width) - 1, shape=(*B, n, 2), dtype=torch.long)
         per_agent = lambda: Binary(shape=(*B, n), dtype=torch.bool)  # noqa: E731
-        extra = {"action_mask": Binary(shape=(*B, num_joint_actions(n)), dtype=torch.bool)} if self.action_mask else {}
+        extra, agents = {}, {}
+        if self.factored:
+            agents["observation"] = Unbounded(shape=(*B, n, *self._agent_obs_shape), dtype=torch.float32)
+            if self.action_mask:
+                agents["action_mask"] = Binary(shape=(*B, n, NUM_ACTIONS), dtype=torch.bool)
+            extra["agents"] = Composite(agents, shape=(*B, n))
+        elif self.action_mask:
+            extra["action_mask"] = Binary(shape=(*B, num_joint_actions(n)), dtype=torch.bool)
         self.observation_spec = Composite(
             observation=Unbounded(shape=(*B, *self._obs_shape), dtype=torch.float32),
             grid=Binary(shape=(*B, self.height, self.width), dtype=torch.bool),
@@ -174,8 +204,20 @@ class MAPFEnv(EnvBase):
             ),
             shape=B,
         )
-        self.action_spec = Categorical(num_joint_actions(n), shape=B, dtype=torch.long)
-        self.reward_spec = Unbounded(shape=(*B, 1), dtype=torch.float32)
+        team_reward = Unbounded(shape=(*B, 1), dtype=torch.float32)
+        if self.factored:
+            self.full_action_spec = Composite(
+                agents=Composite(action=Categorical(NUM_ACTIONS, shape=(*B, n), dtype=torch.long), shape=(*B, n)),
+                shape=B,
+            )
+            self.full_reward_spec = Composite(
+                reward=team_reward,
+                agents=Composite(reward=Unbounded(shape=(*B, n, 1), dtype=torch.float32), shape=(*B, n)),
+                shape=B,
+            )
+        else:
+            self.action_spec = Categorical(num_joint_actions(n), shape=B, dtype=torch.long)
+            self.reward_spec = team_reward
         flag = lambda: Categorical(2, shape=(*B, 1), dtype=torch.bool)  # noqa: E731
         self.done_spec = Composite(done=flag(), terminated=flag(), truncated=flag(), shape=B)
 
@@ -201,8 +243,11 @@ class MAPFEnv(EnvBase):
         inside = (row >= 0) & (row < H) & (col >= 0) & (col < W)
         #: framed cell id -> index into the flat observation of its batch element (-1 on the frame).
         self._obs_index = torch.where(inside, row * W + col, -1)
-        self._num_joint_actions = num_joint_actions(n)
-        self._joint_actions = decode_joint_action(torch.arange(self._num_joint_actions, device=dev), n)
+        if self.factored:
+            self._agent_static = torch.zeros(N, n, 3, H * W, device=dev)
+        else:  # the (5ⁿ, n) table of per-agent actions of every joint id
+            self._num_joint_actions = num_joint_actions(n)
+            self._joint_actions = decode_joint_action(torch.arange(self._num_joint_actions, device=dev), n)
 
     def _set_seed(self, seed: int | None) -> None:
         self._rng = torch.Generator(device=self.device)
@@ -226,21 +271,17 @@ class MAPFEnv(EnvBase):
             return t
         return t.reshape(*self.batch_size, *t.shape[1:])
 
-    def _observe(self, cells: torch.Tensor) -> torch.Tensor:
-        """The observation with the agents on framed cells ``cells`` ``(N, n)``."""
-        return self._obs_kind.observe(self._static_obs, table_lookup(self._obs_index, cells), self._obs_shape)
-
     def _distances(self, positions: torch.Tensor, cells: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         manhattan = (positions - self._goals).abs().sum(-1).to(torch.float32)
         bfs = self._dist.gather(2, table_lookup(self._obs_index, cells).unsqueeze(-1)).squeeze(-1)
         return manhattan, bfs
 
     def _output(self, state: dict[str, torch.Tensor], cells: torch.Tensor, components, reward=None) -> TensorDictBase:
-        at_goal = state["at_goal"]
+        at_goal, flat_cells = state["at_goal"], table_lookup(self._obs_index, cells)
         terminated = at_goal.all(-1, keepdim=True)
         truncated = (state["step_count"] >= self.max_steps) & ~terminated
         out = {
-            "observation": self._observe(cells),
+            "observation": self._obs_kind.observe(self._static_obs, flat_cells, self._obs_shape),
             "grid": self._blocked,
             "goals": self._goals,
             **state,
@@ -252,9 +293,21 @@ class MAPFEnv(EnvBase):
             "truncated": truncated,
         }
         if reward is not None:
-            out["reward"] = reward
-        if self.action_mask:
-            out["action_mask"] = joint_action_mask(framed_valid_moves(cells, self._free, self.width), self._joint_actions)
+            out["reward"] = reward.sum(-1, keepdim=True)
+        valid = framed_valid_moves(cells, self._free, self.width) if self.action_mask else None
+        if self.factored:
+            agents = {"observation": self._obs_kind.agent_observe(self._agent_static, flat_cells)}
+            agents["observation"] = agents["observation"].reshape(len(cells), self.num_agents, *self._agent_obs_shape)
+            if reward is not None:
+                agents["reward"] = reward.unsqueeze(-1)
+            if valid is not None:
+                agents["action_mask"] = valid
+            out["agents"] = TensorDict._new_unsafe(
+                {k: self._shaped(v) for k, v in agents.items()},
+                batch_size=(*self.batch_size, self.num_agents), device=self.device,
+            )
+        elif valid is not None:
+            out["action_mask"] = joint_action_mask(valid, self._joint_actions)
         # Every entry is built here with its spec's shape, dtype and device: skip TensorDict's checks.
         return TensorDict._new_unsafe(
             {k: v if isinstance(v, TensorDictBase) else self._shaped(v) for k, v in out.items()},
@@ -279,6 +332,8 @@ class MAPFEnv(EnvBase):
             self._free[idx], self._goal_cells[idx] = framed_free_cells(blocked), framed_cells(goals, self.width)
             self._dist[idx] = dist.reshape(len(idx), n, -1).to(torch.float32)
             self._static_obs[idx] = self._obs_kind.static(blocked, goals, self._dist[idx]).to(self._static_obs.dtype)
+            if self.factored:
+                self._agent_static[idx] = self._obs_kind.agent_static(self._static_obs[idx], goals, self.width)
         k, dev = len(idx), self.device
         starts = self._starts[idx]
         at_goal = (starts == self._goals[idx]).all(-1)
@@ -302,18 +357,14 @@ class MAPFEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         N, n = self._num_envs, self.num_agents
-        joint = tensordict.get("action").reshape(N)
-        lowest, highest = torch.stack(torch.aminmax(joint)).tolist()  # one host sync
-        if lowest < 0 or highest >= self._num_joint_actions:
-            bad = joint[(joint < 0) | (joint >= self._num_joint_actions)][0].item()
-            raise ValueError(f"action id {bad} outside [0, 5**{n}) = [0, {self._num_joint_actions})")
+        actions = self._agent_actions(tensordict)
         positions = self._flat(tensordict, "positions", n, 2)
         reached = self._flat(tensordict, "reached", n)
         step_count = self._flat(tensordict, "step_count", 1) + 1
         arrival_step = self._flat(tensordict, "arrival_step", n)
 
         here = framed_cells(positions, self.width)
-        cells, collided = resolve_framed_moves(here, table_lookup(self._joint_actions, joint), self._free, self.width)
+        cells, collided = resolve_framed_moves(here, actions, self._free, self.width)
         new_positions = table_lookup(self._cell_positions, cells)
         was_at_goal = here == self._goal_cells
         at_goal = cells == self._goal_cells
@@ -326,7 +377,7 @@ class MAPFEnv(EnvBase):
         components = reward_components(
             collided, at_goal, was_at_goal, shaping, self.rewards, self.heuristic_weight
         )
-        reward = sum(components.values()).sum(-1, keepdim=True)
+        reward = sum(components.values())  # per agent (N, n); _output sums it into the team reward
         state = {
             "positions": new_positions,
             "at_goal": at_goal,
@@ -339,3 +390,17 @@ class MAPFEnv(EnvBase):
         out = self._output(state, cells, components, reward)
         self._last = out
         return out
+
+    def _agent_actions(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Per-agent action ids ``(N, n)``: the factored actions as given, or the joint id decoded."""
+        N, n = self._num_envs, self.num_agents
+        if self.factored:
+            actions, high, name = self._flat(tensordict, ("agents", "action"), n), NUM_ACTIONS, "per-agent action"
+        else:
+            actions, high, name = tensordict.get("action").reshape(N), self._num_joint_actions, "action id"
+        lowest, highest = torch.stack(torch.aminmax(actions)).tolist()  # one host sync
+        if lowest < 0 or highest >= high:
+            bad = actions[(actions < 0) | (actions >= high)][0].item()
+            bounds = f"[0, {high})" if self.factored else f"[0, 5**{n}) = [0, {high})"
+            raise ValueError(f"{name} {bad} outside {bounds}")
+        return actions if self.factored else table_lookup(self._joint_actions, actions)

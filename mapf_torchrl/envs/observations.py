@@ -10,6 +10,14 @@
 Each kind splits into a per-instance part made once at reset (:meth:`Observation.static`) and
 the agents, scattered in at every step (:meth:`Observation.observe`), so a step costs a copy and
 a scatter whatever the encoding.
+
+The factored action mode of :class:`~mapf_torchrl.envs.MAPFEnv` also emits
+``("agents", "observation")``, agent-centric planes ``(n, 5, H, W)`` built from the same
+static part (:meth:`Observation.agent_static`, :meth:`Observation.agent_observe`): for agent ``i``,
+``[blocks, i's position, i's goal plane (channels) or distance field (distance), the other agents'
+positions, the other agents' goals]``. Agent ``i``'s own position is always channel 1, as in the
+joint planes, so the window readout of :class:`~mapf_torchrl.models.AgentConvFeatures` finds it.
+The seed encoding has no agent-centric form.
 """
 
 from __future__ import annotations
@@ -39,6 +47,24 @@ class Observation:
 
     def observe(self, static: torch.Tensor, cells: torch.Tensor, shape: tuple[int, ...]) -> torch.Tensor:
         """float32 ``(N, *shape)`` with the agents on flat cells ``cells (N, n)`` (row · W + col)."""
+        raise NotImplementedError
+
+    def agent_shape(self, height: int, width: int) -> tuple[int, ...]:
+        """Shape of one agent's agent-centric observation (factored mode)."""
+        raise ValueError(
+            f"observation={self.name} has no agent-centric form (factored action mode): "
+            "use observation=channels or observation=distance"
+        )
+
+    def agent_static(self, static: torch.Tensor, goals: torch.Tensor, width: int) -> torch.Tensor:
+        """The agent-free part of each agent's view ``(k, n, 3, H·W)``: blocks, own goal or distance, others' goals.
+
+        Made from :meth:`static` of the same instances and their ``goals (k, n, 2)`` on a grid ``width`` wide.
+        """
+        raise NotImplementedError
+
+    def agent_observe(self, agent_static: torch.Tensor, cells: torch.Tensor) -> torch.Tensor:
+        """float32 ``(N, n, 5, H·W)``: every agent's view with the agents on flat cells ``cells (N, n)``."""
         raise NotImplementedError
 
 
@@ -92,6 +118,23 @@ class ChannelObservation(Observation):
         agents = torch.zeros(N, n, static.shape[-1], device=cells.device)
         agents.scatter_(2, cells.unsqueeze(-1), 1.0)
         return torch.cat([static[:, :1], agents, static[:, 1:]], 1).reshape(N, *shape)
+
+    def agent_shape(self, height, width):
+        return (5, height, width)
+
+    def agent_static(self, static, goals, width):
+        k, n, HW = goals.shape[0], goals.shape[1], static.shape[-1]
+        mine = torch.zeros(k, n, HW, device=static.device)
+        mine.scatter_(2, (goals[..., 0] * width + goals[..., 1]).unsqueeze(-1), 1.0)
+        walls = static[:, :1].expand(k, n, HW)
+        return torch.stack([walls, static[:, 1:], mine.sum(1, keepdim=True) - mine], 2)
+
+    def agent_observe(self, agent_static, cells):
+        N, n = cells.shape
+        mine = torch.zeros(N, n, agent_static.shape[-1], device=cells.device)
+        mine.scatter_(2, cells.unsqueeze(-1), 1.0)
+        walls, target, others_goals = agent_static.unbind(2)
+        return torch.stack([walls, mine, target, mine.sum(1, keepdim=True) - mine, others_goals], 2)
 
 
 OBSERVATIONS: dict[str, Observation] = {
