@@ -2,7 +2,8 @@
 # schemas in mapf_torchrl/config.py: unknown keys and wrong types are errors.
 # _self_ comes before the groups, and env after the others, so that an env option may
 # carry its own recipe: other groups' choices (`override /model: cnn`) and top-level
-# values (see conf/env/random_10x10.yaml). The command line still overrides both.
+# values (see conf/env/random_10x10.yaml). The command line still overrides both. algo comes after
+# the groups it sets (observation and model, for the per-agent algos) and before env, so env options win over it.
 defaults:
   - schema
   - _self_
@@ -14,6 +15,7 @@ defaults:
   - replay: uniform
   - logger: csv
   - collector: single
+  - algo: dqn
   - env: seed_2
 
 seed: 0

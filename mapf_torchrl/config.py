@@ -4,7 +4,8 @@
 :class:`TrainConfig` below), so every group option is merged into a typed
 node: an unknown key or a wrong type is an error, not silently ignored.
 Each group's options name an entry of the matching Python registry
-(``env.kind`` → :data:`mapf_torchrl.builders.ENV_KINDS`, ``heuristic.name``
+(``env.kind`` → :data:`mapf_torchrl.builders.ENV_KINDS`, ``algo.name`` →
+:data:`~mapf_torchrl.builders.ALGOS`, ``heuristic.name``
 → :data:`~mapf_torchrl.envs.rewards.HEURISTICS`, ``model.name`` →
 :data:`~mapf_torchrl.models.MODELS`, …).
 """
@@ -65,6 +66,15 @@ class ModelConfig:
     channels: list[int] = field(default_factory=list)  #: cnn: widths of its 3x3 convolutions
     radius: int = 2  #: cnn: the (2r+1)x(2r+1) window read out around each agent
     dueling: bool = True  #: V + A − mean(A) head
+    agent_id: bool = False  #: per-agent algos: append the agent's one-hot index (the net then fits one n only)
+
+
+@dataclasses.dataclass
+class AlgoConfig:
+    """What learns: ``dqn`` (one Q-network over joint actions) or a per-agent Q-network (``iql``, ``vdn``, ``qmix``)."""
+
+    name: str = "dqn"
+    mixing_embed_dim: int = 32  #: qmix: width of the QMixer hypernetworks' mixing layer
 
 
 @dataclasses.dataclass
@@ -109,6 +119,7 @@ class CollectorConfig:
 @dataclasses.dataclass
 class TrainConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
     model: ModelConfig = field(default_factory=ModelConfig)

@@ -57,10 +57,12 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
     ckpt = load_checkpoint(cfg.run_dir, key="run_dir")
     train_cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), ckpt["config"])
     if cfg.env is not None:
-        if cfg.env.num_agents != train_cfg.env.num_agents:
+        # A shared per-agent network without agent ids serves any number of agents; the joint one does not.
+        per_agent = B.get_algo(train_cfg).action_mode == "factored" and not train_cfg.model.agent_id
+        if cfg.env.num_agents != train_cfg.env.num_agents and not per_agent:
             raise ValueError(
                 f"the run was trained with {train_cfg.env.num_agents} agents; env.num_agents={cfg.env.num_agents} "
-                f"needs another joint action space (add env.num_agents={train_cfg.env.num_agents})"
+                f"needs another network (add env.num_agents={train_cfg.env.num_agents})"
             )
         train_cfg.env = cfg.env
     if cfg.density is not None:
@@ -77,7 +79,8 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
         raise ValueError(f"{cfg.run_dir}: checkpoint does not match env {train_cfg.env.kind} (grid size)") from None
     metrics, rollout = evaluate(actor, env, cfg.episodes, OptimumCache(cfg.cbs_time_limit))
     tables = breakdown(metrics["rows"])
-    result = {**scalar_metrics(metrics), "run_dir": str(cfg.run_dir), "env": OmegaConf.to_container(train_cfg.env),
+    result = {**scalar_metrics(metrics), "run_dir": str(cfg.run_dir), "algo": train_cfg.algo.name,
+              "env": OmegaConf.to_container(train_cfg.env),
               "observation": train_cfg.observation.name, "model": train_cfg.model.name, "seed": seed,
               "frames": ckpt["counters"]["frames"], **tables}
     write_text_atomic(out_dir / "eval.json",

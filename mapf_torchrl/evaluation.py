@@ -37,7 +37,7 @@ def greedy_rollout(policy, env: MAPFEnv) -> tuple[TensorDictBase, TensorDictBase
             ended |= done
             if bool(ended.all()):
                 break
-            td = step_mdp(td)
+            td = step_mdp(td, reward_keys=env.reward_keys, done_keys=env.done_keys, action_keys=env.action_keys)
     return torch.stack(steps, dim=1), final
 
 

@@ -44,12 +44,13 @@ class StaircaseEGreedyModule(EGreedyModule):
         self.eps.fill_(max(float(self.eps_end), float(self.eps_init) - 0.1 * stairs))
 
 
-#: ``(action spec, exploration config, action-mask key or None) -> EGreedyModule``.
+#: ``(action spec, exploration config, action-mask key or None, action key) -> EGreedyModule``.
+#: With ``("agents", "action")`` every agent draws its own random action with probability ε.
 EXPLORATIONS = {
-    "linear": lambda spec, c, mask: LinearEGreedyModule(
-        spec, c.eps_init, c.eps_end, c.annealing_frames, action_mask_key=mask
+    "linear": lambda spec, c, mask, key="action": LinearEGreedyModule(
+        spec, c.eps_init, c.eps_end, c.annealing_frames, action_mask_key=mask, action_key=key
     ),
-    "staircase": lambda spec, c, mask: StaircaseEGreedyModule(
-        spec, c.eps_init, c.eps_end, c.every_episodes, action_mask_key=mask
+    "staircase": lambda spec, c, mask, key="action": StaircaseEGreedyModule(
+        spec, c.eps_init, c.eps_end, c.every_episodes, action_mask_key=mask, action_key=key
     ),
 }

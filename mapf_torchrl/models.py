@@ -10,6 +10,11 @@ activation). The features depend on the env's observation
   ``input="onehot"`` makes one plane for blocks, one for goals, one per agent — the
   agent planes tell agents apart, which the scaled values (1.00 vs 0.99) hardly do;
 * stacked planes (``channels``, ``distance``) are flattened (``mlp``) or convolved (``cnn``).
+
+The per-agent algorithms (``algo=iql|vdn|qmix``) build the same networks on one agent's
+agent-centric planes ``(5, H, W)`` (:func:`make_agent_qnet`) with ``5`` outputs: the
+parameters are shared by all agents, applied over the ``(*B, n)`` leading dimensions, so
+the network does not depend on ``n`` (unless ``agent_id`` appends the agent's one-hot index).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from typing import Callable, Sequence
 import torch
 from torch import nn
 
+from .envs.dynamics import NUM_ACTIONS
 from .envs.observations import AGENT, BLOCK, GOAL
 
 MODELS: dict[str, Callable[..., nn.Module]] = {}
@@ -123,7 +129,8 @@ class AgentConvFeatures(nn.Module):
 class QNetwork(nn.Module):
     """``features`` → MLP (ReLU) → one Q-value per joint action.
 
-    With ``dueling=True`` the head is split into a state value and advantages,
+    With ``agent_ids = n > 0`` the input is per agent, ``(*B, n, ...)``, and agent ``i``'s
+    one-hot index is appended to its features. With ``dueling=True`` the head is split into a state value and advantages,
     ``Q = V + A − mean(A)`` (Wang et al., 2016): the value of a MAPF state is large
     next to the differences between joint actions, which a plain head blurs.
     """
@@ -135,11 +142,15 @@ class QNetwork(nn.Module):
         hidden: Sequence[int] = (256, 256),
         init_std: float | None = None,
         dueling: bool = False,
+        agent_ids: int = 0,
     ):
         super().__init__()
         self.encoding = features
+        self.agent_ids = agent_ids
+        if agent_ids:
+            self.register_buffer("ids", torch.eye(agent_ids), persistent=False)
         layers: list[nn.Module] = []
-        width = features.out_features
+        width = features.out_features + agent_ids
         for h in hidden:
             layers += [nn.Linear(width, h), nn.ReLU()]
             width = h
@@ -153,7 +164,10 @@ class QNetwork(nn.Module):
                     nn.init.normal_(m.bias, 0.0, init_std)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        features = self.mlp(self.encoding(obs))
+        features = self.encoding(obs)
+        if self.agent_ids:  # per-agent input (*B, n, ...): append agent i's one-hot index to its features
+            features = torch.cat([features, self.ids.expand(*features.shape[:-1], self.agent_ids)], -1)
+        features = self.mlp(features)
         q = self.head(features)
         if self.value is not None:
             q = self.value(features) + q - q.mean(-1, keepdim=True)
@@ -169,26 +183,26 @@ def input_features(obs_shape: Sequence[int], num_agents: int, observation: str, 
 
 @register_model("seed")
 def seed_qnet(obs_shape, num_agents, num_actions, observation="seed", hidden=(20, 40), input="scale",
-              init_std=0.1, dueling=False, **_):
+              init_std=0.1, dueling=False, agent_ids=0, **_):
     """Seed §3.1: H·W → 20 → 40 → 5ⁿ, ReLU, weights N(0, 0.1)."""
     features = input_features(obs_shape, num_agents, observation, input)
-    return QNetwork(features, num_actions, hidden, init_std, dueling)
+    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids)
 
 
 @register_model("mlp")
 def mlp_qnet(obs_shape, num_agents, num_actions, observation="seed", hidden=(256, 256), input="onehot",
-             init_std=None, dueling=True, **_):
+             init_std=None, dueling=True, agent_ids=0, **_):
     """A wider dueling MLP (the default on the seed instances: see the README's model comparison)."""
     features = input_features(obs_shape, num_agents, observation, input)
-    return QNetwork(features, num_actions, hidden, init_std, dueling)
+    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids)
 
 
 @register_model("cnn")
 def cnn_qnet(obs_shape, num_agents, num_actions, observation="distance", hidden=(256, 256), channels=(16,),
-             radius=2, init_std=None, dueling=True, **_):
+             radius=2, init_std=None, dueling=True, agent_ids=0, **_):
     """3×3 convolutions over stacked planes read out around the agents' cells, then a dueling MLP head."""
     features = AgentConvFeatures(obs_shape, num_agents, channels, radius)
-    return QNetwork(features, num_actions, hidden, init_std, dueling)
+    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids)
 
 
 def make_qnet(name: str, obs_shape: Sequence[int], num_agents: int, num_actions: int, **kwargs) -> nn.Module:
@@ -196,3 +210,17 @@ def make_qnet(name: str, obs_shape: Sequence[int], num_agents: int, num_actions:
     if name not in MODELS:
         raise ValueError(f"unknown model {name!r}; choose one of {sorted(MODELS)}")
     return MODELS[name](tuple(obs_shape), num_agents, num_actions, **kwargs)
+
+
+def make_agent_qnet(name: str, agent_obs_shape: Sequence[int], num_agents: int, agent_id: bool = False,
+                    **kwargs) -> nn.Module:
+    """``MODELS[name]`` as one shared-parameter network per agent: agent-centric planes ``(5, H, W)`` → 5 Q-values.
+
+    Each agent is seen as the only agent of its own planes (its position is channel 1), so ``cnn``
+    reads out the window around it and ``mlp``/``seed`` flatten its planes. ``agent_id`` appends
+    agent ``i``'s one-hot index among ``num_agents`` (the network then fits that ``n`` only).
+    """
+    if len(agent_obs_shape) != 3:
+        raise ValueError(f"per-agent Q-networks read agent-centric planes (C, H, W), got {tuple(agent_obs_shape)}")
+    kwargs = {**kwargs, "observation": "agent"}  # planes, never the seed encoding
+    return make_qnet(name, agent_obs_shape, 1, NUM_ACTIONS, agent_ids=num_agents if agent_id else 0, **kwargs)

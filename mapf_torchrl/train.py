@@ -1,4 +1,4 @@
-"""``python -m mapf_torchrl.train [overrides]``: centralized DQN on MAPF (Hydra entry point).
+"""``python -m mapf_torchrl.train [overrides]``: DQN on MAPF, centralized or per agent (``algo=``; Hydra entry point).
 
 The loop follows TorchRL's ``sota-implementations/dqn``: collect, extend the
 buffer, step ε, a few optimizer updates (each followed by a target-updater
@@ -43,6 +43,8 @@ def validate(cfg) -> None:
         )
     if cfg.n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {cfg.n_steps}")
+    if cfg.n_steps > 1 and B.get_algo(cfg).action_mode != "joint":
+        raise ValueError(f"n_steps > 1 is implemented for algo=dqn only, not algo={cfg.algo.name}")
     if cfg.updates_per_batch < 0:
         raise ValueError(f"updates_per_batch must be >= 0, got {cfg.updates_per_batch}")
     if cfg.env.curriculum_frames > 0 and (cfg.env.kind != "random" or cfg.collector.name != "single"):
@@ -67,7 +69,7 @@ class StopFlag:
 
 @dataclasses.dataclass
 class Learner:
-    """What the loop trains: the greedy actor, ε-greedy exploration, DQN loss, target updater, optimizer, buffer."""
+    """What the loop trains: the greedy actor, ε-greedy exploration, the algo's loss, target updater, optimizer, buffer."""
 
     actor: torch.nn.Module
     explore: torch.nn.Module
@@ -79,7 +81,7 @@ class Learner:
     @classmethod
     def build(cls, cfg, env) -> "Learner":
         actor = B.make_actor(cfg, env)
-        loss = B.make_loss(cfg, actor)
+        loss = B.make_loss(cfg, actor, env)
         return cls(actor, B.make_exploration(cfg, env), loss, B.make_target_updater(cfg, loss),
                    torch.optim.Adam(loss.parameters(), lr=cfg.lr), B.make_replay(cfg, env.device))
 
@@ -145,7 +147,9 @@ def train(cfg, run_dir: Path) -> dict:
         return metrics
 
     total = -(-cfg.total_frames // cfg.frames_per_batch) * cfg.frames_per_batch  # whole batches
-    train_env = lambda: TransformedEnv(env, Compose(RewardSum(), RewardScaling(0.0, cfg.reward_scale)))  # noqa: E731
+    # Every reward key is scaled: the team "reward" and, in the factored mode, ("agents", "reward").
+    train_env = lambda: TransformedEnv(  # noqa: E731
+        env, Compose(RewardSum(), RewardScaling(0.0, cfg.reward_scale, in_keys=list(env.reward_keys))))
     collector = B.make_collector(cfg, train_env, B.make_policy(learner.actor, learner.explore),
                                  total - counters["frames"], device)
     multistep = MultiStep(cfg.gamma, cfg.n_steps) if cfg.n_steps > 1 else None
@@ -217,11 +221,12 @@ def log_batch(logger, batch, ended, step: int) -> None:
 def finish(cfg, run_dir: Path, metrics: dict, counters: dict, curve: list, rollout, env) -> dict:
     """Write eval.json, learning_curve.png and rollout.gif; print the one-line summary."""
     result = {**scalar_metrics(metrics), **counters,
-              "env": cfg.env.kind, "num_agents": cfg.env.num_agents, "heuristic": cfg.heuristic.name,
+              "algo": cfg.algo.name, "env": cfg.env.kind, "num_agents": cfg.env.num_agents,
+              "heuristic": cfg.heuristic.name,
               "model": cfg.model.name, "seed": cfg.seed, "curve": curve}
     write_text_atomic(run_dir / "eval.json", json.dumps(json_safe(result), indent=2))
     save_learning_curve(curve, run_dir / "learning_curve.png",
-                        title=f"{cfg.env.kind} n={cfg.env.num_agents} heuristic={cfg.heuristic.name}")
+                        title=f"{cfg.algo.name} {cfg.env.kind} n={cfg.env.num_agents} heuristic={cfg.heuristic.name}")
     if cfg.gif:
         render_rollout_gif(rollout, env, run_dir / "rollout.gif")
     print(
