@@ -22,6 +22,7 @@ CONF = Path(cli.CONFIG_DIR)
 #: Group → (the config key naming the registry entry, the registry).
 REGISTRIES = {
     "env": ("kind", B.ENV_KINDS),
+    "algo": ("name", B.ALGOS),
     "observation": ("name", OBSERVATIONS),
     "heuristic": ("name", HEURISTICS),
     "model": ("name", MODELS),
@@ -84,7 +85,7 @@ def test_group_options_map_one_to_one_onto_registry(group):
     [
         pytest.param(g, o, id=f"{g}={o}")
         for g, o in ALL_OPTIONS
-        if g in ("env", "heuristic", "model", "exploration", "target_update", "replay")
+        if g in ("env", "algo", "heuristic", "model", "exploration", "target_update", "replay")
     ],
 )
 def test_every_option_builds(group, option):
@@ -96,8 +97,9 @@ def test_every_option_builds(group, option):
     actor = B.make_actor(cfg, env)
     policy = B.make_policy(actor, B.make_exploration(cfg, env))
     td = env.step(policy(td))
-    assert td["action"].shape == env.batch_size
-    loss = B.make_loss(cfg, actor)
+    action_key = env.action_keys[0]
+    assert td[action_key].shape == env.full_action_spec[action_key].shape
+    loss = B.make_loss(cfg, actor, env)
     B.make_target_updater(cfg, loss)
     replay = B.make_replay(cfg, torch.device("cpu"))
     replay.extend(td.select(*B.replay_keys(cfg)).reshape(-1))
@@ -117,6 +119,7 @@ def test_loggers_build(option, tmp_path):
     "group,builder",
     [
         ("env", lambda cfg: B.make_source(cfg.env)),
+        ("algo", lambda cfg: B.make_env(cfg, num_envs=1)),
         ("exploration", lambda cfg: B.make_exploration(cfg, B.make_env(cfg, num_envs=1))),
         ("target_update", lambda cfg: B.make_target_updater(cfg, None)),
         ("replay", lambda cfg: B.make_replay(cfg, torch.device("cpu"))),
