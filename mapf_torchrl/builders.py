@@ -150,7 +150,7 @@ def make_actor(cfg, env: EnvBase) -> QValueActor:
     """
     c = cfg.model
     kwargs = dict(hidden=list(c.hidden), input=c.input, init_std=c.init_std, dueling=c.dueling,
-                  channels=list(c.channels), radius=c.radius)
+                  channels=list(c.channels), radius=c.radius, branching=c.branching)
     lead = len(env.batch_size)
     if not env.factored:
         spec = env.action_spec_unbatched
@@ -281,6 +281,8 @@ def get_algo(cfg) -> Algo:
     algo = ALGOS[name]
     if algo.action_mode == "joint" and cfg.model.agent_id:
         raise ValueError(f"model.agent_id=true is for the per-agent algos (iql, vdn, qmix), not algo={name}")
+    if algo.action_mode == "factored" and cfg.model.branching:
+        raise ValueError(f"model.branching=true splits joint actions, for algo=dqn; algo={name} already acts per agent")
     if algo.action_mode == "factored" and cfg.observation.name == "seed":
         raise ValueError(f"algo={name} reads agent-centric planes: use observation=distance or observation=channels, "
                          "not observation=seed")

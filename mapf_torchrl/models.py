@@ -25,7 +25,7 @@ from typing import Callable, Sequence
 import torch
 from torch import nn
 
-from .envs.dynamics import NUM_ACTIONS
+from .envs.dynamics import NUM_ACTIONS, decode_joint_action
 from .envs.observations import AGENT, BLOCK, GOAL
 
 MODELS: dict[str, Callable[..., nn.Module]] = {}
@@ -113,7 +113,7 @@ class AgentConvFeatures(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         lead, n, r = obs.shape[:-3], self.num_agents, self.radius
-        (H, W), x = self.grid, obs.reshape(-1, *obs.shape[-3:])
+        (_, W), x = self.grid, obs.reshape(-1, *obs.shape[-3:])
         planes = [x]
         for conv in self.convs:
             planes.append(torch.relu(conv(planes[-1])))
@@ -133,6 +133,11 @@ class QNetwork(nn.Module):
     one-hot index is appended to its features. With ``dueling=True`` the head is split into a state value and advantages,
     ``Q = V + A − mean(A)`` (Wang et al., 2016): the value of a MAPF state is large
     next to the differences between joint actions, which a plain head blurs.
+
+    With ``branches = n > 0`` (joint actions over ``n`` agents) the joint advantage gets a
+    per-agent part, ``A(s, a) = A_joint(s, a) + Σᵢ Aᵢ(s, aᵢ)`` (action branching, Tavakoli et al.,
+    2018): what agent ``i``'s move is worth is learnt once for the ``5ⁿ⁻¹`` joint actions that share
+    it, while ``A_joint`` keeps every joint action its own value (collisions). Still ``5ⁿ`` outputs.
     """
 
     def __init__(
@@ -143,6 +148,7 @@ class QNetwork(nn.Module):
         init_std: float | None = None,
         dueling: bool = False,
         agent_ids: int = 0,
+        branches: int = 0,
     ):
         super().__init__()
         self.encoding = features
@@ -157,6 +163,17 @@ class QNetwork(nn.Module):
         self.mlp = nn.Sequential(*layers)
         self.head = nn.Linear(width, num_actions)
         self.value = nn.Linear(width, 1) if dueling else None
+        self.branches = None
+        if branches:
+            if num_actions != NUM_ACTIONS**branches:
+                raise ValueError(f"model.branching: {num_actions} outputs are not the 5**{branches} joint actions")
+            self.branches = nn.Linear(width, branches * NUM_ACTIONS)
+            # (n·5, 5ⁿ) one-hot: row i·5 + aᵢ is 1 at every joint action in which agent i takes aᵢ.
+            table = decode_joint_action(torch.arange(num_actions), branches)
+            rows = (torch.arange(branches) * NUM_ACTIONS + table).T  # (n, 5ⁿ)
+            member = torch.zeros(branches * NUM_ACTIONS, num_actions)
+            member.scatter_(0, rows, 1.0)
+            self.register_buffer("member", member, persistent=False)
         if init_std is not None:
             for m in self.modules():
                 if isinstance(m, (nn.Linear, nn.Conv2d)):
@@ -169,6 +186,8 @@ class QNetwork(nn.Module):
             features = torch.cat([features, self.ids.expand(*features.shape[:-1], self.agent_ids)], -1)
         features = self.mlp(features)
         q = self.head(features)
+        if self.branches is not None:
+            q = q + self.branches(features) @ self.member
         if self.value is not None:
             q = self.value(features) + q - q.mean(-1, keepdim=True)
         return q
@@ -183,26 +202,26 @@ def input_features(obs_shape: Sequence[int], num_agents: int, observation: str, 
 
 @register_model("seed")
 def seed_qnet(obs_shape, num_agents, num_actions, observation="seed", hidden=(20, 40), input="scale",
-              init_std=0.1, dueling=False, agent_ids=0, **_):
+              init_std=0.1, dueling=False, agent_ids=0, branching=False, **_):
     """Seed §3.1: H·W → 20 → 40 → 5ⁿ, ReLU, weights N(0, 0.1)."""
     features = input_features(obs_shape, num_agents, observation, input)
-    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids)
+    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids, num_agents if branching else 0)
 
 
 @register_model("mlp")
 def mlp_qnet(obs_shape, num_agents, num_actions, observation="seed", hidden=(256, 256), input="onehot",
-             init_std=None, dueling=True, agent_ids=0, **_):
+             init_std=None, dueling=True, agent_ids=0, branching=False, **_):
     """A wider dueling MLP (the default on the seed instances: see the README's model comparison)."""
     features = input_features(obs_shape, num_agents, observation, input)
-    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids)
+    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids, num_agents if branching else 0)
 
 
 @register_model("cnn")
 def cnn_qnet(obs_shape, num_agents, num_actions, observation="distance", hidden=(256, 256), channels=(),
-             radius=2, init_std=None, dueling=True, agent_ids=0, **_):
+             radius=2, init_std=None, dueling=True, agent_ids=0, branching=False, **_):
     """3×3 convolutions over stacked planes read out around the agents' cells, then a dueling MLP head."""
     features = AgentConvFeatures(obs_shape, num_agents, channels, radius)
-    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids)
+    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids, num_agents if branching else 0)
 
 
 def make_qnet(name: str, obs_shape: Sequence[int], num_agents: int, num_actions: int, **kwargs) -> nn.Module:

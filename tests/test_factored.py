@@ -7,9 +7,8 @@ import json
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from tensordict import TensorDict
 from torchrl.envs import ExplorationType, set_exploration_type
-from torchrl.envs.utils import check_env_specs, step_mdp
+from torchrl.envs.utils import check_env_specs
 from torchrl.modules.models.multiagent import QMixer, VDNMixer
 
 import mapf_torchrl.cli as cli
@@ -203,6 +202,7 @@ def test_exploration_is_per_agent():
     "overrides,needle",
     [(["algo=dqn", "model.agent_id=true"], "agent_id"),
      (["algo=vdn", "observation=seed"], "observation=distance"),
+     (["algo=iql", "model.branching=true"], "branching"),
      (["algo.name=nope"], "nope")],
 )
 def test_incompatible_algo_settings_are_one_clear_error(overrides, needle):

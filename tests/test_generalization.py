@@ -190,6 +190,19 @@ def test_cnn_weights_do_not_depend_on_the_grid_size():
     assert net(small["observation"]).shape == (3, 25)
 
 
+def test_branching_head_adds_each_agents_advantage_to_every_joint_action_with_its_move():
+    torch.manual_seed(0)
+    net = make_qnet("cnn", (7, 6, 6), 3, 125, dueling=False, branching=True)
+    obs = MAPFEnv.random(6, 6, num_agents=3, batch_size=(2,), seed=0, observation="distance").reset()["observation"]
+    hidden = net.mlp(net.encoding(obs))
+    per_agent = net.branches(hidden).reshape(2, 3, 5)
+    table = decode_joint_action(torch.arange(125), 3)
+    expected = net.head(hidden) + sum(per_agent[:, i, table[:, i]] for i in range(3))
+    torch.testing.assert_close(net(obs), expected)
+    with pytest.raises(ValueError, match="not the 5\\*\\*3 joint actions"):
+        make_qnet("cnn", (7, 6, 6), 3, 5, branching=True)
+
+
 def test_plane_models_reject_the_seed_encoding():
     with pytest.raises(ValueError, match="observation=channels or observation=distance"):
         make_qnet("cnn", (100,), 2, 25)
@@ -205,8 +218,9 @@ def test_plane_models_reject_the_seed_encoding():
         ("env=random_10x10", "env.action_mask=true", "model.channels=[8]"),
         ("env=random_10x10", "env.curriculum_frames=1024", "env.curriculum_density=0.0"),
         ("env=movingai", "env.num_agents=3"),
+        ("env=random_10x10", "model.branching=true"),
     ],
-    ids=["channels_mlp", "action_mask_conv", "curriculum", "movingai_random_agents"],
+    ids=["channels_mlp", "action_mask_conv", "curriculum", "movingai_random_agents", "branching"],
 )
 def test_training_smoke_runs(args, tmp_path):
     run_dir = tmp_path / "run"

@@ -176,7 +176,7 @@ class MAPFEnv(EnvBase):
 
     # ------------------------------------------------------------------ specs and buffers
     def _make_specs(self) -> None:
-        B, n, HW = self.batch_size, self.num_agents, self.height * self.width
+        B, n = self.batch_size, self.num_agents
         cell = dict(low=0, high=max(self.height, self.width) - 1, shape=(*B, n, 2), dtype=torch.long)
         per_agent = lambda: Binary(shape=(*B, n), dtype=torch.bool)  # noqa: E731
         extra, agents = {}, {}
