@@ -2,8 +2,8 @@
 # schemas in mapf_torchrl/config.py: unknown keys and wrong types are errors.
 # _self_ comes before the groups, and env after the others, so that an env option may
 # carry its own recipe: other groups' choices (`override /model: cnn`) and top-level
-# values (see conf/env/random_10x10.yaml). The command line still overrides both. algo comes after
-# the groups it sets (observation and model, for the per-agent algos) and before env, so env options win over it.
+# values (see conf/env/random_10x10.yaml). The command line still overrides both. algo comes last:
+# a per-agent algo sets observation and model (and turns off the joint head's model.branching), over env's recipe.
 defaults:
   - schema
   - _self_
@@ -15,8 +15,8 @@ defaults:
   - replay: uniform
   - logger: csv
   - collector: single
-  - algo: dqn
   - env: seed_2
+  - algo: dqn
 
 seed: 0
 device: auto

@@ -67,7 +67,7 @@ class ModelConfig:
     radius: int = 2  #: cnn: the (2r+1)x(2r+1) window read out around each agent
     dueling: bool = True  #: V + A − mean(A) head
     agent_id: bool = False  #: per-agent algos: append the agent's one-hot index (the net then fits one n only)
-    branching: bool = False  #: joint DQN: add per-agent advantages Σᵢ Aᵢ(s, aᵢ) to the joint ones
+    branching: bool = False  #: cnn, algo=dqn: add shared per-agent advantages Σᵢ Aᵢ(s, aᵢ) to the joint ones
 
 
 @dataclasses.dataclass

@@ -112,7 +112,11 @@ class AgentConvFeatures(nn.Module):
         self.out_features = num_agents * width * side * side
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        lead, n, r = obs.shape[:-3], self.num_agents, self.radius
+        return self.patches(obs).reshape(*obs.shape[:-3], self.out_features)
+
+    def patches(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(B, n, C', (2r + 1)²)``: every plane and feature map in each agent's window (``B`` = flat lead)."""
+        n, r = self.num_agents, self.radius
         (_, W), x = self.grid, obs.reshape(-1, *obs.shape[-3:])
         planes = [x]
         for conv in self.convs:
@@ -122,8 +126,33 @@ class AgentConvFeatures(nn.Module):
         corner = (cell // W) * (W + 2 * r) + cell % W  # the window's top-left cell, padded coordinates
         index = (corner.unsqueeze(-1) + self.window).flatten(1)  # (B, n·K)
         patches = f.gather(2, index.unsqueeze(1).expand(-1, f.shape[1], -1))  # (B, C', n·K)
-        patches = patches.reshape(len(x), f.shape[1], n, -1).transpose(1, 2)  # (B, n, C', K)
-        return patches.reshape(*lead, self.out_features)
+        return patches.reshape(len(x), f.shape[1], n, -1).transpose(1, 2)  # (B, n, C', K)
+
+
+class AgentBranches(nn.Module):
+    """Per-agent advantages ``(..., n, 5)`` from each agent's own window, one network shared by all agents.
+
+    Agent ``i`` reads its window of :class:`AgentConvFeatures` made agent-centric: blocks, its own
+    position, its own goal plane, the other agents' positions (summed). Weight sharing learns the
+    single-agent skill — descend your own distance field, keep off blocks — once for all agents.
+    """
+
+    def __init__(self, features: AgentConvFeatures, hidden: int = 128):
+        super().__init__()
+        n, side = features.num_agents, 2 * features.radius + 1
+        self.features, self.num_agents = features, n
+        own = torch.arange(n)
+        self.register_buffer("own", 1 + own, persistent=False)  # channel of agent i's position
+        self.register_buffer("goal", 1 + n + own, persistent=False)  # channel of agent i's goal plane
+        self.mlp = nn.Sequential(nn.Linear(4 * side * side, hidden), nn.ReLU(), nn.Linear(hidden, NUM_ACTIONS))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        p = self.features.patches(obs)  # (B, n, C, K)
+        agent = torch.arange(self.num_agents, device=p.device)
+        own, goal = p[:, agent, self.own], p[:, agent, self.goal]  # (B, n, K)
+        others = p[:, :, 1 : 1 + self.num_agents].sum(2) - own
+        x = torch.stack([p[:, :, 0], own, goal, others], 2).flatten(-2)
+        return self.mlp(x).reshape(*obs.shape[:-3], self.num_agents, NUM_ACTIONS)
 
 
 class QNetwork(nn.Module):
@@ -134,10 +163,11 @@ class QNetwork(nn.Module):
     ``Q = V + A − mean(A)`` (Wang et al., 2016): the value of a MAPF state is large
     next to the differences between joint actions, which a plain head blurs.
 
-    With ``branches = n > 0`` (joint actions over ``n`` agents) the joint advantage gets a
-    per-agent part, ``A(s, a) = A_joint(s, a) + Σᵢ Aᵢ(s, aᵢ)`` (action branching, Tavakoli et al.,
-    2018): what agent ``i``'s move is worth is learnt once for the ``5ⁿ⁻¹`` joint actions that share
-    it, while ``A_joint`` keeps every joint action its own value (collisions). Still ``5ⁿ`` outputs.
+    With ``branches`` (a module: observation → per-agent advantages ``(..., n, 5)``, e.g.
+    :class:`AgentBranches`) the joint advantage gets a per-agent part,
+    ``A(s, a) = A_joint(s, a) + Σᵢ Aᵢ(s, aᵢ)`` (action branching, Tavakoli et al., 2018): what
+    agent ``i``'s move is worth is learnt once for the ``5ⁿ⁻¹`` joint actions that share it,
+    while ``A_joint`` keeps every joint action its own value (collisions). Still ``5ⁿ`` outputs.
     """
 
     def __init__(
@@ -148,7 +178,7 @@ class QNetwork(nn.Module):
         init_std: float | None = None,
         dueling: bool = False,
         agent_ids: int = 0,
-        branches: int = 0,
+        branches: nn.Module | None = None,
     ):
         super().__init__()
         self.encoding = features
@@ -163,16 +193,15 @@ class QNetwork(nn.Module):
         self.mlp = nn.Sequential(*layers)
         self.head = nn.Linear(width, num_actions)
         self.value = nn.Linear(width, 1) if dueling else None
-        self.branches = None
-        if branches:
-            if num_actions != NUM_ACTIONS**branches:
-                raise ValueError(f"model.branching: {num_actions} outputs are not the 5**{branches} joint actions")
-            self.branches = nn.Linear(width, branches * NUM_ACTIONS)
+        self.branches = branches
+        if branches is not None:
+            n = branches.num_agents
+            if num_actions != NUM_ACTIONS**n:
+                raise ValueError(f"model.branching: {num_actions} outputs are not the 5**{n} joint actions")
             # (n·5, 5ⁿ) one-hot: row i·5 + aᵢ is 1 at every joint action in which agent i takes aᵢ.
-            table = decode_joint_action(torch.arange(num_actions), branches)
-            rows = (torch.arange(branches) * NUM_ACTIONS + table).T  # (n, 5ⁿ)
-            member = torch.zeros(branches * NUM_ACTIONS, num_actions)
-            member.scatter_(0, rows, 1.0)
+            table = decode_joint_action(torch.arange(num_actions), n)
+            member = torch.zeros(n * NUM_ACTIONS, num_actions)
+            member.scatter_(0, (torch.arange(n) * NUM_ACTIONS + table).T, 1.0)
             self.register_buffer("member", member, persistent=False)
         if init_std is not None:
             for m in self.modules():
@@ -187,7 +216,7 @@ class QNetwork(nn.Module):
         features = self.mlp(features)
         q = self.head(features)
         if self.branches is not None:
-            q = q + self.branches(features) @ self.member
+            q = q + self.branches(obs).flatten(-2) @ self.member
         if self.value is not None:
             q = self.value(features) + q - q.mean(-1, keepdim=True)
         return q
@@ -200,20 +229,27 @@ def input_features(obs_shape: Sequence[int], num_agents: int, observation: str, 
     return PlaneFeatures(obs_shape)
 
 
+def _no_branching(branching: bool) -> None:
+    if branching:
+        raise ValueError("model.branching reads each agent's window: use model=cnn")
+
+
 @register_model("seed")
 def seed_qnet(obs_shape, num_agents, num_actions, observation="seed", hidden=(20, 40), input="scale",
               init_std=0.1, dueling=False, agent_ids=0, branching=False, **_):
     """Seed §3.1: H·W → 20 → 40 → 5ⁿ, ReLU, weights N(0, 0.1)."""
+    _no_branching(branching)
     features = input_features(obs_shape, num_agents, observation, input)
-    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids, num_agents if branching else 0)
+    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids)
 
 
 @register_model("mlp")
 def mlp_qnet(obs_shape, num_agents, num_actions, observation="seed", hidden=(256, 256), input="onehot",
              init_std=None, dueling=True, agent_ids=0, branching=False, **_):
     """A wider dueling MLP (the default on the seed instances: see the README's model comparison)."""
+    _no_branching(branching)
     features = input_features(obs_shape, num_agents, observation, input)
-    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids, num_agents if branching else 0)
+    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids)
 
 
 @register_model("cnn")
@@ -221,7 +257,8 @@ def cnn_qnet(obs_shape, num_agents, num_actions, observation="distance", hidden=
              radius=2, init_std=None, dueling=True, agent_ids=0, branching=False, **_):
     """3×3 convolutions over stacked planes read out around the agents' cells, then a dueling MLP head."""
     features = AgentConvFeatures(obs_shape, num_agents, channels, radius)
-    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids, num_agents if branching else 0)
+    branches = AgentBranches(features) if branching else None
+    return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids, branches)
 
 
 def make_qnet(name: str, obs_shape: Sequence[int], num_agents: int, num_actions: int, **kwargs) -> nn.Module:

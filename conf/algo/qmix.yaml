@@ -4,6 +4,8 @@
 defaults:
   - override /observation: distance
   - override /model: cnn
+model:
+  branching: false  # env recipes turn it on for algo=dqn; per-agent algos act per agent already
 algo:
   name: qmix
   mixing_embed_dim: 32

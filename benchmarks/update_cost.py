@@ -1,0 +1,98 @@
+"""Cost of one learning update as the number of agents grows: centralized joint DQN vs per-agent VDN.
+
+Builds the training pipeline's own learner (``train.Learner``: actor, loss, target updater,
+Adam, replay buffer) for random 10×10 instances with ``n`` agents, fills the buffer with
+random-action transitions, and times ``--updates`` optimizer steps (batch ``replay.batch_size``).
+Each ``(algo, n)`` runs in its own process so that its peak resident memory is its own::
+
+    python benchmarks/update_cost.py                      # dqn n=2..6, vdn n=2..16
+    python benchmarks/update_cost.py --algos dqn qmix --agents 2 3 4
+
+Prints a markdown table: parameters, Q-values per transition, ms per update, peak RSS.
+The joint network's output layer has 5ⁿ units, so its parameters, its Q-value tensor and its
+update time grow as 5ⁿ; the shared per-agent network's do not depend on n beyond the inputs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import resource
+import subprocess
+import sys
+import time
+
+DEFAULT_AGENTS = {"dqn": [2, 3, 4, 5, 6], "iql": [2, 4, 8, 16], "vdn": [2, 3, 4, 5, 6, 8, 16], "qmix": [2, 4, 8, 16]}
+
+
+def measure(algo: str, n: int, updates: int, threads: int) -> dict:
+    """One ``(algo, n)`` in this process: build, fill the buffer, time the updates."""
+    import torch
+    from hydra import compose, initialize_config_dir
+    from torchrl.envs.utils import step_mdp
+
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.cli import CONFIG_DIR
+    from mapf_torchrl.train import Learner
+
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=[f"algo={algo}", "env=random_10x10", f"env.num_agents={n}"])
+    env = B.make_env(cfg, num_envs=256)
+    learner = Learner.build(cfg, env)
+    td = env.reset()
+    for _ in range(4):  # 1,024 random-action transitions
+        td = env.rand_step(td)
+        learner.replay.extend(td.select(*B.replay_keys(cfg)).reshape(-1))
+        td = step_mdp(td)
+    for _ in range(5):  # warm-up
+        learner.update(cfg)
+    start = time.perf_counter()
+    for _ in range(updates):
+        learner.update(cfg)
+    ms = (time.perf_counter() - start) / updates * 1e3
+    actor = learner.actor
+    q_per_transition = n * 5 if env.factored else env.action_spec_unbatched.space.n
+    return {
+        "algo": algo, "agents": n, "parameters": sum(p.numel() for p in learner.loss.parameters()),
+        "actor_parameters": sum(p.numel() for p in actor.parameters()),
+        "q_values_per_transition": q_per_transition, "batch_size": cfg.replay.batch_size,
+        "ms_per_update": ms, "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--algos", nargs="+", default=["dqn", "vdn"])
+    parser.add_argument("--agents", nargs="+", type=int, help="default: per algo, see DEFAULT_AGENTS")
+    parser.add_argument("--updates", type=int, default=50)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--one", nargs=2, metavar=("ALGO", "N"), help=argparse.SUPPRESS)  # the child process
+    args = parser.parse_args()
+    if args.one:
+        print(json.dumps(measure(args.one[0], int(args.one[1]), args.updates, args.threads)))
+        return
+    rows = []
+    for algo in args.algos:
+        for n in args.agents or DEFAULT_AGENTS[algo]:
+            cmd = [sys.executable, __file__, "--one", algo, str(n), "--updates", str(args.updates),
+                   "--threads", str(args.threads)]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode:
+                print(f"{algo} n={n} failed: {proc.stderr.strip().splitlines()[-1]}", file=sys.stderr)
+                continue
+            rows.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+            print(rows[-1], file=sys.stderr, flush=True)
+    print(f"\nmeasured {datetime.date.today()} | random 10x10, batch {rows[0]['batch_size'] if rows else '?'}, "
+          f"{args.threads} thread(s), mean of {args.updates} updates\n")
+    print("| algo | agents | trained parameters | Q-values per transition | ms / update | peak RSS MiB |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['algo']} | {r['agents']} | {r['parameters']:,} | {r['q_values_per_transition']:,} "
+              f"| {r['ms_per_update']:.1f} | {r['peak_rss_mib']:.0f} |")
+
+
+if __name__ == "__main__":
+    main()
