@@ -324,10 +324,14 @@ def make_replay(cfg, device) -> TensorDictReplayBuffer:
     )
 
 
+# auto_register_policy_transforms=False: the policies here keep no recurrent state, so they need
+# no InitTracker (TorchRL 0.14 warns that it would add one from 0.15).
+
+
 def _make_single(make_env_fn, policy, frames, cfg, device):
     return Collector(
         make_env_fn(), policy, frames_per_batch=cfg.frames_per_batch, total_frames=frames,
-        init_random_frames=cfg.init_random_frames, device=device,
+        init_random_frames=cfg.init_random_frames, device=device, auto_register_policy_transforms=False,
     )
 
 
@@ -335,6 +339,7 @@ def _make_multisync(make_env_fn, policy, frames, cfg, device):
     collector = MultiSyncCollector(
         [make_env_fn] * cfg.collector.num_workers, policy, frames_per_batch=cfg.frames_per_batch,
         total_frames=frames, init_random_frames=cfg.init_random_frames, device=device,
+        auto_register_policy_transforms=False,
     )
     collector.set_seed(cfg.seed)  # distinct seeds per worker, or their random instances would repeat
     return collector

@@ -204,7 +204,7 @@ def test_reward_is_sum_of_components_on_random_rollouts(heuristic):
     collided, at_goal, was_at_goal = nxt["collided"], nxt["at_goal"], rollout["at_goal"]
     entered, left = at_goal & ~was_at_goal, was_at_goal & ~at_goal
     assert torch.equal(comps["collision"], collided.float() * -5.0)
-    assert torch.equal(comps["arrival"], entered.float() * 100.0 - left.float() * 100.0)
+    assert torch.equal(comps["arrival"], entered.float() * 100.0 - left.float() * (100.0 / env.gamma))
     assert torch.equal(comps["step"], (~collided & ~at_goal).float() * -0.5)
     assert not bool((collided & (entered | left)).any())
     if heuristic == "none":
@@ -247,29 +247,37 @@ def test_truncated_at_max_steps():
 
 
 def test_arrival_cannot_be_farmed_by_leaving_and_returning():
-    env = MAPFEnv([[0, 0, 0, 0]], [(0, 0), (0, 3)], [(0, 1), (0, 2)], max_steps=20)
+    gamma = 0.95
+    env = MAPFEnv([[0, 0, 0, 0]], [(0, 0), (0, 3)], [(0, 1), (0, 2)], max_steps=20, gamma=gamma)
     td = env.reset()
+    leave = -100.0 / gamma
     script = [
         # (joint action, agent-0 components (collision, arrival, step), team reward)
         (joint(RIGHT, STAY), (0.0, 100.0, 0.0), 99.5),  # arrives: +100
         (joint(STAY, STAY), (0.0, 0.0, 0.0), -0.5),  # rests on the goal: nothing
-        (joint(LEFT, STAY), (0.0, -100.0, -0.5), -101.0),  # leaves: the bonus is taken back
-        (joint(RIGHT, STAY), (0.0, 100.0, 0.0), 99.5),  # returns: paid again, net zero
+        (joint(LEFT, STAY), (0.0, leave, -0.5), leave - 1.0),  # leaves: -100 / gamma
+        (joint(RIGHT, STAY), (0.0, 100.0, 0.0), 99.5),  # returns: paid again
         (joint(UP, STAY), (-5.0, 0.0, 0.0), -5.5),  # cancelled move on the goal: collision only
-        (joint(RIGHT, STAY), (0.0, -100.0, -0.5), -101.0),  # leaves to (0,2)
+        (joint(RIGHT, STAY), (0.0, leave, -0.5), leave - 1.0),  # leaves to (0,2)
         (joint(LEFT, STAY), (0.0, 100.0, 0.0), 99.5),  # back
     ]
-    total = 0.0
+    arrivals = []
     for action, (col, arr, stp), reward in script:
         out, td = step(env, td, action)
         comps = out["next", "reward_components"]
-        assert (comps["collision"][0].item(), comps["arrival"][0].item(), comps["step"][0].item()) == (col, arr, stp)
+        assert (comps["collision"][0].item(), comps["arrival"][0].item(), comps["step"][0].item()) == \
+            pytest.approx((col, arr, stp))
         # Agent 1 never moves and is never on its goal: -0.5 per step.
         assert (comps["collision"][1].item(), comps["arrival"][1].item(), comps["step"][1].item()) == (0, 0, -0.5)
         assert out["next", "reward"].item() == pytest.approx(reward)
         assert out["next", "reached"].tolist() == [True, False]
-        total += comps["arrival"][0].item()
-    assert total == 100.0  # arrival minus departures: one bonus, however often it returns
+        arrivals.append(comps["arrival"][0].item())
+    # Discounted, an arrival followed by a departure is worth nothing, and a departure followed by
+    # a return costs: no on-off cycle pays, so the bonus is earned once however often it returns.
+    assert 100.0 + gamma * leave == pytest.approx(0.0)
+    assert leave + gamma * 100.0 < 0.0
+    discounted = sum(r * gamma**t for t, r in enumerate(arrivals))
+    assert discounted < 100.0
     # A fresh episode pays the arrival again.
     out, _ = step(env, env.reset(), joint(RIGHT, STAY))
     assert out["next", "reward_components", "arrival"].tolist() == [100.0, 0.0]

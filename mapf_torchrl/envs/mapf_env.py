@@ -49,7 +49,7 @@ class MAPFEnv(EnvBase):
         max_steps: episode length before ``truncated``.
         heuristic: name in :data:`~mapf_torchrl.envs.rewards.HEURISTICS`.
         heuristic_weight: scale of the shaping term.
-        gamma: discount used by the ``potential`` heuristic.
+        gamma: the learner's discount: used by the ``potential`` heuristic, and stepping off a goal costs ``arrival / gamma``.
         rewards: the seed's reward values.
         max_joint_actions: refuse joint action spaces larger than this.
         source: an :class:`InstanceSource` instead of ``grid/starts/goals``.
@@ -375,7 +375,7 @@ class MAPFEnv(EnvBase):
             man_after, bfs_after = self._distances(new_positions, cells)
             shaping = self._heuristic(ShapingInputs(man_before, man_after, bfs_before, bfs_after, self.gamma))
         components = reward_components(
-            collided, at_goal, was_at_goal, shaping, self.rewards, self.heuristic_weight
+            collided, at_goal, was_at_goal, shaping, self.rewards, self.heuristic_weight, self.gamma
         )
         reward = sum(components.values())  # per agent (N, n); _output sums it into the team reward
         state = {

@@ -4,10 +4,12 @@ Per agent and per step, exactly one of the seed's three terms applies:
 
 * ``collision``: ``RewardConfig.collision`` (−5) when the agent's chosen move was cancelled;
 * ``arrival``: ``RewardConfig.arrival`` (+100) when the agent steps onto its goal, and
-  the same amount taken back (−100) when it steps off again. Leaving and coming back
-  therefore nets nothing (less with discounting), so the bonus cannot be farmed, and
-  unlike a once-per-episode bonus it depends only on the move itself: the reward stays
-  Markov in the seed's observation, which does not show whether a bonus was paid;
+  −100 / γ when it steps off again. Arriving and leaving at the next step is then worth
+  100 − γ · 100 / γ = 0 in discounted return, so the bonus cannot be farmed (taking back only
+  100 would pay 100 · (1 − γ) per on-off cycle, and learnt policies found that and oscillated
+  on their goals); leaving first and coming back costs 100 · (1 / γ − γ). Unlike a
+  once-per-episode bonus it depends only on the move itself: the reward stays Markov in the
+  seed's observation, which does not show whether a bonus was paid;
 * ``step``: ``RewardConfig.step`` (−0.5) otherwise, while the agent is not on its goal.
 
 A fourth component, ``heuristic``, is ``heuristic_weight × shaping`` where
@@ -107,12 +109,17 @@ def reward_components(
     shaping: torch.Tensor,
     config: RewardConfig,
     heuristic_weight: float,
+    gamma: float = 1.0,
 ) -> dict[str, torch.Tensor]:
-    """The four per-agent components ``(B, n)`` float; their sum over keys and agents is the team reward."""
+    """The four per-agent components ``(B, n)`` float; their sum over keys and agents is the team reward.
+
+    ``gamma`` is the learner's discount: stepping off the goal costs ``config.arrival / gamma``.
+    """
     f = shaping.dtype
+    arrived, left = (at_goal & ~was_at_goal).to(f), (was_at_goal & ~at_goal).to(f)
     return {
         "collision": collided.to(f) * config.collision,
-        "arrival": (at_goal.to(f) - was_at_goal.to(f)) * config.arrival,
+        "arrival": arrived * config.arrival - left * (config.arrival / gamma),
         "step": (~collided & ~at_goal).to(f) * config.step,
         "heuristic": shaping * heuristic_weight,
     }
