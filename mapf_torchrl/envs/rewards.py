@@ -113,13 +113,15 @@ def reward_components(
 ) -> dict[str, torch.Tensor]:
     """The four per-agent components ``(B, n)`` float; their sum over keys and agents is the team reward.
 
-    ``gamma`` is the learner's discount: stepping off the goal costs ``config.arrival / gamma``.
+    ``gamma`` is the learner's discount: stepping off the goal costs ``config.arrival / gamma``
+    (``config.arrival`` when ``gamma`` is 0: a myopic learner sees no cycle to farm).
     """
     f = shaping.dtype
     arrived, left = (at_goal & ~was_at_goal).to(f), (was_at_goal & ~at_goal).to(f)
+    departure = config.arrival / gamma if gamma > 0 else config.arrival
     return {
         "collision": collided.to(f) * config.collision,
-        "arrival": arrived * config.arrival - left * (config.arrival / gamma),
+        "arrival": arrived * config.arrival - left * departure,
         "step": (~collided & ~at_goal).to(f) * config.step,
         "heuristic": shaping * heuristic_weight,
     }
