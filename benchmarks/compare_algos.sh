@@ -6,7 +6,7 @@
 # Extra overrides apply to every run; add hydra/launcher=joblib_local to run two jobs at a time.
 set -euo pipefail
 env=${1:-seed_2}; shift || true
-tag=$(printf '%s' "$*" | tr -c 'A-Za-z0-9=._-' '_')
+tag=$(printf '%s' "$*" | tr -c 'A-Za-z0-9._-' '_')
 out=benchmarks/results/algos_${env}${tag:+_$tag}
 python -m mapf_torchrl.train --multirun env="$env" seed="${SEEDS:-0,1,2}" algo=dqn,iql,vdn,qmix \
   progress=false gif=false hydra.sweep.dir="$out" "$@"

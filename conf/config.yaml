@@ -3,7 +3,7 @@
 # _self_ comes before the groups, and env after the others, so that an env option may
 # carry its own recipe: other groups' choices (`override /model: cnn`) and top-level
 # values (see conf/env/random_10x10.yaml). The command line still overrides both. algo comes last:
-# a per-agent algo sets observation and model (and turns off the joint head's model.branching), over env's recipe.
+# a per-agent algo sets observation and model (and turns off the cnn's joint-head model.branching), over env's recipe.
 defaults:
   - schema
   - _self_

@@ -5,7 +5,7 @@ defaults:
   - override /observation: distance
   - override /model: cnn
 model:
-  branching: false  # env recipes turn it on for algo=dqn; per-agent algos act per agent already
+  branching: false  # the joint head's per-agent advantages; these algos act per agent already
 algo:
   name: qmix
   mixing_embed_dim: 32

@@ -4,6 +4,6 @@ defaults:
   - override /observation: distance
   - override /model: cnn
 model:
-  branching: false  # env recipes turn it on for algo=dqn; per-agent algos act per agent already
+  branching: false  # the joint head's per-agent advantages; these algos act per agent already
 algo:
   name: vdn

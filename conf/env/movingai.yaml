@@ -5,8 +5,6 @@
 defaults:
   - override /observation: distance
   - override /model: cnn
-model:
-  branching: true  # shared per-agent advantages: 3 agents learn, 2 learn faster (README)
 env:
   kind: movingai
   map: empty-8-8.map
