@@ -1,4 +1,4 @@
-"""Shared fixtures for the command-line tests: run ``python -m mapf_torchrl.<module>`` from outside.
+"""Shared fixtures for the tests: run ``python -m mapf_torchrl.<module>`` from outside, compose configs.
 
 Every training here is tiny (a few thousand frames) and writes only below pytest's
 temporary directories: the subprocesses run with ``cwd`` there and, where a test
@@ -13,6 +13,15 @@ import sys
 from pathlib import Path
 
 import pytest
+from hydra import compose, initialize_config_dir
+
+from mapf_torchrl.cli import CONFIG_DIR
+
+def compose_train(*overrides: str, **kwargs):
+    """The training config composed as ``python -m mapf_torchrl.train <overrides>`` would (no run)."""
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        return compose("config", overrides=list(overrides), **kwargs)
+
 
 #: A training that takes a few seconds: 4 batches of 512 frames, 1 update each, 2 evaluations.
 #: Short episodes (env.max_steps=16) so that episodes end and the train/return metrics appear.

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 import mapf_torchrl.cli as cli
+from conftest import compose_train
 from mapf_torchrl import builders as B
 from mapf_torchrl.config import TrainConfig
 from mapf_torchrl.envs.observations import OBSERVATIONS
@@ -36,11 +36,6 @@ REGISTRIES = {
 
 def options(group: str) -> list[str]:
     return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
-
-
-def compose_train(*overrides: str, **kwargs):
-    with initialize_config_dir(str(CONF), version_base="1.3"):
-        return compose("config", overrides=list(overrides), **kwargs)
 
 
 ALL_OPTIONS = [(g, o) for g in REGISTRIES for o in options(g)]

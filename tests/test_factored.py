@@ -6,22 +6,15 @@ import json
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import check_env_specs
 from torchrl.modules.models.multiagent import QMixer, VDNMixer
 
-import mapf_torchrl.cli as cli
-from conftest import run_cli, tiny
+from conftest import compose_train, run_cli, tiny
 from mapf_torchrl import builders as B
 from mapf_torchrl.envs import MAPFEnv, encode_joint_action, seed_instance
 
 FACTORED_ALGOS = ("iql", "vdn", "qmix")
-
-
-def compose_train(*overrides: str):
-    with initialize_config_dir(str(cli.CONFIG_DIR), version_base="1.3"):
-        return compose("config", overrides=list(overrides))
 
 
 def random_envs(num_agents=3, batch=8, seed=0, **kwargs):

@@ -6,12 +6,10 @@ import json
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import check_env_specs
 
-import mapf_torchrl.cli as cli
-from conftest import run_cli, tiny
+from conftest import compose_train, run_cli, tiny
 from mapf_torchrl import builders as B
 from mapf_torchrl.envs import MAPFEnv
 from mapf_torchrl.envs.dynamics import decode_joint_action, resolve_moves
@@ -20,11 +18,6 @@ from mapf_torchrl.envs.observations import BLOCKED_DISTANCE, DISTANCE_STEP
 from mapf_torchrl.models import make_qnet
 
 MOVINGAI = B.DATA_DIR
-
-
-def compose_train(*overrides):
-    with initialize_config_dir(str(cli.CONFIG_DIR), version_base="1.3"):
-        return compose("config", overrides=list(overrides))
 
 
 def keys_of(source, count: int, seed: int) -> set[int]:
