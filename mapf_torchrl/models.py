@@ -130,29 +130,29 @@ class AgentConvFeatures(nn.Module):
 
 
 class AgentBranches(nn.Module):
-    """Per-agent advantages ``(..., n, 5)`` from each agent's own window, one network shared by all agents.
+    """Per-agent advantages ``(B, n, 5)`` from each agent's own window, one network shared by all agents.
 
-    Agent ``i`` reads its window of :class:`AgentConvFeatures` made agent-centric: blocks, its own
-    position, its own goal plane, the other agents' positions (summed). Weight sharing learns the
-    single-agent skill — descend your own distance field, keep off blocks — once for all agents.
+    Reads the windows of :meth:`AgentConvFeatures.patches` ``(B, n, C', K)`` made agent-centric:
+    blocks, agent ``i``'s own position, its own goal plane, the other agents' positions (summed).
+    Weight sharing learns the single-agent skill — descend your own distance field, keep off
+    blocks — once for all agents.
     """
 
-    def __init__(self, features: AgentConvFeatures, hidden: int = 128):
+    def __init__(self, num_agents: int, radius: int, hidden: int = 128):
         super().__init__()
-        n, side = features.num_agents, 2 * features.radius + 1
-        self.features, self.num_agents = features, n
-        own = torch.arange(n)
-        self.register_buffer("own", 1 + own, persistent=False)  # channel of agent i's position
-        self.register_buffer("goal", 1 + n + own, persistent=False)  # channel of agent i's goal plane
+        n, side = num_agents, 2 * radius + 1
+        self.num_agents = n
+        agent = torch.arange(n)
+        self.register_buffer("agent", agent, persistent=False)
+        self.register_buffer("own", 1 + agent, persistent=False)  # channel of agent i's position
+        self.register_buffer("goal", 1 + n + agent, persistent=False)  # channel of agent i's goal plane
         self.mlp = nn.Sequential(nn.Linear(4 * side * side, hidden), nn.ReLU(), nn.Linear(hidden, NUM_ACTIONS))
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        p = self.features.patches(obs)  # (B, n, C, K)
-        agent = torch.arange(self.num_agents, device=p.device)
-        own, goal = p[:, agent, self.own], p[:, agent, self.goal]  # (B, n, K)
+    def forward(self, patches: torch.Tensor) -> torch.Tensor:
+        p = patches
+        own, goal = p[:, self.agent, self.own], p[:, self.agent, self.goal]  # (B, n, K)
         others = p[:, :, 1 : 1 + self.num_agents].sum(2) - own
-        x = torch.stack([p[:, :, 0], own, goal, others], 2).flatten(-2)
-        return self.mlp(x).reshape(*obs.shape[:-3], self.num_agents, NUM_ACTIONS)
+        return self.mlp(torch.stack([p[:, :, 0], own, goal, others], 2).flatten(-2))
 
 
 class QNetwork(nn.Module):
@@ -163,8 +163,8 @@ class QNetwork(nn.Module):
     ``Q = V + A − mean(A)`` (Wang et al., 2016): the value of a MAPF state is large
     next to the differences between joint actions, which a plain head blurs.
 
-    With ``branches`` (a module: observation → per-agent advantages ``(..., n, 5)``, e.g.
-    :class:`AgentBranches`) the joint advantage gets a per-agent part,
+    With ``branches`` (an :class:`AgentBranches` over ``features``, an :class:`AgentConvFeatures`,
+    whose windows both read: one gather per call) the joint advantage gets a per-agent part,
     ``A(s, a) = A_joint(s, a) + Σᵢ Aᵢ(s, aᵢ)`` (action branching, Tavakoli et al., 2018): what
     agent ``i``'s move is worth is learnt once for the ``5ⁿ⁻¹`` joint actions that share it,
     while ``A_joint`` keeps every joint action its own value (collisions). Still ``5ⁿ`` outputs.
@@ -210,13 +210,19 @@ class QNetwork(nn.Module):
                     nn.init.normal_(m.bias, 0.0, init_std)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        features = self.encoding(obs)
+        if self.branches is not None:
+            lead = obs.shape[:-3]
+            patches = self.encoding.patches(obs)  # the windows, gathered once for both heads
+            features = patches.reshape(*lead, self.encoding.out_features)
+            per_agent = self.branches(patches).reshape(*lead, -1)  # (..., n·5)
+        else:
+            features = self.encoding(obs)
         if self.agent_ids:  # per-agent input (*B, n, ...): append agent i's one-hot index to its features
             features = torch.cat([features, self.ids.expand(*features.shape[:-1], self.agent_ids)], -1)
         features = self.mlp(features)
         q = self.head(features)
         if self.branches is not None:
-            q = q + self.branches(obs).flatten(-2) @ self.member
+            q = q + per_agent @ self.member
         if self.value is not None:
             q = self.value(features) + q - q.mean(-1, keepdim=True)
         return q
@@ -257,7 +263,7 @@ def cnn_qnet(obs_shape, num_agents, num_actions, observation="distance", hidden=
              radius=2, init_std=None, dueling=True, agent_ids=0, branching=False, **_):
     """3×3 convolutions over stacked planes read out around the agents' cells, then a dueling MLP head."""
     features = AgentConvFeatures(obs_shape, num_agents, channels, radius)
-    branches = AgentBranches(features) if branching else None
+    branches = AgentBranches(num_agents, radius) if branching else None
     return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids, branches)
 
 

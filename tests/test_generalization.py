@@ -187,13 +187,14 @@ def test_branching_head_adds_each_agents_advantage_to_every_joint_action_with_it
     torch.manual_seed(0)
     net = make_qnet("cnn", (7, 6, 6), 3, 125, dueling=False, branching=True)
     obs = MAPFEnv.random(6, 6, num_agents=3, batch_size=(2,), seed=0, observation="distance").reset()["observation"]
-    per_agent = net.branches(obs)  # (2, 3, 5)
+    advantages = lambda o: net.branches(net.encoding.patches(o))  # noqa: E731
+    per_agent = advantages(obs)  # (2, 3, 5)
     table = decode_joint_action(torch.arange(125), 3)
     expected = net.head(net.mlp(net.encoding(obs))) + sum(per_agent[:, i, table[:, i]] for i in range(3))
     torch.testing.assert_close(net(obs), expected)
     # One network for all agents, on agent-centric windows: swapping two agents swaps their advantages.
     swapped = obs[:, [0, 2, 1, 3, 5, 4, 6]]
-    torch.testing.assert_close(net.branches(swapped), per_agent[:, [1, 0, 2]])
+    torch.testing.assert_close(advantages(swapped), per_agent[:, [1, 0, 2]])
     with pytest.raises(ValueError, match="not the 5\\*\\*3 joint actions"):
         make_qnet("cnn", (7, 6, 6), 3, 5, branching=True)
     with pytest.raises(ValueError, match="model=cnn"):
