@@ -11,8 +11,12 @@ each compared with its CBS optimum. Prints a markdown table, mean ± std over se
         --extra env.action_mask=true
     python benchmarks/generalization.py --env movingai --agents 2 3 4 --seeds 0
     python benchmarks/generalization.py --env random_10x10 --agents 2 --densities 0.05 0.1 0.15 0.2 0.25
+    python benchmarks/generalization.py --env random_10x10 --agents 8 --seeds 0 --tag vdn --extra algo=vdn \
+        --eval-extra cbs_time_limit=2 reference_fallback=lacam
 
 ``--densities`` adds a held-out evaluation per obstacle density (random instances only).
+Where CBS cannot finish, ``--eval-extra reference_fallback=lacam`` judges against LaCAM's plan;
+the table says which share of the instances each reference covers.
 Runs whose directory already holds ``eval.json`` are not trained again (``--retrain`` forces it),
 so an interrupted benchmark picks up where it stopped. ``--jobs 2`` trains two runs side by side,
 each on one core (``threads=1``, the default): the wall times below are per run under that load.
@@ -59,16 +63,17 @@ def job(args, n: int, seed: int) -> dict:
     run_dir = args.out / f"{name}_n{n}_seed{seed}"
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     trained = train(args.env, n, seed, run_dir, args.extra, args.retrain)
-    held = evaluate(run_dir, "default", args.episodes, args.eval_seed)
+    held = evaluate(run_dir, "default", args.episodes, args.eval_seed, *args.eval_extra)
     row = {
         "env": args.env, "tag": args.tag, "agents": n, "seed": seed,
         "train_frames": trained["frames"], "train_wall_s": trained["wall_time_s"],
         "train_eval_success": trained["success_rate"],
         **{k: held[k] for k in ("success_rate", "soc_ratio", "makespan", "collisions_per_episode", "episodes")},
+        "optimal_solved": held["optimal_solved"], "reference_solved": held.get("reference_solved", held["optimal_solved"]),
         "by_optimal_makespan": held["by_optimal_makespan"], "by_density": {},
     }
     for d in args.densities:
-        e = evaluate(run_dir, f"density{d}", args.density_episodes, args.eval_seed, f"density={d}")
+        e = evaluate(run_dir, f"density{d}", args.density_episodes, args.eval_seed, f"density={d}", *args.eval_extra)
         row["by_density"][d] = {"success_rate": e["success_rate"], "soc_ratio": e["soc_ratio"]}
     return row
 
@@ -82,18 +87,21 @@ def mean_std(xs) -> str:
 
 def report(args, rows: list[dict]) -> None:
     print(f"\nmeasured {datetime.date.today()} | env={args.env} tag={args.tag} | overrides: "
-          f"{' '.join(args.extra) or '(recipe defaults)'} | held-out: {args.episodes} episodes, seed {args.eval_seed}\n")
-    print("| agents | seeds | held-out success | SOC/optimal | makespan | collisions/ep | train minutes "
-          "| train frames | target (success, SOC) | met by |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          f"{' '.join(args.extra) or '(recipe defaults)'} | held-out: {args.episodes} episodes, seed {args.eval_seed} "
+          f"{' '.join(args.eval_extra)}\n")
+    print("| agents | seeds | held-out success | SOC/reference | reference: CBS, fallback | makespan | collisions/ep "
+          "| train minutes | train frames | target (success, SOC) | met by |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for n in args.agents:
         rs = [r for r in rows if r["agents"] == n]
         target = TARGETS.get((args.env, n))
         ok = sum(r["success_rate"] >= target[0] and r["soc_ratio"] <= target[1] and r["train_wall_s"] <= 1800
                  for r in rs) if target else 0
         met = f"{ok}/{len(rs)} seeds" if target else "–"
+        cbs = statistics.mean(r.get("optimal_solved", 1.0) for r in rs)
+        fallback = statistics.mean(r.get("reference_solved", 1.0) for r in rs) - cbs
         print(f"| {n} | {len(rs)} | {mean_std([r['success_rate'] for r in rs])} | {mean_std([r['soc_ratio'] for r in rs])} "
-              f"| {mean_std([r['makespan'] for r in rs])} | {mean_std([r['collisions_per_episode'] for r in rs])} "
+              f"| {cbs:.0%}, {fallback:.0%} | {mean_std([r['makespan'] for r in rs])} | {mean_std([r['collisions_per_episode'] for r in rs])} "
               f"| {mean_std([r['train_wall_s'] / 60 for r in rs])} | {statistics.mean(r['train_frames'] for r in rs):,.0f} "
               f"| {target or '–'} | {met} |")
     for n in args.agents:
@@ -120,6 +128,8 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--tag", default="default", help="names this variant's run dirs (with --extra)")
     parser.add_argument("--extra", nargs="*", default=[], help="more training overrides for every run")
+    parser.add_argument("--eval-extra", nargs="*", default=[],
+                        help="overrides for every evaluation (cbs_time_limit=2 reference_fallback=lacam)")
     parser.add_argument("--episodes", type=int, default=1000, help="held-out evaluation episodes")
     parser.add_argument("--eval-seed", type=int, default=20261215, help="held-out stream seed (not training's)")
     parser.add_argument("--densities", nargs="*", type=float, default=[])

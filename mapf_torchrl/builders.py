@@ -248,11 +248,11 @@ def _vdn_loss(cfg, actor, env):
 def _qmix_loss(cfg, actor, env):
     if env is None:
         raise ValueError("algo=qmix needs the env to size its state: make_loss(cfg, actor, env)")
-    state_shape = env.observation_spec["observation"].shape[len(env.batch_size):]
+    state_shape = env.observation_spec["state"].shape[len(env.batch_size):]
     mixer = QMixer(state_shape=state_shape, mixing_embed_dim=cfg.algo.mixing_embed_dim, n_agents=env.num_agents,
                    device=env.device)
-    # The global state is the joint planes "observation", what the centralized DQN sees.
-    return _mixer_loss(actor, TensorDictModule(mixer, in_keys=[("agents", "chosen_action_value"), "observation"],
+    # The global state is the env's compact "state" (positions, goals, distances to go), not the joint planes.
+    return _mixer_loss(actor, TensorDictModule(mixer, in_keys=[("agents", "chosen_action_value"), "state"],
                                                out_keys=["chosen_action_value"]), cfg)
 
 
@@ -269,7 +269,7 @@ ALGOS = {
     "dqn": Algo("joint", _dqn_loss, REPLAY_KEYS),
     "iql": Algo("factored", _iql_loss, AGENT_REPLAY_KEYS + (("next", "agents", "reward"),)),
     "vdn": Algo("factored", _vdn_loss, AGENT_REPLAY_KEYS + (("next", "reward"),)),
-    "qmix": Algo("factored", _qmix_loss, AGENT_REPLAY_KEYS + (("next", "reward"), "observation", ("next", "observation"))),
+    "qmix": Algo("factored", _qmix_loss, AGENT_REPLAY_KEYS + (("next", "reward"), "state", ("next", "state"))),
 }
 
 

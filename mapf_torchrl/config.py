@@ -75,7 +75,7 @@ class AlgoConfig:
     """What learns: ``dqn`` (one Q-network over joint actions) or a per-agent Q-network (``iql``, ``vdn``, ``qmix``)."""
 
     name: str = "dqn"
-    mixing_embed_dim: int = 32  #: qmix: width of the QMixer hypernetworks' mixing layer
+    mixing_embed_dim: int = 8  #: qmix: width of the QMixer hypernetworks' mixing layer
 
 
 @dataclasses.dataclass
@@ -151,7 +151,8 @@ class TrainConfig:
     stop_success_rate: float = 1.0  #: ... and a greedy success rate of at least this
     time_limit_s: Optional[float] = None  #: stop training (then evaluate and save) after this much wall time
     checkpoint_interval: int = 51_200  #: frames between periodic checkpoints
-    cbs_time_limit: float = 10.0
+    cbs_time_limit: float = 10.0  #: seconds per instance for CBS
+    reference_fallback: Optional[str] = None  #: pymapf solver ("lacam", 10 s) as the reference where CBS times out
     gif: bool = True
     progress: bool = True
     resume: Optional[str] = None  #: a previous run dir to continue from its checkpoint.pt

@@ -25,7 +25,7 @@ from . import builders as B
 from .checkpoint import CHECKPOINT, load_checkpoint
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
 from .config import EnvConfig, TrainConfig
-from .evaluation import OptimumCache, breakdown, evaluate, scalar_metrics
+from .evaluation import OptimumCache, breakdown, evaluate, reference_note, scalar_metrics
 from .plots import save_ratio_histogram
 from .render import render_rollout_gif
 from .utils import json_safe, write_text_atomic
@@ -77,7 +77,7 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
         actor.load_state_dict(ckpt["actor"])
     except RuntimeError:
         raise ValueError(f"{cfg.run_dir}: checkpoint does not match env {train_cfg.env.kind} (grid size)") from None
-    metrics, rollout = evaluate(actor, env, cfg.episodes, OptimumCache(cfg.cbs_time_limit))
+    metrics, rollout = evaluate(actor, env, cfg.episodes, OptimumCache(cfg.cbs_time_limit, cfg.reference_fallback))
     tables = breakdown(metrics["rows"])
     result = {**scalar_metrics(metrics), "run_dir": str(cfg.run_dir), "algo": train_cfg.algo.name,
               "env": OmegaConf.to_container(train_cfg.env),
@@ -92,7 +92,7 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
     print(
         f"evaluated {metrics['episodes']} episodes: success {metrics['success_rate']:.3f} | SOC/optimal "
         f"{metrics['soc_ratio']:.3f} | makespan {metrics['makespan']:.1f} | collisions/ep "
-        f"{metrics['collisions_per_episode']:.2f} | {out_dir}"
+        f"{metrics['collisions_per_episode']:.2f}{reference_note(metrics)} | {out_dir}"
     )
     return result
 

@@ -11,7 +11,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import step_mdp
 
-from .baselines import solve_optimal
+from .baselines import solve_optimal, solve_suboptimal
 from .envs.mapf_env import MAPFEnv
 from .metrics import episode_metrics
 
@@ -54,17 +54,35 @@ def obstacle_density(grid: np.ndarray) -> float:
 
 
 class OptimumCache:
-    """CBS optima keyed by instance, so a fixed instance is solved once."""
+    """The reference plan of each instance, cached so that a fixed instance is solved once.
 
-    def __init__(self, time_limit: float = 10.0):
-        self.time_limit, self._cache = time_limit, {}
+    The reference is the CBS optimum. Where CBS runs out of ``time_limit`` and ``fallback``
+    names a pymapf solver (``"lacam"``), that solver's plan, found within ``fallback_time_limit``,
+    is the reference instead: its :attr:`~mapf_torchrl.baselines.Plan.algorithm` says which,
+    and the metrics count both.
+    """
+
+    def __init__(self, time_limit: float = 10.0, fallback: str | None = None, fallback_time_limit: float = 10.0):
+        if fallback is not None:
+            import pymapf
+
+            choices = sorted(set(pymapf.available_solvers()) - {"cbs"})
+            if fallback.lower() not in choices:
+                raise ValueError(f"reference_fallback={fallback!r}: choose a pymapf solver other than CBS, "
+                                 f"one of {choices}, or null")
+        self.time_limit, self.fallback, self.fallback_time_limit = time_limit, fallback, fallback_time_limit
+        self._cache = {}
 
     def __call__(self, grid, starts, goals):
         key = (grid.tobytes(), grid.shape, starts.tobytes(), goals.tobytes())
         if key not in self._cache:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                self._cache[key] = solve_optimal(grid, starts, goals, time_limit=self.time_limit)
+                plan = solve_optimal(grid, starts, goals, time_limit=self.time_limit)
+                if not plan.solved and self.fallback is not None:
+                    plan = solve_suboptimal(grid, starts, goals, algorithm=self.fallback,
+                                            time_limit=self.fallback_time_limit)
+            self._cache[key] = plan
         return self._cache[key]
 
 
@@ -78,7 +96,9 @@ def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None =
         ``makespan`` over solved episodes, ``optimal_sum_of_costs`` on the same episodes
         (on all episodes when none is solved, so the optimum is still shown),
         ``soc_ratio`` / ``makespan_ratio`` as means of per-episode ratios, ``csr``,
-        ``isr``, ``collisions_per_episode``, ``optimal_solved``) and the first batch's rollout.
+        ``isr``, ``collisions_per_episode``, ``optimal_solved`` (the fraction of episodes CBS solved),
+        ``reference_solved`` (CBS or ``optimum``'s fallback solved)) and the first batch's rollout. The
+        "optimal" entries and ratios are against the reference plan: CBS's, else the fallback's.
     """
     optimum = optimum or OptimumCache()
     if seed is not None:
@@ -100,6 +120,7 @@ def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None =
                     collisions=int(m["collisions"][b]),
                     opt_soc=plan.sum_of_costs if plan.solved else None,
                     opt_makespan=plan.makespan if plan.solved else None,
+                    reference=plan.algorithm if plan.solved else None,
                     density=obstacle_density(grid),
                 )
             )
@@ -124,10 +145,20 @@ def summarize_rows(rows: list[dict]) -> dict:
         "soc_ratio": mean([r["soc"] / r["opt_soc"] for r in ref]),
         "makespan_ratio": mean([r["makespan"] / r["opt_makespan"] for r in ref if r["opt_makespan"]]),
         "collisions_per_episode": mean([r["collisions"] for r in rows]),
-        "optimal_solved": mean([r["opt_soc"] is not None for r in rows]),
+        "optimal_solved": mean([r["reference"] == "cbs" for r in rows]),
+        "reference_solved": mean([r["opt_soc"] is not None for r in rows]),
         "soc_ratios": [r["soc"] / r["opt_soc"] for r in ref],
         "rows": rows,
     }
+
+
+def reference_note(metrics: dict) -> str:
+    """``""`` when CBS gave every reference; else the share of the episodes each reference covers."""
+    refs = [r["reference"] or "none" for r in metrics["rows"]]
+    if all(ref == "cbs" for ref in refs):
+        return ""
+    shares = {ref: refs.count(ref) / len(refs) for ref in sorted(set(refs), key=lambda x: (x != "cbs", x))}
+    return " | reference: " + ", ".join(f"{'CBS' if ref == 'cbs' else ref} {share:.0%}" for ref, share in shares.items())
 
 
 #: Per-episode entries of the metrics dict; :func:`scalar_metrics` drops them.

@@ -27,7 +27,7 @@ from . import builders as B
 from .checkpoint import REPLAY_DIR, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from .config import TrainConfig
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors, run_dir_of
-from .evaluation import OptimumCache, evaluate, scalar_metrics
+from .evaluation import OptimumCache, evaluate, reference_note, scalar_metrics
 from .plots import save_learning_curve
 from .render import render_rollout_gif
 from .utils import json_safe, write_text_atomic
@@ -117,7 +117,7 @@ def train(cfg, run_dir: Path) -> dict:
     random.seed(cfg.seed), np.random.seed(cfg.seed), torch.manual_seed(cfg.seed)
     env = B.make_env(cfg, device=device)
     eval_env = B.make_env(cfg, num_envs=cfg.eval_episodes, seed=cfg.env.eval_seed, device=device, split="eval")
-    learner, optimum = Learner.build(cfg, env), OptimumCache(cfg.cbs_time_limit)
+    learner, optimum = Learner.build(cfg, env), OptimumCache(cfg.cbs_time_limit, cfg.reference_fallback)
     counters = {"frames": 0, "updates": 0, "train_episodes": 0, "wall_time_s": 0.0}
     curve: list[dict] = []
     if ckpt is not None:
@@ -233,7 +233,7 @@ def finish(cfg, run_dir: Path, metrics: dict, counters: dict, curve: list, rollo
         f"done: {counters['frames']} frames in {counters['wall_time_s']:.1f}s | success {metrics['success_rate']:.2f} "
         f"| SOC {metrics['sum_of_costs']:.1f} (optimal {metrics['optimal_sum_of_costs']:.1f}, "
         f"ratio {metrics['soc_ratio']:.3f}) | makespan {metrics['makespan']:.1f} "
-        f"| collisions/ep {metrics['collisions_per_episode']:.2f} | {run_dir}"
+        f"| collisions/ep {metrics['collisions_per_episode']:.2f}{reference_note(metrics)} | {run_dir}"
     )
     return result
 

@@ -7,17 +7,61 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
 from conftest import run_cli, tiny
 from mapf_torchrl import compare as C
+from mapf_torchrl.baselines import validate_plan
+from mapf_torchrl.evaluation import OptimumCache, reference_note, summarize_rows
 
 METRICS = ("success_rate", "sum_of_costs", "optimal_sum_of_costs", "soc_ratio", "makespan", "collisions_per_episode")
 
 
 def evaluate_dirs(run_dir: Path) -> set[Path]:
     return {p for p in (run_dir / "evaluate").glob("*") if p.is_dir()} if (run_dir / "evaluate").is_dir() else set()
+
+
+# --------------------------------------------------------------------------------------------- references
+
+
+def crowded_instance(n=12, size=16, seed=0):
+    """``n`` agents with random distinct starts and goals on an empty ``size``² grid."""
+    cells = np.random.default_rng(seed).choice(size * size, 2 * n, replace=False)
+    rc = np.stack([cells // size, cells % size], -1)
+    return np.zeros((size, size), dtype=np.int64), rc[:n], rc[n:]
+
+
+def test_reference_falls_back_to_lacam_where_cbs_times_out():
+    grid, starts, goals = crowded_instance()
+    # 1 µs ends CBS before its first node (12 agents need 11 nodes); LaCAM gets its own 10 s
+    assert not OptimumCache(1e-6)(grid, starts, goals).solved
+    cache = OptimumCache(1e-6, fallback="lacam")
+    plan = cache(grid, starts, goals)
+    assert plan.solved and plan.algorithm == "lacam" and not plan.optimal
+    validate_plan(grid, starts, goals, plan.paths)
+    assert cache(grid, starts, goals) is plan  # cached
+    assert OptimumCache(10.0, fallback="lacam")(grid, starts, goals).algorithm == "cbs"  # CBS first where it finishes
+
+
+def test_metrics_count_each_reference():
+    row = dict(success=True, isr=1.0, soc=12, makespan=6, collisions=0, density=0.0)
+    rows = [{**row, "opt_soc": 10, "opt_makespan": 5, "reference": "cbs"},
+            {**row, "opt_soc": 12, "opt_makespan": 6, "reference": "lacam"},
+            {**row, "opt_soc": None, "opt_makespan": None, "reference": None}]
+    m = summarize_rows(rows)
+    assert m["optimal_solved"] == pytest.approx(1 / 3) and m["reference_solved"] == pytest.approx(2 / 3)
+    assert m["soc_ratio"] == pytest.approx((1.2 + 1.0) / 2)
+    assert reference_note(m) == " | reference: CBS 33%, lacam 33%, none 33%"
+    assert reference_note(summarize_rows(rows[:1])) == ""
+
+
+def test_unknown_reference_fallback_is_a_value_error():
+    with pytest.raises(ValueError, match="reference_fallback='nope'.*lacam"):
+        OptimumCache(1.0, fallback="nope")
+    with pytest.raises(ValueError, match="other than CBS"):
+        OptimumCache(1.0, fallback="cbs")
 
 
 # --------------------------------------------------------------------------------------------- evaluate

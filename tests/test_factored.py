@@ -101,6 +101,25 @@ def test_agent_centric_planes_come_from_the_joint_planes():
         torch.testing.assert_close(agents[:, i, 4], goals)  # others' goals
 
 
+def test_global_state_is_positions_goals_and_distances_to_go():
+    """The mixer's ``state``: per agent (row, col, goal row, goal col) / (H − 1, W − 1) and BFS distance / (H + W)."""
+    _, env = random_envs(num_agents=3, batch=4, seed=5)
+    td = env.rollout(6, break_when_any_done=False)
+    assert env.observation_spec["state"].shape == (4, 3, 5)
+    for step in (td, td["next"]):
+        state, pos, goals = step["state"], step["positions"].float(), step["goals"].float()
+        torch.testing.assert_close(state[..., :2], pos / 9)
+        torch.testing.assert_close(state[..., 2:4], goals / 9)
+        on_goal = (step["positions"] == step["goals"]).all(-1)
+        assert torch.equal(state[..., 4] == 0, on_goal)  # distance 0 exactly on the goal
+        # the BFS distance is never below the Manhattan distance, and 0.2 per step here
+        assert bool((state[..., 4] * 20 + 1e-4 >= (pos - goals).abs().sum(-1)).all())
+    moved = (td["next", "positions"] != td["positions"]).any(-1)
+    step_change = (td["next", "state"][..., 4] - td["state"][..., 4]).abs() * 20
+    torch.testing.assert_close(step_change[moved], torch.ones_like(step_change[moved]))  # one move = one BFS step
+    assert bool((step_change[~moved] == 0).all())
+
+
 # --------------------------------------------------------------------------------------------- mixers and losses
 
 

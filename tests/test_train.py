@@ -215,6 +215,7 @@ BAD_TRAIN = {
     "cuda_without_gpu": (["device=cuda"], ("cuda",)),
     "resume_nowhere": (["resume={tmp}/nowhere"], ("resume=", "nowhere")),
     "resume_corrupt": (["resume={corrupt}"], ("garbled", "corrupt")),
+    "unknown_reference_fallback": (["reference_fallback=nope"], ("reference_fallback", "nope")),
 }
 
 

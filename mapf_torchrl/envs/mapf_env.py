@@ -31,6 +31,21 @@ DEFAULT_MAX_JOINT_ACTIONS = 5**6
 ACTION_MODES = ("joint", "factored")
 
 
+#: Features per agent of the factored mode's global ``"state"`` (see :func:`agent_state`).
+STATE_FEATURES = 5
+
+
+def agent_state(positions: torch.Tensor, goals: torch.Tensor, distance: torch.Tensor, height: int, width: int):
+    """The factored mode's global state ``(..., n, 5)``: position, goal and distance to go, each about [0, 1].
+
+    A mixer (QMIX's hypernetworks) conditions on it. The joint planes would also do, but their
+    ``(1 + 2n)·H·W`` inputs up to 4.0 give the hypernetworks' first layer gains around 10: the
+    mixer's ``V(s)`` then absorbs the value and the agents' Qs collapse to near zero.
+    """
+    scale = torch.tensor([max(height - 1, 1), max(width - 1, 1)], dtype=torch.float32, device=positions.device)
+    return torch.cat([positions / scale, goals / scale, (distance / (height + width)).unsqueeze(-1)], dim=-1)
+
+
 class MAPFEnv(EnvBase):
     """Centralized multi-agent path finding on a 4-connected grid (seed §2–4).
 
@@ -94,6 +109,9 @@ class MAPFEnv(EnvBase):
         - ``("agents", "observation")``: float32 ``(*B, n, 5, H, W)``, agent ``i``'s view
           ``[blocks, own position, own goal plane or distance field, others' positions,
           others' goals]`` (:mod:`mapf_torchrl.envs.observations`);
+        - ``"state"``: float32 ``(*B, n, 5)``, the compact global state a mixer reads
+          (:func:`agent_state`): per agent its row and column, its goal's row and column,
+          each over ``H − 1`` / ``W − 1``, and its BFS distance to its goal over ``H + W``;
         - ``("agents", "action_mask")`` (with ``action_mask=True``): bool ``(*B, n, 5)``;
         - action: ``("agents", "action")``, Categorical(5) int64 ``(*B, n)``, seed Table 2 order;
         - reward: ``("agents", "reward")`` float32 ``(*B, n, 1)``, each agent's summed
@@ -185,6 +203,7 @@ class MAPFEnv(EnvBase):
             if self.action_mask:
                 agents["action_mask"] = Binary(shape=(*B, n, NUM_ACTIONS), dtype=torch.bool)
             extra["agents"] = Composite(agents, shape=(*B, n))
+            extra["state"] = Unbounded(shape=(*B, n, STATE_FEATURES), dtype=torch.float32)
         elif self.action_mask:
             extra["action_mask"] = Binary(shape=(*B, num_joint_actions(n)), dtype=torch.bool)
         self.observation_spec = Composite(
@@ -302,6 +321,8 @@ class MAPFEnv(EnvBase):
                 agents["reward"] = reward.unsqueeze(-1)
             if valid is not None:
                 agents["action_mask"] = valid
+            distance = self._dist.gather(2, flat_cells.unsqueeze(-1)).squeeze(-1)
+            out["state"] = agent_state(state["positions"], self._goals, distance, self.height, self.width)
             out["agents"] = TensorDict._new_unsafe(
                 {k: self._shaped(v) for k, v in agents.items()},
                 batch_size=(*self.batch_size, self.num_agents), device=self.device,
