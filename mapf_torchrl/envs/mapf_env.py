@@ -38,9 +38,9 @@ STATE_FEATURES = 5
 def agent_state(positions: torch.Tensor, goals: torch.Tensor, distance: torch.Tensor, height: int, width: int):
     """The factored mode's global state ``(..., n, 5)``: position, goal and distance to go, each about [0, 1].
 
-    A mixer (QMIX's hypernetworks) conditions on it. The joint planes would also do, but their
-    ``(1 + 2n)·H·W`` inputs up to 4.0 give the hypernetworks' first layer gains around 10: the
-    mixer's ``V(s)`` then absorbs the value and the agents' Qs collapse to near zero.
+    A mixer (QMIX's hypernetworks) conditions on it. With the joint planes instead, ``(1 + 2n)·H·W``
+    inputs up to 4.0, the hypernetworks started with gains of about 10 on each agent's Q: the
+    mixer's ``V(s)`` absorbed the value, the agents' Qs collapsed to near zero and nothing was learnt.
     """
     scale = torch.tensor([max(height - 1, 1), max(width - 1, 1)], dtype=torch.float32, device=positions.device)
     return torch.cat([positions / scale, goals / scale, (distance / (height + width)).unsqueeze(-1)], dim=-1)
