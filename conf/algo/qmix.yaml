@@ -8,4 +8,4 @@ model:
   branching: false  # the joint head's per-agent advantages; these algos act per agent already
 algo:
   name: qmix
-  mixing_embed_dim: 8  # 32 learnt nothing on seed_2 (seed 1): wider mixing layers start with gains of ~5 on the Qs
+  mixing_embed_dim: 8  # with 32 (and this state) seed_2 was not solved for seeds 0 and 1; with 8 both were
