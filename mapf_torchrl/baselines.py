@@ -370,6 +370,13 @@ def solve_optimal(
     return _finish(Plan(status, "cbs", reason, runtime), strict, "solve_optimal")
 
 
+def suboptimal_solvers() -> list[str]:
+    """The pymapf solvers :func:`solve_suboptimal` accepts: all but CBS, sorted."""
+    import pymapf
+
+    return sorted(set(pymapf.available_solvers()) - {"cbs"})
+
+
 def solve_suboptimal(
     grid,
     starts,
@@ -408,8 +415,8 @@ def solve_suboptimal(
     name = algorithm.lower()
     if name == "cbs":
         raise ValueError("CBS is optimal: use solve_optimal")
-    if name not in pymapf.available_solvers():
-        raise ValueError(f"unknown algorithm {algorithm!r}; available: {pymapf.available_solvers()}")
+    if name not in suboptimal_solvers():
+        raise ValueError(f"unknown algorithm {algorithm!r}; available: {suboptimal_solvers()}")
     params = inspect.signature(type(pymapf.get_solver(name)).__init__).parameters
     if "time_limit" in params:
         solver_kwargs.setdefault("time_limit", time_limit)

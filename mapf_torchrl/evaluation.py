@@ -11,7 +11,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import step_mdp
 
-from .baselines import solve_optimal, solve_suboptimal
+from .baselines import solve_optimal, solve_suboptimal, suboptimal_solvers
 from .envs.mapf_env import MAPFEnv
 from .metrics import episode_metrics
 
@@ -63,13 +63,9 @@ class OptimumCache:
     """
 
     def __init__(self, time_limit: float = 10.0, fallback: str | None = None, fallback_time_limit: float = 10.0):
-        if fallback is not None:
-            import pymapf
-
-            choices = sorted(set(pymapf.available_solvers()) - {"cbs"})
-            if fallback.lower() not in choices:
-                raise ValueError(f"reference_fallback={fallback!r}: choose a pymapf solver other than CBS, "
-                                 f"one of {choices}, or null")
+        if fallback is not None and fallback.lower() not in suboptimal_solvers():
+            raise ValueError(f"reference_fallback={fallback!r}: choose a pymapf solver other than CBS, "
+                             f"one of {suboptimal_solvers()}, or null")
         self.time_limit, self.fallback, self.fallback_time_limit = time_limit, fallback, fallback_time_limit
         self._cache = {}
 

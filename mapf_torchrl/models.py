@@ -112,7 +112,11 @@ class AgentConvFeatures(nn.Module):
         self.out_features = num_agents * width * side * side
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.patches(obs).reshape(*obs.shape[:-3], self.out_features)
+        return self.flat(self.patches(obs), obs.shape[:-3])
+
+    def flat(self, patches: torch.Tensor, lead: Sequence[int]) -> torch.Tensor:
+        """The features ``(*lead, out_features)`` of :meth:`patches` of observations with batch shape ``lead``."""
+        return patches.reshape(*lead, self.out_features)
 
     def patches(self, obs: torch.Tensor) -> torch.Tensor:
         """``(B, n, C', (2r + 1)²)``: every plane and feature map in each agent's window (``B`` = flat lead)."""
@@ -148,8 +152,8 @@ class AgentBranches(nn.Module):
         self.register_buffer("goal", 1 + n + agent, persistent=False)  # channel of agent i's goal plane
         self.mlp = nn.Sequential(nn.Linear(4 * side * side, hidden), nn.ReLU(), nn.Linear(hidden, NUM_ACTIONS))
 
-    def forward(self, patches: torch.Tensor) -> torch.Tensor:
-        p = patches
+    def forward(self, p: torch.Tensor) -> torch.Tensor:
+        """Advantages ``(B, n, 5)`` from :meth:`AgentConvFeatures.patches` ``p`` ``(B, n, C', K)``."""
         own, goal = p[:, self.agent, self.own], p[:, self.agent, self.goal]  # (B, n, K)
         others = p[:, :, 1 : 1 + self.num_agents].sum(2) - own
         return self.mlp(torch.stack([p[:, :, 0], own, goal, others], 2).flatten(-2))
@@ -213,7 +217,7 @@ class QNetwork(nn.Module):
         if self.branches is not None:
             lead = obs.shape[:-3]
             patches = self.encoding.patches(obs)  # the windows, gathered once for both heads
-            features = patches.reshape(*lead, self.encoding.out_features)
+            features = self.encoding.flat(patches, lead)
             per_agent = self.branches(patches).reshape(*lead, -1)  # (..., n·5)
         else:
             features = self.encoding(obs)

@@ -17,6 +17,7 @@ from hydra import compose, initialize_config_dir
 
 from mapf_torchrl.cli import CONFIG_DIR
 
+
 def compose_train(*overrides: str, **kwargs):
     """The training config composed as ``python -m mapf_torchrl.train <overrides>`` would (no run)."""
     with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):

@@ -290,9 +290,13 @@ class MAPFEnv(EnvBase):
             return t
         return t.reshape(*self.batch_size, *t.shape[1:])
 
+    def _goal_distance(self, flat_cells: torch.Tensor) -> torch.Tensor:
+        """BFS distance ``(N, n)`` of each agent, on flat cell ``flat_cells`` (row · W + col), to its goal."""
+        return self._dist.gather(2, flat_cells.unsqueeze(-1)).squeeze(-1)
+
     def _distances(self, positions: torch.Tensor, cells: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         manhattan = (positions - self._goals).abs().sum(-1).to(torch.float32)
-        bfs = self._dist.gather(2, table_lookup(self._obs_index, cells).unsqueeze(-1)).squeeze(-1)
+        bfs = self._goal_distance(table_lookup(self._obs_index, cells))
         return manhattan, bfs
 
     def _output(self, state: dict[str, torch.Tensor], cells: torch.Tensor, components, reward=None) -> TensorDictBase:
@@ -321,8 +325,8 @@ class MAPFEnv(EnvBase):
                 agents["reward"] = reward.unsqueeze(-1)
             if valid is not None:
                 agents["action_mask"] = valid
-            distance = self._dist.gather(2, flat_cells.unsqueeze(-1)).squeeze(-1)
-            out["state"] = agent_state(state["positions"], self._goals, distance, self.height, self.width)
+            out["state"] = agent_state(state["positions"], self._goals, self._goal_distance(flat_cells),
+                                       self.height, self.width)
             out["agents"] = TensorDict._new_unsafe(
                 {k: self._shaped(v) for k, v in agents.items()},
                 batch_size=(*self.batch_size, self.num_agents), device=self.device,
