@@ -18,7 +18,9 @@ each compared with its CBS optimum. Prints a markdown table, mean ± std over se
 Where CBS cannot finish, ``--eval-extra reference_fallback=lacam`` judges against LaCAM's plan;
 the table says which share of the instances each reference covers.
 Runs whose directory already holds ``eval.json`` are not trained again (``--retrain`` forces it),
-so an interrupted benchmark picks up where it stopped. ``--jobs 2`` trains two runs side by side,
+so an interrupted benchmark picks up where it stopped, and ``--eval-extra loop_break=true`` judges
+finished runs again with the loop-breaking greedy policy (each ``--eval-extra`` set has its own
+held-out dir). ``--jobs 2`` trains two runs side by side,
 each on one core (``threads=1``, the default): the wall times below are per run under that load.
 Results go to ``--out`` (default ``benchmarks/results/generalization``), plus ``summary.json``.
 """
@@ -28,6 +30,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import re
 import statistics
 import subprocess
 import sys
@@ -58,12 +61,18 @@ def evaluate(run_dir: Path, name: str, episodes: int, seed: int, *extra: str) ->
     return json.loads((out / "eval.json").read_text())
 
 
+def eval_tag(eval_extra: list[str]) -> str:
+    """Names the held-out evaluations of one set of ``--eval-extra`` overrides, so each set is kept apart."""
+    return "_".join(re.sub(r"[^A-Za-z0-9.]+", "-", e) for e in eval_extra)
+
+
 def job(args, n: int, seed: int) -> dict:
     name = args.env if args.tag == "default" else f"{args.env}_{args.tag}"
     run_dir = args.out / f"{name}_n{n}_seed{seed}"
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     trained = train(args.env, n, seed, run_dir, args.extra, args.retrain)
-    held = evaluate(run_dir, "default", args.episodes, args.eval_seed, *args.eval_extra)
+    suffix = f"_{eval_tag(args.eval_extra)}" if args.eval_extra else ""
+    held = evaluate(run_dir, f"default{suffix}", args.episodes, args.eval_seed, *args.eval_extra)
     row = {
         "env": args.env, "tag": args.tag, "agents": n, "seed": seed,
         "train_frames": trained["frames"], "train_wall_s": trained["wall_time_s"],
@@ -73,7 +82,8 @@ def job(args, n: int, seed: int) -> dict:
         "by_optimal_makespan": held["by_optimal_makespan"], "by_density": {},
     }
     for d in args.densities:
-        e = evaluate(run_dir, f"density{d}", args.density_episodes, args.eval_seed, f"density={d}", *args.eval_extra)
+        e = evaluate(run_dir, f"density{d}{suffix}", args.density_episodes, args.eval_seed, f"density={d}",
+                     *args.eval_extra)
         row["by_density"][d] = {"success_rate": e["success_rate"], "soc_ratio": e["soc_ratio"]}
     return row
 
@@ -144,7 +154,8 @@ def main() -> None:
         rows = list(pool.map(lambda ns: job(args, *ns), [(n, s) for n in args.agents for s in args.seeds]))
     report(args, rows)
     args.out.mkdir(parents=True, exist_ok=True)
-    summary = args.out / f"summary_{args.env}_{args.tag}.json"
+    suffix = f"_{eval_tag(args.eval_extra)}" if args.eval_extra else ""
+    summary = args.out / f"summary_{args.env}_{args.tag}{suffix}.json"
     summary.write_text(json.dumps(rows, indent=2))
 
 

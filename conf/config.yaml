@@ -20,9 +20,12 @@ defaults:
 
 seed: 0
 device: auto
-total_frames: 300000
-frames_per_batch: 1024
-updates_per_batch: 16
+# Throughput settings (README, "Throughput against learning speed"): 256 envs x 16 steps per batch,
+# 8 updates of 512 per batch (one replayed transition per frame), the target copied every 20
+# updates (target_update/hard) and epsilon annealed over 800k frames (exploration/linear).
+total_frames: 2000000
+frames_per_batch: 4096
+updates_per_batch: 8
 lr: 0.001
 gamma: 0.95
 reward_scale: 0.1

@@ -39,7 +39,7 @@ class EnvConfig:
     starts: list[list[int]] = field(default_factory=list)  #: ascii: (row, col) per agent
     goals: list[list[int]] = field(default_factory=list)  #: ascii: (row, col) per agent
     max_steps: int = 64
-    num_envs: int = 64  #: batch size B of the training env
+    num_envs: int = 256  #: batch size B of the training env
     eval_seed: int = 1_000_003  #: seeds the evaluation instance stream (held out from training)
     action_mask: bool = False  #: mask joint actions that move an agent into a block (exploration and Q argmax)
     curriculum_frames: int = 0  #: random: raise the density from curriculum_density to density over these frames
@@ -83,14 +83,14 @@ class ExplorationConfig:
     name: str = "linear"
     eps_init: float = 1.0
     eps_end: float = 0.05
-    annealing_frames: int = 100_000  #: linear: frames from eps_init to eps_end
+    annealing_frames: int = 800_000  #: linear: frames from eps_init to eps_end
     every_episodes: int = 100  #: staircase: greedy probability +0.1 every this many episodes
 
 
 @dataclasses.dataclass
 class TargetUpdateConfig:
     name: str = "hard"
-    interval: int = 100  #: hard: optimizer steps between copies (seed §3.4)
+    interval: int = 20  #: hard: optimizer steps between copies (seed §3.4 used 100)
     tau: float = 0.005  #: soft: Polyak rate
 
 
@@ -98,7 +98,7 @@ class TargetUpdateConfig:
 class ReplayConfig:
     name: str = "uniform"
     memory_capacity: int = 100_000
-    batch_size: int = 256
+    batch_size: int = 512
     alpha: float = 0.6  #: prioritized only
     beta: float = 0.4  #: prioritized only
     save: bool = False  #: include the buffer in checkpoints
@@ -133,10 +133,10 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"  #: auto picks CUDA when present
     threads: int = 1  #: torch CPU threads; small networks run fastest on one
-    total_frames: int = 300_000
-    frames_per_batch: int = 1024
+    total_frames: int = 2_000_000
+    frames_per_batch: int = 4096
     init_random_frames: int = 0
-    updates_per_batch: int = 16
+    updates_per_batch: int = 8
     lr: float = 1e-3
     gamma: float = 0.95
     n_steps: int = 1  #: n-step returns (TorchRL MultiStep) when > 1
@@ -146,6 +146,7 @@ class TrainConfig:
     max_grad_norm: Optional[float] = 10.0
     eval_interval: int = 8192  #: frames between greedy evaluations
     eval_episodes: int = 32
+    loop_break: bool = False  #: evaluations: never step back into a visited joint configuration (LoopBreaker)
     stop_on_success: bool = True  #: stop once greedy evaluation succeeds (see below) at SOC ≤ stop_soc_ratio × optimal
     stop_soc_ratio: float = 1.05
     stop_success_rate: float = 1.0  #: ... and a greedy success rate of at least this

@@ -1,4 +1,4 @@
-"""``python -m mapf_torchrl.evaluate run_dir=<dir> [episodes=N] [env=<option>] [density=D] [seed=S]``.
+"""``python -m mapf_torchrl.evaluate run_dir=<dir> [episodes=N] [env=<option>] [density=D] [seed=S] [loop_break=true]``.
 
 Reloads a run's checkpoint (``torch.load(..., weights_only=True)``), runs the
 greedy policy on ``episodes`` held-out episodes, each compared with its CBS
@@ -6,7 +6,9 @@ optimum, and writes ``eval.json`` (with per-density and per-optimal-makespan
 tables), ``breakdown.md``, ``rollout.gif`` and ``soc_ratio_hist.png`` into
 ``<run_dir>/evaluate/<timestamp>/``. Random instances come from the ``eval`` part
 of their stream, never seen in training; ``seed=`` picks another stream of it,
-``env=`` another env option (same agent count), ``density=`` another obstacle density.
+``env=`` another env option (same agent count), ``density=`` another obstacle density;
+``loop_break=true`` plays the greedy policy that never re-enters a visited joint configuration
+(:class:`~mapf_torchrl.evaluation.LoopBreaker`).
 """
 
 from __future__ import annotations
@@ -77,11 +79,13 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
         actor.load_state_dict(ckpt["actor"])
     except RuntimeError:
         raise ValueError(f"{cfg.run_dir}: checkpoint does not match env {train_cfg.env.kind} (grid size)") from None
-    metrics, rollout = evaluate(actor, env, cfg.episodes, OptimumCache(cfg.cbs_time_limit, cfg.reference_fallback))
+    metrics, rollout = evaluate(actor, env, cfg.episodes, OptimumCache(cfg.cbs_time_limit, cfg.reference_fallback),
+                               loop_break=cfg.loop_break)
     tables = breakdown(metrics["rows"])
     result = {**scalar_metrics(metrics), "run_dir": str(cfg.run_dir), "algo": train_cfg.algo.name,
               "env": OmegaConf.to_container(train_cfg.env),
               "observation": train_cfg.observation.name, "model": train_cfg.model.name, "seed": seed,
+              "loop_break": cfg.loop_break,
               "frames": ckpt["counters"]["frames"], **tables}
     write_text_atomic(out_dir / "eval.json",
                       json.dumps(json_safe({**result, "soc_ratios": metrics["soc_ratios"]}), indent=2))

@@ -12,24 +12,31 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import step_mdp
 
 from .baselines import solve_optimal, solve_suboptimal, suboptimal_solvers
+from .envs.dynamics import (configuration_key, decode_joint_action, framed_cells, framed_free_cells,
+                             joint_successors, num_joint_actions)
 from .envs.mapf_env import MAPFEnv
 from .metrics import episode_metrics
 
 
-def greedy_rollout(policy, env: MAPFEnv) -> tuple[TensorDictBase, TensorDictBase]:
+def greedy_rollout(policy, env: MAPFEnv, loop_break: bool = False) -> tuple[TensorDictBase, TensorDictBase]:
     """One episode per batch element with the deterministic policy.
+
+    With ``loop_break``, a :class:`LoopBreaker` replaces any greedy joint action that would
+    return to a configuration the episode has visited.
 
     Returns:
         ``(rollout, final)``: the stacked steps ``(B, T)`` (no auto-reset) and the
         ``("next", …)`` state on which each element's episode ended ``(B,)``.
     """
     steps = []
+    breaker = LoopBreaker(env) if loop_break else None
     td = env.reset()
     final = None
     ended = torch.zeros(env.batch_size, dtype=torch.bool, device=env.device)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(env.max_steps):
-            td = env.step(policy(td))
+            td = policy(td)
+            td = env.step(td if breaker is None else breaker(td))
             steps.append(td)
             nxt = td.get("next")
             done = nxt.get("done").squeeze(-1) & ~ended
@@ -39,6 +46,61 @@ def greedy_rollout(policy, env: MAPFEnv) -> tuple[TensorDictBase, TensorDictBase
                 break
             td = step_mdp(td, reward_keys=env.reward_keys, done_keys=env.done_keys, action_keys=env.action_keys)
     return torch.stack(steps, dim=1), final
+
+
+#: :class:`LoopBreaker` enumerates the 5ⁿ joint actions of every step; beyond this it is too large.
+LOOP_BREAK_MAX_AGENTS = 5
+
+
+def check_loop_break(num_agents: int) -> None:
+    """A ``ValueError`` where :class:`LoopBreaker` cannot serve ``num_agents`` agents."""
+    if num_agents > LOOP_BREAK_MAX_AGENTS:
+        raise ValueError(f"loop_break enumerates the 5^n joint actions: at most {LOOP_BREAK_MAX_AGENTS} agents, "
+                         f"got env.num_agents={num_agents}")
+
+
+class LoopBreaker:
+    """The greedy joint action, unless it returns to a joint configuration this episode has visited.
+
+    A deterministic policy in a deterministic env that revisits a configuration loops until the
+    step limit, and an optimal plan never revisits one (cutting the cycle out costs no agent
+    anything). So where the greedy action's successor (by the env's own rules,
+    :func:`~mapf_torchrl.envs.dynamics.joint_successors`) is visited, take the best-valued joint
+    action whose successor is new; where every successor is visited, the greedy action.
+    Per-agent Q-values rank joint actions by their sum (VDN's Q_tot; QMIX's monotonic mixer shares
+    its arg-max, not its ranking). One instance per rollout: it keeps that rollout's configurations.
+    """
+
+    def __init__(self, env: MAPFEnv):
+        n = env.num_agents
+        check_loop_break(n)
+        if len(env.batch_size) != 1:
+            raise ValueError(f"loop_break needs a batched env with one batch dimension, got {tuple(env.batch_size)}")
+        self.env, self.num_cells = env, (env.height + 2) * (env.width + 2)
+        self.joint = decode_joint_action(torch.arange(num_joint_actions(n), device=env.device), n)
+        self.visited: list[torch.Tensor] = []
+
+    def joint_values(self, td: TensorDictBase) -> torch.Tensor:
+        """``(B, 5ⁿ)``: the joint Q-values, or the sum of the agents' Q-values over each joint action."""
+        if not self.env.factored:
+            return td["action_value"]
+        q = td["agents", "action_value"]
+        return sum(q[:, i, self.joint[:, i]] for i in range(self.env.num_agents))
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        here = framed_cells(td["positions"], self.env.width)
+        self.visited.append(configuration_key(here, self.num_cells))
+        successors = joint_successors(here, framed_free_cells(td["grid"]), self.env.width, self.joint)
+        keys = configuration_key(successors, self.num_cells)  # (B, 5ⁿ)
+        seen = (keys.unsqueeze(-1) == torch.stack(self.visited, -1).unsqueeze(1)).any(-1)
+        q = self.joint_values(td)
+        fresh = q.masked_fill(seen, -math.inf).argmax(-1)
+        joint = torch.where(seen.all(-1), q.argmax(-1), fresh)
+        if self.env.factored:
+            td["agents", "action"] = self.joint[joint]
+        else:
+            td["action"] = joint
+        return td
 
 
 def _instance_of(first: TensorDictBase, b: int):
@@ -82,10 +144,12 @@ class OptimumCache:
         return self._cache[key]
 
 
-def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None = None, seed: int | None = None):
+def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None = None, seed: int | None = None,
+             loop_break: bool = False):
     """Greedy metrics over ``episodes`` episodes, each judged against its CBS optimum.
 
-    ``seed`` reseeds ``env`` first, so that repeated calls see the same instances.
+    ``seed`` reseeds ``env`` first, so that repeated calls see the same instances; ``loop_break``
+    plays :class:`LoopBreaker`'s history-aware greedy policy instead of the plain greedy one.
 
     Returns:
         ``(metrics, rollout)``: a dict of floats (``success_rate``, ``sum_of_costs`` and
@@ -101,7 +165,7 @@ def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None =
         env.set_seed(seed)
     rows, first_rollout = [], None
     while len(rows) < episodes:
-        rollout, final = greedy_rollout(policy, env)
+        rollout, final = greedy_rollout(policy, env, loop_break)
         first_rollout = rollout if first_rollout is None else first_rollout
         m = {k: v.cpu() for k, v in episode_metrics(final).items()}
         for b in range(min(env.batch_size[0], episodes - len(rows))):

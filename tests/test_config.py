@@ -101,6 +101,26 @@ def test_every_option_builds(group, option):
     assert len(replay) == 2
 
 
+#: What conf/replay_ratio_4.yaml sets, against the defaults (config.yaml and the group defaults).
+RATIO_4 = {"frames_per_batch": 1024, "env.num_envs": 64, "updates_per_batch": 16, "replay.batch_size": 256,
+           "target_update.interval": 100, "exploration.annealing_frames": 100_000}
+
+
+def test_defaults_draw_one_replayed_transition_per_frame():
+    cfg = compose_train()
+    assert cfg.updates_per_batch * cfg.replay.batch_size == cfg.frames_per_batch
+    assert all(OmegaConf.select(cfg, k) != v for k, v in RATIO_4.items())
+
+
+@pytest.mark.parametrize("choice", ["env=seed_4", "env=random_10x10", "env=movingai", "algo=qmix",
+                                    "env=random_10x10 algo=vdn"])
+def test_options_measured_with_replay_ratio_4_carry_it_and_the_command_line_still_wins(choice):
+    cfg = compose_train(*choice.split())
+    assert {k: OmegaConf.select(cfg, k) for k in RATIO_4} == RATIO_4
+    cfg = compose_train(*choice.split(), "updates_per_batch=3", "env.num_envs=32")
+    assert (cfg.updates_per_batch, cfg.env.num_envs) == (3, 32)
+
+
 @pytest.mark.parametrize("option", ["csv", "tensorboard"])
 def test_loggers_build(option, tmp_path):
     if option == "tensorboard":

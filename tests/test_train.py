@@ -216,6 +216,8 @@ BAD_TRAIN = {
     "resume_nowhere": (["resume={tmp}/nowhere"], ("resume=", "nowhere")),
     "resume_corrupt": (["resume={corrupt}"], ("garbled", "corrupt")),
     "unknown_reference_fallback": (["reference_fallback=nope"], ("reference_fallback", "nope")),
+    "loop_break_too_many_agents": (["loop_break=true", "algo=vdn", "env=random_10x10", "env.num_agents=6"],
+                                   ("loop_break", "num_agents=6")),
 }
 
 

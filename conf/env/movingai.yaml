@@ -2,7 +2,9 @@
 # MovingAI empty-8-8: each episode draws a scenario file and env.num_agents distinct agents of
 # it (training part of the draws; evaluation uses the held-out part). Set env.map and env.scens
 # for another map, env.agents=first for the benchmark's own first-n instances.
+# Its results (README) were measured with the batch and update settings of replay_ratio_4.
 defaults:
+  - /replay_ratio_4
   - override /observation: distance
   - override /model: cnn
 env:

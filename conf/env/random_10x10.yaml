@@ -2,7 +2,9 @@
 # Random 10x10 walled grids, a new instance per episode and batch element, drawn from the
 # training part of the stream (evaluation draws from the held-out part).
 # The option carries its recipe: a goal-identifying observation, a CNN, and a longer run.
+# Its results (README) were measured with the batch and update settings of replay_ratio_4.
 defaults:
+  - /replay_ratio_4
   - override /observation: distance
   - override /model: cnn
 env:

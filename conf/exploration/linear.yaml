@@ -2,4 +2,4 @@
 name: linear
 eps_init: 1.0
 eps_end: 0.05
-annealing_frames: 100000
+annealing_frames: 800000

@@ -19,6 +19,7 @@ Conflict rules (a cancelled move leaves the agent where it was):
 from __future__ import annotations
 
 import functools
+import math
 
 import torch
 import torch.nn.functional as F
@@ -138,6 +139,31 @@ def resolve_framed_moves(
     going = moving & free.gather(1, target)
     going = _cancel_conflicts(here, target, going)
     return torch.where(going, target, here), moving & ~going
+
+
+def joint_successors(here: torch.Tensor, free: torch.Tensor, width: int, joint_actions: torch.Tensor) -> torch.Tensor:
+    """``(B, J, n)`` framed cells reached from ``here`` ``(B, n)`` by each of the ``J`` joint actions ``(J, n)``.
+
+    :func:`resolve_framed_moves` applied to every joint action at once (``free`` as there).
+    """
+    B, n = here.shape
+    J = joint_actions.shape[0]
+    cells, _ = resolve_framed_moves(
+        here.repeat_interleave(J, 0), joint_actions.repeat(B, 1), free.repeat_interleave(J, 0), width
+    )
+    return cells.reshape(B, J, n)
+
+
+def configuration_key(cells: torch.Tensor, num_cells: int) -> torch.Tensor:
+    """One int64 per joint configuration of framed cell ids ``(..., n)``: Σ cᵢ·Cⁱ with ``C = num_cells``.
+
+    Distinct configurations get distinct keys while ``Cⁿ < 2⁶³`` (8 agents on a 10×10 grid).
+    """
+    n = cells.shape[-1]
+    if n * math.log2(num_cells) >= 63:
+        raise ValueError(f"{n} agents on {num_cells} framed cells do not fit one int64 configuration key")
+    powers = num_cells ** torch.arange(n, device=cells.device)
+    return (cells * powers).sum(-1)
 
 
 def framed_valid_moves(here: torch.Tensor, free: torch.Tensor, width: int) -> torch.Tensor:

@@ -1,0 +1,116 @@
+"""LoopBreaker: the greedy policy that never steps back into a joint configuration it has visited."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from mapf_torchrl.envs.dynamics import (configuration_key, decode_joint_action, framed_cells, framed_free_cells,
+                                        joint_successors, resolve_framed_moves)
+from mapf_torchrl.envs.instances import RandomInstances
+from mapf_torchrl.envs.mapf_env import MAPFEnv
+from mapf_torchrl.evaluation import LoopBreaker, greedy_rollout
+
+
+def random_env(action_mode="joint", num_agents=3, batch=8, seed=0, max_steps=24) -> MAPFEnv:
+    source = RandomInstances(10, 10, num_agents, 0.2, chunk=64)
+    return MAPFEnv(source=source, batch_size=(batch,), seed=seed, max_steps=max_steps, action_mode=action_mode,
+                   observation="distance")
+
+
+class FixedValues(torch.nn.Module):
+    """A stand-in Q-network: action values from ``values(td)``, greedy action their arg-max."""
+
+    def __init__(self, env: MAPFEnv, values):
+        super().__init__()
+        self.env, self.values = env, values
+
+    def forward(self, td):
+        q = self.values(td)
+        if self.env.factored:
+            td["agents", "action_value"], td["agents", "action"] = q, q.argmax(-1)
+        else:
+            td["action_value"], td["action"] = q, q.argmax(-1)
+        return td
+
+
+def stay_values(env: MAPFEnv):
+    """Every agent prefers to stay: the plain greedy policy revisits its start forever."""
+    n, B = env.num_agents, env.batch_size[0]
+    if env.factored:
+        return lambda td: torch.tensor([0.0, 0.1, 0.2, 0.3, 1.0]).expand(B, n, 5).clone()
+    stays = decode_joint_action(torch.arange(5**n), n).eq(4).sum(-1).float()
+    return lambda td: (stays + 0.01 * torch.arange(5**n)).expand(B, -1).clone()
+
+
+def test_joint_successors_apply_each_joint_action_by_the_env_rules():
+    env = random_env(num_agents=2)
+    td = env.reset()
+    here, free = framed_cells(td["positions"], env.width), framed_free_cells(td["grid"])
+    joint = decode_joint_action(torch.arange(25), 2)
+    succ = joint_successors(here, free, env.width, joint)
+    assert succ.shape == (8, 25, 2)
+    for j in range(25):
+        cells, _ = resolve_framed_moves(here, joint[j].expand(8, 2), free, env.width)
+        assert torch.equal(succ[:, j], cells)
+
+
+def test_configuration_key_tells_configurations_apart_and_refuses_overflow():
+    cells = torch.tensor([[3, 7], [7, 3], [3, 8], [3, 7]])
+    keys = configuration_key(cells, 144)
+    assert keys[0] == keys[3] and len(set(keys[:3].tolist())) == 3  # agent order matters
+    with pytest.raises(ValueError, match="int64"):
+        configuration_key(torch.zeros(1, 9, dtype=torch.long), 144)
+
+
+@pytest.mark.parametrize("action_mode", ["joint", "factored"])
+def test_loop_breaker_keeps_fresh_greedy_actions_and_avoids_visited_ones(action_mode):
+    env = random_env(action_mode)
+    gen = torch.Generator().manual_seed(0)
+    shape = (8, 3, 5) if env.factored else (8, 125)
+    policy = FixedValues(env, lambda td: torch.randn(shape, generator=gen))
+    breaker, visited = LoopBreaker(env), [set() for _ in range(8)]
+    joint = decode_joint_action(torch.arange(125), 3)
+    td, changed = env.reset(), 0
+    for _ in range(env.max_steps):
+        td = policy(td)
+        greedy = td["agents", "action"].clone() if env.factored else joint[td["action"]]
+        here = framed_cells(td["positions"], env.width)
+        for b, key in enumerate(configuration_key(here, 144).tolist()):
+            visited[b].add(key)
+        td = breaker(td)
+        chosen = td["agents", "action"] if env.factored else joint[td["action"]]
+        free = framed_free_cells(td["grid"])
+        after = lambda a: configuration_key(resolve_framed_moves(here, a, free, env.width)[0], 144).tolist()  # noqa: E731
+        fresh = configuration_key(joint_successors(here, free, env.width, joint), 144)
+        for b, (g, c) in enumerate(zip(after(greedy), after(chosen))):
+            any_fresh = any(k not in visited[b] for k in fresh[b].tolist())
+            if g not in visited[b]:
+                assert torch.equal(chosen[b], greedy[b]), "a greedy action into a new configuration is kept"
+            elif any_fresh:
+                assert c not in visited[b], "a loop is left for a configuration not yet visited"
+                changed += 1
+        td = env.step(td)["next"]
+    assert changed > 0
+
+
+@pytest.mark.parametrize("action_mode", ["joint", "factored"])
+def test_loop_break_moves_a_policy_that_would_stay_forever(action_mode):
+    env = random_env(action_mode, max_steps=12)
+    policy = FixedValues(env, stay_values(env))
+    rollout, _ = greedy_rollout(policy, env)
+    assert (rollout["next", "positions"] == rollout["positions"][:, :1]).all(), "plain greedy never moves"
+    env.set_seed(0)
+    rollout, _ = greedy_rollout(policy, env, loop_break=True)
+    keys = configuration_key(framed_cells(rollout["next", "positions"], env.width), 144)  # (B, T)
+    for b in range(8):
+        done = rollout["next", "done"][b].squeeze(-1).nonzero()
+        row = keys[b, : int(done[0]) + 1 if len(done) else None].tolist()
+        assert len(set(row)) == len(row), "no configuration is entered twice"
+
+
+def test_loop_breaker_refuses_too_many_agents():
+    env = MAPFEnv(source=RandomInstances(10, 10, 6, 0.1, chunk=8), batch_size=(2,), seed=0, action_mode="factored",
+                  observation="distance")
+    with pytest.raises(ValueError, match="num_agents=6"):
+        LoopBreaker(env)
