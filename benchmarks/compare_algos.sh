@@ -3,7 +3,8 @@
 #   bash benchmarks/compare_algos.sh seed_2                 # seeds 0,1,2 (SEEDS=0,1,2,3,4 for more)
 #   bash benchmarks/compare_algos.sh seed_3 total_frames=400000 stop_soc_ratio=1.10
 #   bash benchmarks/compare_algos.sh random_10x10 env.num_agents=3 time_limit_s=900
-# Extra overrides apply to every run; add hydra/launcher=joblib_local to run two jobs at a time.
+# Extra overrides apply to every run; add hydra/launcher=joblib_local threads=1 to run two jobs at a
+# time, one torch thread each.
 set -euo pipefail
 env=${1:-seed_2}; shift || true
 tag=$(printf '%s' "$*" | tr -c 'A-Za-z0-9._-' '_')

@@ -2,7 +2,8 @@
 # The seed's central experiment: does heuristic shaping speed learning?
 # Trains every heuristic on the seed instance with 5 seeds, then writes the compare table.
 #   bash benchmarks/compare_heuristics.sh seed_2        # or seed_3; extra overrides may follow
-# Add hydra/launcher=joblib_local to run two jobs at a time (timings then share the cores).
+# Add hydra/launcher=joblib_local threads=1 to run two jobs at a time, one torch thread each
+# (timings then share the cores).
 set -euo pipefail
 env=${1:-seed_2}; shift || true
 out=benchmarks/results/heuristics_${env}

@@ -20,8 +20,9 @@ the table says which share of the instances each reference covers.
 Runs whose directory already holds ``eval.json`` are not trained again (``--retrain`` forces it),
 so an interrupted benchmark picks up where it stopped, and ``--eval-extra loop_break=true`` judges
 finished runs again with the loop-breaking greedy policy (each ``--eval-extra`` set has its own
-held-out dir). ``--jobs 2`` trains two runs side by side,
-each on one core (``threads=1``, the default): the wall times below are per run under that load.
+held-out dir). Every run trains with one torch thread
+(``threads=1``; ``--extra threads=2`` overrides it), so ``--jobs 2`` trains two runs side by side,
+each on one core: the wall times below are per run under that load.
 Results go to ``--out`` (default ``benchmarks/results/generalization``), plus ``summary.json``.
 """
 
@@ -44,7 +45,7 @@ TARGETS = {("random_10x10", 2): (0.98, 1.05), ("random_10x10", 3): (0.95, 1.10)}
 def train(env: str, n: int, seed: int, run_dir: Path, extra: list[str], retrain: bool) -> dict:
     if retrain or not (run_dir / "eval.json").exists():
         cmd = [sys.executable, "-m", "mapf_torchrl.train", f"env={env}", f"env.num_agents={n}", f"seed={seed}",
-               "progress=false", f"hydra.run.dir={run_dir}", *extra]
+               "threads=1", "progress=false", f"hydra.run.dir={run_dir}", *extra]
         print("$", " ".join(cmd[1:]), flush=True)
         with open(run_dir.with_suffix(".log"), "w") as log:
             subprocess.run(cmd, check=True, stdout=log, stderr=subprocess.STDOUT)

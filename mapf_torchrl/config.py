@@ -132,7 +132,7 @@ class TrainConfig:
 
     seed: int = 0
     device: str = "auto"  #: auto picks CUDA when present
-    threads: int = 1  #: torch CPU threads; small networks run fastest on one
+    threads: int = 2  #: torch CPU threads (2 fill the 2-core reference machine; 1 per job when two run side by side)
     total_frames: int = 2_000_000
     frames_per_batch: int = 4096
     init_random_frames: int = 0

@@ -18,14 +18,17 @@ from .envs.mapf_env import MAPFEnv
 from .metrics import episode_metrics
 
 
-def greedy_rollout(policy, env: MAPFEnv, loop_break: bool = False) -> tuple[TensorDictBase, TensorDictBase]:
+def greedy_rollout(
+    policy, env: MAPFEnv, loop_break: bool = False, keep_steps: bool = True
+) -> tuple[TensorDictBase, TensorDictBase]:
     """One episode per batch element with the deterministic policy.
 
     With ``loop_break``, a :class:`LoopBreaker` replaces any greedy joint action that would
     return to a configuration the episode has visited.
 
     Returns:
-        ``(rollout, final)``: the stacked steps ``(B, T)`` (no auto-reset) and the
+        ``(rollout, final)``: the stacked steps ``(B, T)`` (no auto-reset; with ``keep_steps=False``
+        only the first, ``(B, 1)``, which still holds each element's instance) and the
         ``("next", …)`` state on which each element's episode ended ``(B,)``.
     """
     steps = []
@@ -37,10 +40,14 @@ def greedy_rollout(policy, env: MAPFEnv, loop_break: bool = False) -> tuple[Tens
         for _ in range(env.max_steps):
             td = policy(td)
             td = env.step(td if breaker is None else breaker(td))
-            steps.append(td)
+            if keep_steps or not steps:
+                steps.append(td)
             nxt = td.get("next")
             done = nxt.get("done").squeeze(-1) & ~ended
-            final = nxt.clone() if final is None else torch.where(done, nxt, final)
+            if final is None:
+                final = nxt.clone()
+            elif bool(done.any()):
+                final = torch.where(done, nxt, final)
             ended |= done
             if bool(ended.all()):
                 break
@@ -145,7 +152,7 @@ class OptimumCache:
 
 
 def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None = None, seed: int | None = None,
-             loop_break: bool = False):
+             loop_break: bool = False, keep_rollout: bool = True):
     """Greedy metrics over ``episodes`` episodes, each judged against its CBS optimum.
 
     ``seed`` reseeds ``env`` first, so that repeated calls see the same instances; ``loop_break``
@@ -157,7 +164,8 @@ def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None =
         (on all episodes when none is solved, so the optimum is still shown),
         ``soc_ratio`` / ``makespan_ratio`` as means of per-episode ratios, ``csr``,
         ``isr``, ``collisions_per_episode``, ``optimal_solved`` (the fraction of episodes CBS solved),
-        ``reference_solved`` (CBS or ``optimum``'s fallback solved)) and the first batch's rollout. The
+        ``reference_solved`` (CBS or ``optimum``'s fallback solved)) and the first batch's rollout
+        (only its first step without ``keep_rollout``, which saves stacking the steps). The
         "optimal" entries and ratios are against the reference plan: CBS's, else the fallback's.
     """
     optimum = optimum or OptimumCache()
@@ -165,7 +173,7 @@ def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None =
         env.set_seed(seed)
     rows, first_rollout = [], None
     while len(rows) < episodes:
-        rollout, final = greedy_rollout(policy, env, loop_break)
+        rollout, final = greedy_rollout(policy, env, loop_break, keep_steps=keep_rollout and first_rollout is None)
         first_rollout = rollout if first_rollout is None else first_rollout
         m = {k: v.cpu() for k, v in episode_metrics(final).items()}
         for b in range(min(env.batch_size[0], episodes - len(rows))):

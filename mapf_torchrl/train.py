@@ -142,7 +142,7 @@ def train(cfg, run_dir: Path) -> dict:
     def run_eval():
         # The same held-out instances every time (reseeded), so the curve compares like with like.
         metrics, _ = evaluate(learner.actor, eval_env, cfg.eval_episodes, optimum, seed=cfg.env.eval_seed,
-                              loop_break=cfg.loop_break)
+                              loop_break=cfg.loop_break, keep_rollout=False)
         curve.append({"frames": counters["frames"], "wall_time_s": counters["wall_time_s"],
                       **scalar_metrics(metrics)})
         for k in ("success_rate", "soc_ratio", "sum_of_costs", "makespan", "collisions_per_episode", "isr"):
