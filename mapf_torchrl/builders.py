@@ -149,8 +149,11 @@ def make_actor(cfg, env: EnvBase) -> QValueActor:
     ``("agents", "action")`` and ``("agents", "chosen_action_value")``, one shared network for all agents.
     """
     c = cfg.model
+    if c.distance_prior and cfg.observation.name != "distance":
+        raise ValueError(f"model.distance_prior reads the BFS distance planes: add observation=distance "
+                         f"(got observation={cfg.observation.name})")
     kwargs = dict(hidden=list(c.hidden), input=c.input, init_std=c.init_std, dueling=c.dueling,
-                  channels=list(c.channels), radius=c.radius, branching=c.branching)
+                  channels=list(c.channels), radius=c.radius, branching=c.branching, distance_prior=c.distance_prior)
     lead = len(env.batch_size)
     if not env.factored:
         spec = env.action_spec_unbatched

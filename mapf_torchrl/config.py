@@ -68,6 +68,8 @@ class ModelConfig:
     dueling: bool = True  #: V + A − mean(A) head
     agent_id: bool = False  #: per-agent algos: append the agent's one-hot index (the net then fits one n only)
     branching: bool = False  #: cnn, algo=dqn: add shared per-agent advantages Σᵢ Aᵢ(s, aᵢ) to the joint ones
+    #: observation=distance: add −w × the agents' BFS steps to go after the action (models.DistancePrior)
+    distance_prior: float = 0.0
 
 
 @dataclasses.dataclass
@@ -147,6 +149,9 @@ class TrainConfig:
     eval_interval: int = 8192  #: frames between greedy evaluations
     eval_episodes: int = 32
     loop_break: bool = False  #: evaluations: never step back into a visited joint configuration (LoopBreaker)
+    #: ... leaving a loop for the best-valued new successor (value), the nearest to the goals (distance),
+    #: or that from the first loop on (handover)
+    loop_escape: str = "value"
     stop_on_success: bool = True  #: stop once greedy evaluation succeeds (see below) at SOC ≤ stop_soc_ratio × optimal
     stop_soc_ratio: float = 1.05
     stop_success_rate: float = 1.0  #: ... and a greedy success rate of at least this

@@ -8,7 +8,7 @@ tables), ``breakdown.md``, ``rollout.gif`` and ``soc_ratio_hist.png`` into
 of their stream, never seen in training; ``seed=`` picks another stream of it,
 ``env=`` another env option (same agent count), ``density=`` another obstacle density;
 ``loop_break=true`` plays the greedy policy that never re-enters a visited joint configuration
-(:class:`~mapf_torchrl.evaluation.LoopBreaker`).
+(:class:`~mapf_torchrl.evaluation.LoopBreaker`; ``loop_escape=distance`` leaves a loop towards the goals).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from . import builders as B
 from .checkpoint import CHECKPOINT, load_checkpoint
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
 from .config import EnvConfig, TrainConfig
-from .evaluation import OptimumCache, breakdown, evaluate, reference_note, scalar_metrics
+from .evaluation import OptimumCache, breakdown, check_loop_escape, evaluate, reference_note, scalar_metrics
 from .plots import save_ratio_histogram
 from .render import render_rollout_gif
 from .utils import json_safe, write_text_atomic
@@ -56,6 +56,7 @@ ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
 def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
     if cfg.episodes <= 0:
         raise ValueError(f"episodes must be > 0, got {cfg.episodes}")
+    check_loop_escape(cfg.loop_escape)
     ckpt = load_checkpoint(cfg.run_dir, key="run_dir")
     train_cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), ckpt["config"])
     if cfg.env is not None:
@@ -80,12 +81,12 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
     except RuntimeError:
         raise ValueError(f"{cfg.run_dir}: checkpoint does not match env {train_cfg.env.kind} (grid size)") from None
     metrics, rollout = evaluate(actor, env, cfg.episodes, OptimumCache(cfg.cbs_time_limit, cfg.reference_fallback),
-                               loop_break=cfg.loop_break)
+                               loop_break=cfg.loop_break, loop_escape=cfg.loop_escape)
     tables = breakdown(metrics["rows"])
     result = {**scalar_metrics(metrics), "run_dir": str(cfg.run_dir), "algo": train_cfg.algo.name,
               "env": OmegaConf.to_container(train_cfg.env),
               "observation": train_cfg.observation.name, "model": train_cfg.model.name, "seed": seed,
-              "loop_break": cfg.loop_break,
+              "loop_break": cfg.loop_break, "loop_escape": cfg.loop_escape if cfg.loop_break else None,
               "frames": ckpt["counters"]["frames"], **tables}
     write_text_atomic(out_dir / "eval.json",
                       json.dumps(json_safe({**result, "soc_ratios": metrics["soc_ratios"]}), indent=2))

@@ -13,18 +13,18 @@ from torchrl.envs.utils import step_mdp
 
 from .baselines import solve_optimal, solve_suboptimal, suboptimal_solvers
 from .envs.dynamics import (configuration_key, decode_joint_action, framed_cells, framed_free_cells,
-                             joint_successors, num_joint_actions)
+                             joint_successors, num_joint_actions, solo_successors)
 from .envs.mapf_env import MAPFEnv
 from .metrics import episode_metrics
 
 
 def greedy_rollout(
-    policy, env: MAPFEnv, loop_break: bool = False, keep_steps: bool = True
+    policy, env: MAPFEnv, loop_break: bool = False, keep_steps: bool = True, loop_escape: str = "value"
 ) -> tuple[TensorDictBase, TensorDictBase]:
     """One episode per batch element with the deterministic policy.
 
     With ``loop_break``, a :class:`LoopBreaker` replaces any greedy joint action that would
-    return to a configuration the episode has visited.
+    return to a configuration the episode has visited (by the rule ``loop_escape`` names).
 
     Returns:
         ``(rollout, final)``: the stacked steps ``(B, T)`` (no auto-reset; with ``keep_steps=False``
@@ -32,7 +32,7 @@ def greedy_rollout(
         ``("next", …)`` state on which each element's episode ended ``(B,)``.
     """
     steps = []
-    breaker = LoopBreaker(env) if loop_break else None
+    breaker = LoopBreaker(env, loop_escape) if loop_break else None
     td = env.reset()
     final = None
     ended = torch.zeros(env.batch_size, dtype=torch.bool, device=env.device)
@@ -57,10 +57,19 @@ def greedy_rollout(
 
 #: :class:`LoopBreaker` enumerates the 5ⁿ joint actions of every step; beyond this it is too large.
 LOOP_BREAK_MAX_AGENTS = 5
+#: How :class:`LoopBreaker` picks among the joint actions whose successor is new.
+LOOP_ESCAPES = ("value", "distance", "handover")
 
 
-def check_loop_break(num_agents: int) -> None:
-    """A ``ValueError`` where :class:`LoopBreaker` cannot serve ``num_agents`` agents."""
+def check_loop_escape(escape: str) -> None:
+    """A ``ValueError`` unless ``escape`` is one of :data:`LOOP_ESCAPES`."""
+    if escape not in LOOP_ESCAPES:
+        raise ValueError(f"loop_escape={escape!r}: choose one of {list(LOOP_ESCAPES)}")
+
+
+def check_loop_break(num_agents: int, escape: str = "value") -> None:
+    """A ``ValueError`` where :class:`LoopBreaker` cannot serve ``num_agents`` agents or ``escape``."""
+    check_loop_escape(escape)
     if num_agents > LOOP_BREAK_MAX_AGENTS:
         raise ValueError(f"loop_break enumerates the 5^n joint actions: at most {LOOP_BREAK_MAX_AGENTS} agents, "
                          f"got env.num_agents={num_agents}")
@@ -74,18 +83,23 @@ class LoopBreaker:
     anything). So where the greedy action's successor (by the env's own rules,
     :func:`~mapf_torchrl.envs.dynamics.joint_successors`) is visited, take the best-valued joint
     action whose successor is new; where every successor is visited, the greedy action.
-    Per-agent Q-values rank joint actions by their sum (VDN's Q_tot; QMIX's monotonic mixer shares
-    its arg-max, not its ranking). One instance per rollout: it keeps that rollout's configurations.
+    ``escape="value"`` takes the best-valued new successor; ``"distance"`` the one with the least
+    sum of the agents' BFS distances to their goals, the value breaking ties; ``"handover"`` does
+    what ``"distance"`` does at every step from an episode's first loop on (the policy has shown
+    it cannot finish that one; the distance rule plays the rest). Per-agent Q-values rank joint
+    actions by their sum (VDN's Q_tot; QMIX's monotonic mixer shares its arg-max, not its
+    ranking). One instance per rollout: it keeps that rollout's configurations.
     """
 
-    def __init__(self, env: MAPFEnv):
+    def __init__(self, env: MAPFEnv, escape: str = "value"):
         n = env.num_agents
-        check_loop_break(n)
+        check_loop_break(n, escape)
         if len(env.batch_size) != 1:
             raise ValueError(f"loop_break needs a batched env with one batch dimension, got {tuple(env.batch_size)}")
-        self.env, self.num_cells = env, (env.height + 2) * (env.width + 2)
+        self.env, self.escape, self.num_cells = env, escape, (env.height + 2) * (env.width + 2)
         self.joint = decode_joint_action(torch.arange(num_joint_actions(n), device=env.device), n)
         self.visited: list[torch.Tensor] = []
+        self.handed_over = torch.zeros(env.batch_size, dtype=torch.bool, device=env.device)
 
     def joint_values(self, td: TensorDictBase) -> torch.Tensor:
         """``(B, 5ⁿ)``: the joint Q-values, or the sum of the agents' Q-values over each joint action."""
@@ -101,12 +115,52 @@ class LoopBreaker:
         keys = configuration_key(successors, self.num_cells)  # (B, 5ⁿ)
         seen = (keys.unsqueeze(-1) == torch.stack(self.visited, -1).unsqueeze(1)).any(-1)
         q = self.joint_values(td)
-        fresh = q.masked_fill(seen, -math.inf).argmax(-1)
-        joint = torch.where(seen.all(-1), q.argmax(-1), fresh)
+        allowed = ~seen
+        if self.escape != "value":
+            total = self.env.goal_distances(successors).sum(-1).masked_fill(seen, math.inf)
+            allowed = allowed & (total == total.min(-1, keepdim=True).values)
+        greedy = q.argmax(-1)
+        stuck = seen.gather(1, greedy.unsqueeze(-1)).squeeze(-1)
+        if self.escape == "handover":
+            stuck = self.handed_over.logical_or_(stuck)
+        stuck = stuck & ~seen.all(-1)
+        joint = torch.where(stuck, q.masked_fill(~allowed, -math.inf).argmax(-1), greedy)
         if self.env.factored:
             td["agents", "action"] = self.joint[joint]
         else:
             td["action"] = joint
+        return td
+
+
+class ShortestPathPolicy(torch.nn.Module):
+    """A baseline without learning: moves that bring the agents nearest their goals (BFS distances).
+
+    Its action values are minus the sum of the agents' distances to their goals after the action,
+    written where a Q-network's actor writes them, so it plays wherever a trained actor does
+    (:func:`evaluate`, with or without ``loop_break``). On a factored env each agent takes its own
+    action nearest its goal, the others ignored (:func:`~mapf_torchrl.envs.dynamics.solo_successors`):
+    independent shortest paths. On a joint env the joint action is scored by the configuration it
+    leads to under the env's conflict rules (:func:`~mapf_torchrl.envs.dynamics.joint_successors`),
+    so moves the others cancel count as staying; at most 5 agents there (5ⁿ successors).
+    """
+
+    def __init__(self, env: MAPFEnv):
+        super().__init__()
+        self.env = env
+        if not env.factored:
+            check_loop_break(env.num_agents)
+            self.joint = decode_joint_action(torch.arange(num_joint_actions(env.num_agents), device=env.device),
+                                             env.num_agents)
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        here, free = framed_cells(td["positions"], self.env.width), framed_free_cells(td["grid"])
+        if self.env.factored:
+            cells = solo_successors(here, free, self.env.width)  # (B, n, 5)
+            q = -self.env.goal_distances(cells.transpose(1, 2)).transpose(1, 2)
+            td["agents", "action_value"], td["agents", "action"] = q, q.argmax(-1)
+        else:
+            q = -self.env.goal_distances(joint_successors(here, free, self.env.width, self.joint)).sum(-1)
+            td["action_value"], td["action"] = q, q.argmax(-1)
         return td
 
 
@@ -152,11 +206,12 @@ class OptimumCache:
 
 
 def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None = None, seed: int | None = None,
-             loop_break: bool = False, keep_rollout: bool = True):
+             loop_break: bool = False, keep_rollout: bool = True, loop_escape: str = "value"):
     """Greedy metrics over ``episodes`` episodes, each judged against its CBS optimum.
 
     ``seed`` reseeds ``env`` first, so that repeated calls see the same instances; ``loop_break``
-    plays :class:`LoopBreaker`'s history-aware greedy policy instead of the plain greedy one.
+    plays :class:`LoopBreaker`'s history-aware greedy policy (escaping by ``loop_escape``)
+    instead of the plain greedy one.
 
     Returns:
         ``(metrics, rollout)``: a dict of floats (``success_rate``, ``sum_of_costs`` and
@@ -173,7 +228,8 @@ def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None =
         env.set_seed(seed)
     rows, first_rollout = [], None
     while len(rows) < episodes:
-        rollout, final = greedy_rollout(policy, env, loop_break, keep_steps=keep_rollout and first_rollout is None)
+        rollout, final = greedy_rollout(policy, env, loop_break, keep_steps=keep_rollout and first_rollout is None,
+                                       loop_escape=loop_escape)
         first_rollout = rollout if first_rollout is None else first_rollout
         m = {k: v.cpu() for k, v in episode_metrics(final).items()}
         for b in range(min(env.batch_size[0], episodes - len(rows))):

@@ -25,8 +25,9 @@ from typing import Callable, Sequence
 import torch
 from torch import nn
 
-from .envs.dynamics import NUM_ACTIONS, decode_joint_action
-from .envs.observations import AGENT, BLOCK, GOAL
+from .envs.dynamics import (NUM_ACTIONS, decode_joint_action, framed_cell_positions, framed_cells, framed_free_cells,
+                             joint_successors, table_lookup)
+from .envs.observations import AGENT, BLOCK, DISTANCE_STEP, GOAL
 
 MODELS: dict[str, Callable[..., nn.Module]] = {}
 
@@ -271,11 +272,62 @@ def cnn_qnet(obs_shape, num_agents, num_actions, observation="distance", hidden=
     return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids, branches)
 
 
-def make_qnet(name: str, obs_shape: Sequence[int], num_agents: int, num_actions: int, **kwargs) -> nn.Module:
-    """Build ``MODELS[name]``; ``ValueError`` naming the known models otherwise."""
+class DistancePrior(nn.Module):
+    """Minus ``weight`` × the agents' BFS steps to their goals after an action, read off distance planes.
+
+    On planes ``[blocks, position_0 … position_{n-1}, distance_0 … distance_{n-1}, …]`` (the
+    ``distance`` observation, and its agent-centric form with ``n = 1``), the prior of a joint
+    action is ``−weight / DISTANCE_STEP × Σᵢ dᵢ`` over the cells the agents reach under the env's
+    rules (:func:`~mapf_torchrl.envs.dynamics.joint_successors`: blocked and conflicting moves
+    cancelled); an agent-centric network sees only its own agent, so its prior ignores the others.
+    Added to a Q-network's output, the untrained network plays
+    :class:`~mapf_torchrl.evaluation.ShortestPathPolicy` and learning fits the residual.
+    """
+
+    def __init__(self, obs_shape: Sequence[int], num_agents: int, num_actions: int, weight: float):
+        super().__init__()
+        C, H, W = obs_shape
+        if C < 1 + 2 * num_agents or num_actions != NUM_ACTIONS**num_agents:
+            raise ValueError(f"model.distance_prior reads distance planes (1 + 2n, H, W) and scores the 5^n joint "
+                             f"actions, got planes {tuple(obs_shape)} and {num_actions} actions")
+        self.n, self.grid, self.weight = num_agents, (H, W), weight
+        self.register_buffer("joint", decode_joint_action(torch.arange(num_actions), num_agents), persistent=False)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        (H, W), n, x = self.grid, self.n, obs.reshape(-1, *obs.shape[-3:])
+        cell = x[:, 1 : 1 + n].flatten(-2).argmax(-1)  # (B, n) flat cells
+        here = framed_cells(torch.stack([cell // W, cell % W], -1), W)
+        successors = joint_successors(here, framed_free_cells(x[:, 0] > 0.5), W, self.joint)  # (B, J, n)
+        rc = table_lookup(framed_cell_positions(H, W, obs.device), successors)
+        flat = rc[..., 0] * W + rc[..., 1]
+        fields = x[:, 1 + n : 1 + 2 * n].flatten(-2)  # (B, n, H·W)
+        dist = fields.unsqueeze(1).expand(*flat.shape, H * W).gather(3, flat.unsqueeze(-1)).squeeze(-1)
+        return (-self.weight / DISTANCE_STEP * dist.sum(-1)).reshape(*obs.shape[:-3], -1)
+
+
+class WithPrior(nn.Module):
+    """``net(obs) + prior(obs)``: a Q-network learning the residual over a fixed prior."""
+
+    def __init__(self, net: nn.Module, prior: nn.Module):
+        super().__init__()
+        self.net, self.prior = net, prior
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs) + self.prior(obs)
+
+
+def make_qnet(name: str, obs_shape: Sequence[int], num_agents: int, num_actions: int, distance_prior: float = 0.0,
+              **kwargs) -> nn.Module:
+    """Build ``MODELS[name]`` (plus a :class:`DistancePrior` of weight ``distance_prior`` when > 0);
+    ``ValueError`` naming the known models otherwise."""
     if name not in MODELS:
         raise ValueError(f"unknown model {name!r}; choose one of {sorted(MODELS)}")
-    return MODELS[name](tuple(obs_shape), num_agents, num_actions, **kwargs)
+    if distance_prior < 0:
+        raise ValueError(f"model.distance_prior must be >= 0, got {distance_prior}")
+    net = MODELS[name](tuple(obs_shape), num_agents, num_actions, **kwargs)
+    if distance_prior > 0:
+        net = WithPrior(net, DistancePrior(obs_shape, num_agents, num_actions, distance_prior))
+    return net
 
 
 def make_agent_qnet(name: str, agent_obs_shape: Sequence[int], num_agents: int, agent_id: bool = False,

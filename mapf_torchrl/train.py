@@ -27,7 +27,7 @@ from . import builders as B
 from .checkpoint import REPLAY_DIR, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from .config import TrainConfig
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors, run_dir_of
-from .evaluation import OptimumCache, check_loop_break, evaluate, reference_note, scalar_metrics
+from .evaluation import OptimumCache, check_loop_break, check_loop_escape, evaluate, reference_note, scalar_metrics
 from .plots import save_learning_curve
 from .render import render_rollout_gif
 from .utils import json_safe, write_text_atomic
@@ -45,8 +45,9 @@ def validate(cfg) -> None:
         raise ValueError(f"n_steps must be >= 1, got {cfg.n_steps}")
     if cfg.n_steps > 1 and B.get_algo(cfg).action_mode != "joint":
         raise ValueError(f"n_steps > 1 is implemented for algo=dqn only, not algo={cfg.algo.name}")
+    check_loop_escape(cfg.loop_escape)
     if cfg.loop_break:
-        check_loop_break(cfg.env.num_agents)
+        check_loop_break(cfg.env.num_agents, cfg.loop_escape)
     if cfg.updates_per_batch < 0:
         raise ValueError(f"updates_per_batch must be >= 0, got {cfg.updates_per_batch}")
     if cfg.env.curriculum_frames > 0 and (cfg.env.kind != "random" or cfg.collector.name != "single"):
@@ -142,7 +143,8 @@ def train(cfg, run_dir: Path) -> dict:
     def run_eval():
         # The same held-out instances every time (reseeded), so the curve compares like with like.
         metrics, _ = evaluate(learner.actor, eval_env, cfg.eval_episodes, optimum, seed=cfg.env.eval_seed,
-                              loop_break=cfg.loop_break, keep_rollout=False)
+                              loop_break=cfg.loop_break, keep_rollout=False,
+                              loop_escape=cfg.loop_escape)
         curve.append({"frames": counters["frames"], "wall_time_s": counters["wall_time_s"],
                       **scalar_metrics(metrics)})
         for k in ("success_rate", "soc_ratio", "sum_of_costs", "makespan", "collisions_per_episode", "isr"):
@@ -205,7 +207,8 @@ def train(cfg, run_dir: Path) -> dict:
         metrics = run_eval()
     checkpoint()
     gif_env = B.make_env(cfg, num_envs=1, seed=cfg.env.eval_seed, device=device, split="eval")
-    _, rollout = evaluate(learner.actor, gif_env, 1, optimum, loop_break=cfg.loop_break)
+    _, rollout = evaluate(learner.actor, gif_env, 1, optimum, loop_break=cfg.loop_break,
+                          loop_escape=cfg.loop_escape)
     return finish(cfg, run_dir, metrics, counters, curve, rollout, gif_env)
 
 

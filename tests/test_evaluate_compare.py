@@ -72,7 +72,7 @@ def test_unknown_reference_fallback_is_a_value_error():
     [
         (["episodes=4", "seed=123"], 123, "random"),  # held-out random 10x10 instances of another stream
         (["episodes=2", "env=seed_2", "gif=false"], None, "seed"),  # another env option with the same grid size
-        (["episodes=4", "loop_break=true"], None, "random"),  # the history-aware greedy policy
+        (["episodes=4", "loop_break=true", "loop_escape=distance"], None, "random"),  # the history-aware policy
     ],
     ids=["random_seed123", "env_seed_2", "loop_break"],
 )
@@ -92,6 +92,7 @@ def test_evaluate_reloads_the_checkpoint_and_writes_its_files(trained_run, tmp_p
     if seed is not None:
         assert result["seed"] == seed
     assert result["loop_break"] == ("loop_break=true" in args)
+    assert result["loop_escape"] == ("distance" if "loop_escape=distance" in args else None)
     assert 0.0 <= result["success_rate"] <= 1.0 and result["optimal_sum_of_costs"] > 0
     assert (out / "soc_ratio_hist.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "rollout.gif").is_file() == ("gif=false" not in args)

@@ -12,10 +12,11 @@ from torchrl.envs.utils import check_env_specs
 from conftest import compose_train, run_cli, tiny
 from mapf_torchrl import builders as B
 from mapf_torchrl.envs import MAPFEnv
-from mapf_torchrl.envs.dynamics import decode_joint_action, resolve_moves
+from mapf_torchrl.envs.dynamics import (decode_joint_action, framed_cells, framed_free_cells, joint_successors,
+                                        resolve_moves, solo_successors)
 from mapf_torchrl.envs.instances import RandomInstances, ScenarioInstances, instance_hash
 from mapf_torchrl.envs.observations import BLOCKED_DISTANCE, DISTANCE_STEP
-from mapf_torchrl.models import make_qnet
+from mapf_torchrl.models import make_agent_qnet, make_qnet
 
 MOVINGAI = B.DATA_DIR
 
@@ -201,6 +202,33 @@ def test_branching_head_adds_each_agents_advantage_to_every_joint_action_with_it
         make_qnet("mlp", (7, 6, 6), 3, 125, observation="distance", branching=True)
 
 
+@pytest.mark.parametrize("action_mode", ["joint", "factored"])
+def test_distance_prior_is_the_shortest_path_policys_value(action_mode):
+    env = MAPFEnv.random(num_agents=3, batch_size=(6,), seed=0, observation="distance", action_mode=action_mode,
+                         density=0.2)
+    td = env.reset()
+    # The agents' BFS steps to go after each action (the planes cap them), from the env's own fields:
+    # each agent's own moves for the agent-centric net, the joint outcome for the joint one.
+    cap = BLOCKED_DISTANCE / DISTANCE_STEP
+    here, free = framed_cells(td["positions"], env.width), framed_free_cells(td["grid"])
+    if action_mode == "factored":
+        cells = solo_successors(here, free, env.width).transpose(1, 2)
+        net = make_agent_qnet("cnn", (5, 10, 10), 3, distance_prior=0.3)
+        prior = net.prior(td["agents", "observation"])
+        expected = -0.3 * env.goal_distances(cells).clamp(max=cap).transpose(1, 2)  # (6, 3, 5)
+    else:
+        cells = joint_successors(here, free, env.width, decode_joint_action(torch.arange(125), 3))
+        net = make_qnet("cnn", (7, 10, 10), 3, 125, distance_prior=0.3)
+        prior = net.prior(td["observation"])
+        expected = -0.3 * env.goal_distances(cells).clamp(max=cap).sum(-1)  # (6, 125)
+    torch.testing.assert_close(prior, expected)
+    torch.testing.assert_close(net(td["observation"] if action_mode == "joint" else td["agents", "observation"]),
+                               net.net(td["observation"] if action_mode == "joint" else td["agents", "observation"])
+                               + prior)
+    with pytest.raises(ValueError, match="distance_prior must be >= 0"):
+        make_qnet("cnn", (7, 10, 10), 3, 125, distance_prior=-1.0)
+
+
 def test_plane_models_reject_the_seed_encoding():
     with pytest.raises(ValueError, match="observation=channels or observation=distance"):
         make_qnet("cnn", (100,), 2, 25)
@@ -217,8 +245,9 @@ def test_plane_models_reject_the_seed_encoding():
         ("env=random_10x10", "env.curriculum_frames=1024", "env.curriculum_density=0.0"),
         ("env=movingai", "env.num_agents=3"),
         ("env=random_10x10", "model.branching=true"),
+        ("env=random_10x10", "algo=iql", "model.distance_prior=0.2"),
     ],
-    ids=["channels_mlp", "action_mask_conv", "curriculum", "movingai_random_agents", "branching"],
+    ids=["channels_mlp", "action_mask_conv", "curriculum", "movingai_random_agents", "branching", "distance_prior"],
 )
 def test_training_smoke_runs(args, tmp_path):
     run_dir = tmp_path / "run"

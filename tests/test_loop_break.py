@@ -5,11 +5,12 @@ from __future__ import annotations
 import pytest
 import torch
 
-from mapf_torchrl.envs.dynamics import (configuration_key, decode_joint_action, framed_cells, framed_free_cells,
-                                        joint_successors, resolve_framed_moves)
+from mapf_torchrl.envs.dynamics import (configuration_key, decode_joint_action, framed_cell_positions, framed_cells,
+                                        framed_free_cells, joint_successors, resolve_framed_moves, solo_successors)
+from mapf_torchrl.envs.grid import bfs_distances
 from mapf_torchrl.envs.instances import RandomInstances
 from mapf_torchrl.envs.mapf_env import MAPFEnv
-from mapf_torchrl.evaluation import LoopBreaker, greedy_rollout
+from mapf_torchrl.evaluation import LoopBreaker, ShortestPathPolicy, greedy_rollout
 
 
 def random_env(action_mode="joint", num_agents=3, batch=8, seed=0, max_steps=24) -> MAPFEnv:
@@ -63,15 +64,34 @@ def test_configuration_key_tells_configurations_apart_and_refuses_overflow():
         configuration_key(torch.zeros(1, 9, dtype=torch.long), 144)
 
 
+def total_bfs_distance(td, cells, width: int) -> torch.Tensor:
+    """Σ over agents of the BFS distance to their goals from framed cells ``(B, J, n)``, straight from the grid."""
+    fields = bfs_distances(td["grid"], td["goals"])  # (B, n, H, W)
+    rc = framed_cell_positions(td["grid"].shape[-2], width, cells.device)[cells]  # (B, J, n, 2)
+    b = torch.arange(cells.shape[0])[:, None, None]
+    i = torch.arange(cells.shape[-1])[None, None, :]
+    return fields[b, i, rc[..., 0], rc[..., 1]].sum(-1)
+
+
+def test_goal_distances_are_the_bfs_distances_of_any_configuration():
+    env = random_env("factored")
+    td = env.reset()
+    here = framed_cells(td["positions"], env.width)
+    succ = joint_successors(here, framed_free_cells(td["grid"]), env.width, decode_joint_action(torch.arange(125), 3))
+    assert torch.equal(env.goal_distances(succ).sum(-1).long(), total_bfs_distance(td, succ, env.width))
+    assert torch.equal(env.goal_distances(here).long().sum(-1), total_bfs_distance(td, here[:, None], env.width)[:, 0])
+
+
+@pytest.mark.parametrize("escape", ["value", "distance", "handover"])
 @pytest.mark.parametrize("action_mode", ["joint", "factored"])
-def test_loop_breaker_keeps_fresh_greedy_actions_and_avoids_visited_ones(action_mode):
+def test_loop_breaker_keeps_fresh_greedy_actions_and_avoids_visited_ones(action_mode, escape):
     env = random_env(action_mode)
     gen = torch.Generator().manual_seed(0)
     shape = (8, 3, 5) if env.factored else (8, 125)
     policy = FixedValues(env, lambda td: torch.randn(shape, generator=gen))
-    breaker, visited = LoopBreaker(env), [set() for _ in range(8)]
+    breaker, visited = LoopBreaker(env, escape), [set() for _ in range(8)]
     joint = decode_joint_action(torch.arange(125), 3)
-    td, changed = env.reset(), 0
+    td, changed, handed_over = env.reset(), 0, [False] * 8
     for _ in range(env.max_steps):
         td = policy(td)
         greedy = td["agents", "action"].clone() if env.factored else joint[td["action"]]
@@ -82,13 +102,19 @@ def test_loop_breaker_keeps_fresh_greedy_actions_and_avoids_visited_ones(action_
         chosen = td["agents", "action"] if env.factored else joint[td["action"]]
         free = framed_free_cells(td["grid"])
         after = lambda a: configuration_key(resolve_framed_moves(here, a, free, env.width)[0], 144).tolist()  # noqa: E731
-        fresh = configuration_key(joint_successors(here, free, env.width, joint), 144)
+        successors = joint_successors(here, free, env.width, joint)
+        fresh = configuration_key(successors, 144)
+        chosen_cells = resolve_framed_moves(here, chosen, free, env.width)[0]
+        distance, chosen_distance = (total_bfs_distance(td, c, env.width) for c in (successors, chosen_cells[:, None]))
         for b, (g, c) in enumerate(zip(after(greedy), after(chosen))):
-            any_fresh = any(k not in visited[b] for k in fresh[b].tolist())
-            if g not in visited[b]:
+            new = [j for j, k in enumerate(fresh[b].tolist()) if k not in visited[b]]
+            handed_over[b] |= escape == "handover" and g in visited[b]
+            if g not in visited[b] and not handed_over[b]:
                 assert torch.equal(chosen[b], greedy[b]), "a greedy action into a new configuration is kept"
-            elif any_fresh:
+            elif new:
                 assert c not in visited[b], "a loop is left for a configuration not yet visited"
+                if escape != "value":
+                    assert chosen_distance[b, 0] == distance[b, new].min(), "towards the goals"
                 changed += 1
         td = env.step(td)["next"]
     assert changed > 0
@@ -114,3 +140,34 @@ def test_loop_breaker_refuses_too_many_agents():
                   observation="distance")
     with pytest.raises(ValueError, match="num_agents=6"):
         LoopBreaker(env)
+
+
+def test_loop_breaker_refuses_an_unknown_escape():
+    with pytest.raises(ValueError, match="loop_escape='nearest'.*'distance'"):
+        LoopBreaker(random_env(), "nearest")
+
+
+def test_solo_successors_move_one_agent_by_the_env_rules():
+    env = random_env(num_agents=3)
+    td = env.reset()
+    here, free = framed_cells(td["positions"], env.width), framed_free_cells(td["grid"])
+    cells = solo_successors(here, free, env.width)
+    for i in range(3):
+        for a in range(5):
+            alone, _ = resolve_framed_moves(here[:, i:i + 1], torch.full((8, 1), a), free, env.width)
+            assert torch.equal(cells[:, i, a], alone[:, 0])
+
+
+@pytest.mark.parametrize("action_mode", ["joint", "factored"])
+def test_shortest_path_policy_walks_shortest_paths(action_mode):
+    env = random_env(action_mode, num_agents=2, batch=32, max_steps=64)
+    td0 = env.reset()
+    start = framed_cells(td0["positions"], env.width)
+    shortest = total_bfs_distance(td0, start[:, None], env.width)[:, 0]
+    env.set_seed(0)
+    rollout, final = greedy_rollout(ShortestPathPolicy(env), env)
+    assert torch.equal(rollout[:, 0]["positions"], td0["positions"]), "the same instances"
+    solved = final["terminated"].squeeze(-1)
+    soc = final["arrival_step"].sum(-1)[solved]
+    assert (soc >= shortest[solved]).all()
+    assert (soc == shortest[solved]).sum() >= 24, "each agent on a shortest path, no step wasted, unless they meet"

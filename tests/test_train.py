@@ -218,6 +218,8 @@ BAD_TRAIN = {
     "unknown_reference_fallback": (["reference_fallback=nope"], ("reference_fallback", "nope")),
     "loop_break_too_many_agents": (["loop_break=true", "algo=vdn", "env=random_10x10", "env.num_agents=6"],
                                    ("loop_break", "num_agents=6")),
+    "unknown_loop_escape": (["loop_escape=nearest"], ("loop_escape", "nearest")),
+    "distance_prior_without_distance_planes": (["model.distance_prior=0.2"], ("distance_prior", "observation=distance")),
 }
 
 

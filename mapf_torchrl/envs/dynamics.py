@@ -171,8 +171,21 @@ def framed_valid_moves(here: torch.Tensor, free: torch.Tensor, width: int) -> to
 
     Stay is always valid. Conflicts with other agents are not known before the joint move is chosen.
     """
+    return _valid_targets(here, free, width)[1]
+
+
+def solo_successors(here: torch.Tensor, free: torch.Tensor, width: int) -> torch.Tensor:
+    """``(B, n, 5)`` framed cells each agent on ``here`` reaches by each of its actions, the others ignored.
+
+    A move into a block or off the grid leaves the agent where it was, as in :func:`resolve_framed_moves`.
+    """
+    target, valid = _valid_targets(here, free, width)
+    return torch.where(valid, target, here.unsqueeze(-1))
+
+
+def _valid_targets(here: torch.Tensor, free: torch.Tensor, width: int) -> tuple[torch.Tensor, torch.Tensor]:
     target = here.unsqueeze(-1) + _framed_steps(width, here.device)
-    return free.gather(1, target.flatten(1)).reshape(target.shape)
+    return target, free.gather(1, target.flatten(1)).reshape(target.shape)
 
 
 def joint_action_mask(valid: torch.Tensor, joint_actions: torch.Tensor) -> torch.Tensor:

@@ -291,13 +291,22 @@ class MAPFEnv(EnvBase):
         return t.reshape(*self.batch_size, *t.shape[1:])
 
     def _goal_distance(self, flat_cells: torch.Tensor) -> torch.Tensor:
-        """BFS distance ``(N, n)`` of each agent, on flat cell ``flat_cells`` (row · W + col), to its goal."""
-        return self._dist.gather(2, flat_cells.unsqueeze(-1)).squeeze(-1)
+        """BFS distance ``(N, …, n)`` of each agent, on flat cells ``(N, …, n)`` (row · W + col), to its goal."""
+        N, n, HW = self._dist.shape
+        fields = self._dist.reshape(N, *[1] * (flat_cells.dim() - 2), n, HW).expand(*flat_cells.shape, HW)
+        return fields.gather(-1, flat_cells.unsqueeze(-1)).squeeze(-1)
+
+    def goal_distances(self, cells: torch.Tensor) -> torch.Tensor:
+        """BFS distance of each agent to its goal from framed cells ``cells`` ``(N, …, n)`` of this env's instances.
+
+        Framed cells (:mod:`~mapf_torchrl.envs.dynamics`) are what :func:`joint_successors` returns,
+        so this scores hypothetical configurations, not only the current one.
+        """
+        return self._goal_distance(table_lookup(self._obs_index, cells))
 
     def _distances(self, positions: torch.Tensor, cells: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         manhattan = (positions - self._goals).abs().sum(-1).to(torch.float32)
-        bfs = self._goal_distance(table_lookup(self._obs_index, cells))
-        return manhattan, bfs
+        return manhattan, self.goal_distances(cells)
 
     def _output(self, state: dict[str, torch.Tensor], cells: torch.Tensor, components, reward=None) -> TensorDictBase:
         at_goal, flat_cells = state["at_goal"], table_lookup(self._obs_index, cells)
