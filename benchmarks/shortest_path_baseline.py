@@ -5,10 +5,13 @@ distances): each on its own ("independent"), or by the joint move whose outcome 
 conflict rules is nearest the goals ("joint"); nothing is learned. It plays the held-out instances of
 ``benchmarks/generalization.py`` (the ``eval`` part of the env option's stream, ``--seed``) through
 :func:`~mapf_torchrl.evaluation.evaluate`, each against its CBS optimum: plain, and with every
-``loop_escape`` of ``loop_break=true``::
+``loop_escape`` of ``loop_break=true``. ``--tie-break RUN_DIR`` adds the joint rule with a trained
+run's Q-values breaking its ties (on that run's env and agent count), and as the control three
+seeded draws of random ties: what the learnt values add::
 
     python benchmarks/shortest_path_baseline.py --env random_10x10 --agents 2 3 4
     python benchmarks/shortest_path_baseline.py --env movingai --agents 2 3 4
+    python benchmarks/shortest_path_baseline.py --agents --tie-break benchmarks/results/generalization/random_10x10_iql_n3_seed0
 
 Prints a markdown table (success, SOC / optimal, makespan, collisions per episode) and writes
 ``--out`` (default ``benchmarks/results/shortest_path_baseline_<env>.json``).
@@ -33,25 +36,40 @@ VARIANTS = (("independent", "iql", False, "value"), ("independent, loop_break", 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="random_10x10")
-    parser.add_argument("--agents", nargs="+", type=int, default=[2, 3, 4])
+    parser.add_argument("--agents", nargs="*", type=int, default=[2, 3, 4])
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=20261215, help="held-out stream seed (generalization.py's)")
     parser.add_argument("--extra", nargs="*", default=[], help="more config overrides (env.density=0.2, ...)")
+    parser.add_argument("--tie-break", nargs="*", type=Path, default=[], metavar="RUN_DIR",
+                        help="trained runs whose Q-values break the joint rule's ties (on their own env and n)")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
 
     import torch
     from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
 
     from mapf_torchrl import builders as B
+    from mapf_torchrl.checkpoint import load_checkpoint
     from mapf_torchrl.cli import CONFIG_DIR
-    from mapf_torchrl.evaluation import OptimumCache, ShortestPathPolicy, evaluate
+    from mapf_torchrl.config import TrainConfig
+    from mapf_torchrl.evaluation import JOINT_VALUE_KEY, OptimumCache, ShortestPathPolicy, evaluate
     from mapf_torchrl.utils import write_text_atomic
 
     torch.set_num_threads(1)
-    rows = []
+    rows, optimum = [], OptimumCache()
+
+    def measure(n: int, label: str, policy, env, loop_break: bool, escape: str = "value") -> None:
+        start = time.perf_counter()
+        m, _ = evaluate(policy, env, args.episodes, optimum, seed=args.seed, loop_break=loop_break,
+                        keep_rollout=False, loop_escape=escape)
+        rows.append({"agents": n, "policy": label, "seconds": time.perf_counter() - start,
+                     **{k: m[k] for k in ("success_rate", "soc_ratio", "makespan", "collisions_per_episode",
+                                          "optimal_solved", "episodes")}})
+        print(f"n={n} {label}: success {m['success_rate']:.3f} SOC/optimal {m['soc_ratio']:.3f}", flush=True)
+
     for n in args.agents:
-        optimum, envs = None, {}
+        envs = {}
         for label, algo, loop_break, escape in VARIANTS:
             if (loop_break or algo == "dqn") and n > 5:
                 continue
@@ -60,17 +78,35 @@ def main() -> None:
                     cfg = compose("config", overrides=[f"env={args.env}", f"env.num_agents={n}", f"algo={algo}",
                                                        *args.extra])
                 envs[algo] = B.make_env(cfg, num_envs=min(250, args.episodes), seed=args.seed, split="eval")
-                optimum = optimum or OptimumCache(cfg.cbs_time_limit, cfg.reference_fallback)
-            env = envs[algo]
-            start = time.perf_counter()
-            m, _ = evaluate(ShortestPathPolicy(env), env, args.episodes, optimum, seed=args.seed,
-                            loop_break=loop_break, keep_rollout=False, loop_escape=escape)
-            rows.append({"agents": n, "policy": label, "seconds": time.perf_counter() - start,
-                         **{k: m[k] for k in ("success_rate", "soc_ratio", "makespan", "collisions_per_episode",
-                                              "optimal_solved", "episodes")}})
-            print(f"n={n} {label}: success {m['success_rate']:.3f} SOC/optimal {m['soc_ratio']:.3f}", flush=True)
+            measure(n, label, ShortestPathPolicy(envs[algo]), envs[algo], loop_break, escape)
+    class RandomValues(torch.nn.Module):
+        """The control for ``--tie-break``: random joint-action values (seeded), ties broken by chance."""
+
+        def __init__(self, seed: int):
+            super().__init__()
+            self.gen = torch.Generator().manual_seed(seed)
+
+        def forward(self, td):
+            td[JOINT_VALUE_KEY] = torch.rand(td.batch_size[0], 5 ** td["positions"].shape[-2], generator=self.gen)
+            return td
+
+    controls = set()
+    for run in args.tie_break:
+        ckpt = load_checkpoint(run, key="--tie-break")
+        cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), ckpt["config"])
+        env = B.make_env(cfg, num_envs=min(250, args.episodes), seed=args.seed, split="eval")
+        actor = B.make_actor(cfg, env)
+        actor.load_state_dict(ckpt["actor"])
+        n = cfg.env.num_agents
+        tied = [(f"{cfg.algo.name} Q ties ({run.name})", ShortestPathPolicy(env, tie_break=actor))]
+        if (cfg.env.kind, n) not in controls:
+            controls.add((cfg.env.kind, n))
+            tied += [(f"random ties (seed {s})", ShortestPathPolicy(env, tie_break=RandomValues(s))) for s in range(3)]
+        for name, policy in tied:
+            for loop_break in (False, True):
+                measure(n, f"joint, {name}" + (", loop_break" if loop_break else ""), policy, env, loop_break)
     print(f"\nmeasured {datetime.date.today()} | env={args.env} {' '.join(args.extra)} | held-out: "
-          f"{args.episodes} episodes, seed {args.seed} | ShortestPathPolicy (no learning)\n")
+          f"{args.episodes} episodes, seed {args.seed} | ShortestPathPolicy\n")
     print("| agents | policy | success | SOC / optimal | makespan | collisions/ep | CBS solved |\n|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['agents']} | {r['policy']} | {r['success_rate']:.3f} | {r['soc_ratio']:.3f} | {r['makespan']:.2f} "
@@ -78,7 +114,7 @@ def main() -> None:
     out = args.out or Path(__file__).parent / "results" / f"shortest_path_baseline_{args.env}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out, json.dumps({"date": str(datetime.date.today()), "args": vars(args) | {"out": str(out)},
-                                       "rows": rows}, indent=2))
+                                       "rows": rows}, indent=2, default=str))
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ from torchrl.envs.utils import step_mdp
 
 from .baselines import solve_optimal, solve_suboptimal, suboptimal_solvers
 from .envs.dynamics import (configuration_key, decode_joint_action, framed_cells, framed_free_cells,
-                             joint_successors, num_joint_actions, solo_successors)
+                             joint_outcomes, joint_successors, num_joint_actions, solo_successors)
 from .envs.mapf_env import MAPFEnv
 from .metrics import episode_metrics
 
@@ -75,6 +75,24 @@ def check_loop_break(num_agents: int, escape: str = "value") -> None:
                          f"got env.num_agents={num_agents}")
 
 
+#: Where a policy that ranks joint actions on a factored env writes its ``(B, 5ⁿ)`` values.
+JOINT_VALUE_KEY = "joint_action_value"
+
+
+def joint_action_values(td: TensorDictBase, env: MAPFEnv, joint: torch.Tensor) -> torch.Tensor:
+    """``(B, 5ⁿ)`` values of the joint actions of ``joint`` ``(5ⁿ, n)`` that the actor wrote into ``td``.
+
+    The joint Q-values; on a factored env the sum of the agents' Q-values over each joint action,
+    unless the policy ranked the joint actions itself (:data:`JOINT_VALUE_KEY`).
+    """
+    if JOINT_VALUE_KEY in td.keys():
+        return td[JOINT_VALUE_KEY]
+    if not env.factored:
+        return td["action_value"]
+    q = td["agents", "action_value"]
+    return sum(q[:, i, joint[:, i]] for i in range(env.num_agents))
+
+
 class LoopBreaker:
     """The greedy joint action, unless it returns to a joint configuration this episode has visited.
 
@@ -102,11 +120,8 @@ class LoopBreaker:
         self.handed_over = torch.zeros(env.batch_size, dtype=torch.bool, device=env.device)
 
     def joint_values(self, td: TensorDictBase) -> torch.Tensor:
-        """``(B, 5ⁿ)``: the joint Q-values, or the sum of the agents' Q-values over each joint action."""
-        if not self.env.factored:
-            return td["action_value"]
-        q = td["agents", "action_value"]
-        return sum(q[:, i, self.joint[:, i]] for i in range(self.env.num_agents))
+        """``(B, 5ⁿ)``: see :func:`joint_action_values`."""
+        return joint_action_values(td, self.env, self.joint)
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
         here = framed_cells(td["positions"], self.env.width)
@@ -135,31 +150,47 @@ class LoopBreaker:
 class ShortestPathPolicy(torch.nn.Module):
     """A baseline without learning: moves that bring the agents nearest their goals (BFS distances).
 
-    Its action values are minus the sum of the agents' distances to their goals after the action,
+    Its action values are minus the agents' summed distances to their goals after the action,
     written where a Q-network's actor writes them, so it plays wherever a trained actor does
-    (:func:`evaluate`, with or without ``loop_break``). On a factored env each agent takes its own
-    action nearest its goal, the others ignored (:func:`~mapf_torchrl.envs.dynamics.solo_successors`):
-    independent shortest paths. On a joint env the joint action is scored by the configuration it
+    (:func:`evaluate`, with or without ``loop_break``). ``joint=False`` (the default on a factored
+    env): each agent takes its own action nearest its goal, the others ignored
+    (:func:`~mapf_torchrl.envs.dynamics.solo_successors`), independent shortest paths.
+    ``joint=True`` (the default on a joint env): the joint action is scored by the configuration it
     leads to under the env's conflict rules (:func:`~mapf_torchrl.envs.dynamics.joint_successors`),
-    so moves the others cancel count as staying; at most 5 agents there (5ⁿ successors).
+    so moves the others cancel count as staying (and lose ties to the actions that arrive there
+    without a cancelled move); at most 5 agents (5ⁿ successors). ``tie_break``, a trained actor
+    for the same env, ranks the remaining ties by its values (implies ``joint``): how much the
+    learnt values add to the rule.
     """
 
-    def __init__(self, env: MAPFEnv):
+    def __init__(self, env: MAPFEnv, joint: bool | None = None, tie_break: torch.nn.Module | None = None):
         super().__init__()
-        self.env = env
-        if not env.factored:
+        self.env, self.tie_break = env, tie_break
+        self.joint = (not env.factored or tie_break is not None) if joint is None else joint
+        if not self.joint and (tie_break is not None or not env.factored):
+            raise ValueError("ShortestPathPolicy: a joint env and tie_break score joint actions (joint=True)")
+        if self.joint:
             check_loop_break(env.num_agents)
-            self.joint = decode_joint_action(torch.arange(num_joint_actions(env.num_agents), device=env.device),
+            self.table = decode_joint_action(torch.arange(num_joint_actions(env.num_agents), device=env.device),
                                              env.num_agents)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         here, free = framed_cells(td["positions"], self.env.width), framed_free_cells(td["grid"])
-        if self.env.factored:
+        if not self.joint:
             cells = solo_successors(here, free, self.env.width)  # (B, n, 5)
             q = -self.env.goal_distances(cells.transpose(1, 2)).transpose(1, 2)
             td["agents", "action_value"], td["agents", "action"] = q, q.argmax(-1)
+            return td
+        cells, cancelled = joint_outcomes(here, free, self.env.width, self.table)
+        # Distances differ by whole steps; within a tie, no cancelled move first (a bump into a block
+        # or an agent lands where staying does, but counts as a collision), then the learnt values.
+        q = -self.env.goal_distances(cells).sum(-1) - 0.5 * cancelled.any(-1)  # (B, 5ⁿ)
+        if self.tie_break is not None:
+            learnt = joint_action_values(self.tie_break(td.exclude(JOINT_VALUE_KEY)), self.env, self.table)
+            q = q + 0.25 * learnt.argsort(-1).argsort(-1).to(q.dtype) / learnt.shape[-1]
+        if self.env.factored:
+            td[JOINT_VALUE_KEY], td["agents", "action"] = q, self.table[q.argmax(-1)]
         else:
-            q = -self.env.goal_distances(joint_successors(here, free, self.env.width, self.joint)).sum(-1)
             td["action_value"], td["action"] = q, q.argmax(-1)
         return td
 

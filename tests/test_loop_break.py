@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from mapf_torchrl.envs.dynamics import (configuration_key, decode_joint_action, framed_cell_positions, framed_cells,
-                                        framed_free_cells, joint_successors, resolve_framed_moves, solo_successors)
+                                        framed_free_cells, joint_outcomes, joint_successors, resolve_framed_moves,
+                                        solo_successors)
 from mapf_torchrl.envs.grid import bfs_distances
 from mapf_torchrl.envs.instances import RandomInstances
 from mapf_torchrl.envs.mapf_env import MAPFEnv
@@ -49,11 +50,12 @@ def test_joint_successors_apply_each_joint_action_by_the_env_rules():
     td = env.reset()
     here, free = framed_cells(td["positions"], env.width), framed_free_cells(td["grid"])
     joint = decode_joint_action(torch.arange(25), 2)
-    succ = joint_successors(here, free, env.width, joint)
-    assert succ.shape == (8, 25, 2)
+    succ, cancelled = joint_outcomes(here, free, env.width, joint)
+    assert succ.shape == cancelled.shape == (8, 25, 2)
+    assert torch.equal(joint_successors(here, free, env.width, joint), succ)
     for j in range(25):
-        cells, _ = resolve_framed_moves(here, joint[j].expand(8, 2), free, env.width)
-        assert torch.equal(succ[:, j], cells)
+        cells, collided = resolve_framed_moves(here, joint[j].expand(8, 2), free, env.width)
+        assert torch.equal(succ[:, j], cells) and torch.equal(cancelled[:, j], collided)
 
 
 def test_configuration_key_tells_configurations_apart_and_refuses_overflow():
@@ -171,3 +173,47 @@ def test_shortest_path_policy_walks_shortest_paths(action_mode):
     soc = final["arrival_step"].sum(-1)[solved]
     assert (soc >= shortest[solved]).all()
     assert (soc == shortest[solved]).sum() >= 24, "each agent on a shortest path, no step wasted, unless they meet"
+
+
+@pytest.mark.parametrize("action_mode", ["joint", "factored"])
+def test_shortest_path_policy_scores_joint_outcomes_and_lets_values_break_its_ties(action_mode):
+    env = random_env(action_mode, num_agents=3, max_steps=12)
+    shape = (8, 3, 5) if env.factored else (8, 125)
+    joint = decode_joint_action(torch.arange(125), 3)
+    for tie_break in (None, FixedValues(env, lambda td: torch.randn(shape, generator=gen))):
+        gen, td, avoided = torch.Generator().manual_seed(1), env.reset(), 0
+        policy = ShortestPathPolicy(env, joint=True, tie_break=tie_break)
+        for _ in range(env.max_steps):  # agents reach their goals, where bumping ties with staying
+            here, free = framed_cells(td["positions"], env.width), framed_free_cells(td["grid"])
+            distance = total_bfs_distance(td, joint_successors(here, free, env.width, joint), env.width)
+            cancelled = torch.stack([resolve_framed_moves(here, joint[j].expand(8, 3), free, env.width)[1].any(-1)
+                                     for j in range(125)], 1)  # (8, 125)
+            nearest = distance == distance.min(-1, keepdim=True).values
+            clean = nearest & ~cancelled
+            preferred = torch.where(clean.any(-1, keepdim=True), clean, nearest)
+            avoided += int((preferred != nearest).any(-1).sum())
+            state = gen.get_state()
+            td = policy(td)
+            chosen = td["agents", "action"] if env.factored else joint[td["action"]]
+            index = (chosen.unsqueeze(1) == joint).all(-1).float().argmax(-1)  # (8,) joint ids
+            assert preferred.gather(1, index[:, None]).all(), "nearest the goals, without a cancelled move if it can"
+            if tie_break is not None:
+                gen.set_state(state)
+                q = tie_break(td.clone())
+                q = q["action_value"] if not env.factored else sum(
+                    q["agents", "action_value"][:, i, joint[:, i]] for i in range(3))
+                assert torch.equal(index, q.masked_fill(~preferred, -torch.inf).argmax(-1)), "the best-valued"
+            td = env.step(td)["next"]
+        assert avoided > 0, "some ties were between a bump and a clean move"
+    with pytest.raises(ValueError, match="joint=True"):
+        ShortestPathPolicy(env, joint=False, tie_break=tie_break)
+
+
+def test_loop_break_follows_a_policy_that_ranks_joint_actions_on_a_factored_env():
+    env = random_env("factored", max_steps=24)
+    rollout, _ = greedy_rollout(ShortestPathPolicy(env, joint=True), env, loop_break=True)
+    keys = configuration_key(framed_cells(rollout["next", "positions"], env.width), 144)
+    for b in range(8):
+        done = rollout["next", "done"][b].squeeze(-1).nonzero()
+        row = keys[b, : int(done[0]) + 1 if len(done) else None].tolist()
+        assert len(set(row)) == len(row), "no configuration is entered twice"

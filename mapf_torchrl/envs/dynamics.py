@@ -146,12 +146,19 @@ def joint_successors(here: torch.Tensor, free: torch.Tensor, width: int, joint_a
 
     :func:`resolve_framed_moves` applied to every joint action at once (``free`` as there).
     """
+    return joint_outcomes(here, free, width, joint_actions)[0]
+
+
+def joint_outcomes(
+    here: torch.Tensor, free: torch.Tensor, width: int, joint_actions: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`joint_successors` and, ``(B, J, n)`` bool, which agents' moves each joint action has cancelled."""
     B, n = here.shape
     J = joint_actions.shape[0]
-    cells, _ = resolve_framed_moves(
+    cells, collided = resolve_framed_moves(
         here.repeat_interleave(J, 0), joint_actions.repeat(B, 1), free.repeat_interleave(J, 0), width
     )
-    return cells.reshape(B, J, n)
+    return cells.reshape(B, J, n), collided.reshape(B, J, n)
 
 
 def configuration_key(cells: torch.Tensor, num_cells: int) -> torch.Tensor:
