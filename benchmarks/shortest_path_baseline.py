@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -34,6 +35,13 @@ VARIANTS = (("independent", "iql", False, "value"), ("independent, loop_break", 
 
 
 def main() -> None:
+    try:
+        run()
+    except ValueError as e:  # a bad argument (a run dir without a checkpoint, > 5 agents for the joint rule)
+        sys.exit(f"error: {e}")
+
+
+def run() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="random_10x10")
     parser.add_argument("--agents", nargs="*", type=int, default=[2, 3, 4])
@@ -79,6 +87,7 @@ def main() -> None:
                                                        *args.extra])
                 envs[algo] = B.make_env(cfg, num_envs=min(250, args.episodes), seed=args.seed, split="eval")
             measure(n, label, ShortestPathPolicy(envs[algo]), envs[algo], loop_break, escape)
+
     class RandomValues(torch.nn.Module):
         """The control for ``--tie-break``: random joint-action values (seeded), ties broken by chance."""
 
