@@ -38,9 +38,8 @@ from .envs.dynamics import (
     ACTION_DELTAS,
     NUM_ACTIONS,
     STAY,
-    decode_joint_action,
     encode_joint_action,
-    num_joint_actions,
+    joint_action_table,
     resolve_moves,
 )
 from .envs.grid import Instance, bfs_distance_map, validate_instance
@@ -509,7 +508,7 @@ def exhaustive_optimal(
     dist = [bfs_distance_map(inst.grid, g).reshape(-1) for g in inst.goals]
     h = (lambda cfg: sum(int(dist[i][cell]) for i, cell in enumerate(cfg))) if use_heuristic else (lambda cfg: 0)
 
-    joint = decode_joint_action(torch.arange(num_joint_actions(n)), n)
+    joint = joint_action_table(n)
     blocked = torch.as_tensor(inst.grid).unsqueeze(0).expand(NUM_ACTIONS**n, H, W)
     successors_of: dict[tuple[int, ...], list[tuple[int, ...]]] = {}
 

@@ -12,8 +12,8 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import step_mdp
 
 from .baselines import solve_optimal, solve_suboptimal, suboptimal_solvers
-from .envs.dynamics import (configuration_key, decode_joint_action, framed_cells, framed_free_cells,
-                             joint_outcomes, joint_successors, num_joint_actions, solo_successors)
+from .envs.dynamics import (configuration_key, framed_cells, framed_free_cells, joint_action_table, joint_outcomes,
+                             joint_successors, solo_successors)
 from .envs.mapf_env import MAPFEnv
 from .metrics import episode_metrics
 
@@ -115,7 +115,7 @@ class LoopBreaker:
         if len(env.batch_size) != 1:
             raise ValueError(f"loop_break needs a batched env with one batch dimension, got {tuple(env.batch_size)}")
         self.env, self.escape, self.num_cells = env, escape, (env.height + 2) * (env.width + 2)
-        self.joint = decode_joint_action(torch.arange(num_joint_actions(n), device=env.device), n)
+        self.joint = joint_action_table(n, env.device)
         self.visited: list[torch.Tensor] = []
         self.handed_over = torch.zeros(env.batch_size, dtype=torch.bool, device=env.device)
 
@@ -171,8 +171,7 @@ class ShortestPathPolicy(torch.nn.Module):
             raise ValueError("ShortestPathPolicy: a joint env and tie_break score joint actions (joint=True)")
         if self.joint:
             check_loop_break(env.num_agents)
-            self.table = decode_joint_action(torch.arange(num_joint_actions(env.num_agents), device=env.device),
-                                             env.num_agents)
+            self.table = joint_action_table(env.num_agents, env.device)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         here, free = framed_cells(td["positions"], self.env.width), framed_free_cells(td["grid"])

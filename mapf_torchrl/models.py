@@ -25,7 +25,7 @@ from typing import Callable, Sequence
 import torch
 from torch import nn
 
-from .envs.dynamics import (NUM_ACTIONS, decode_joint_action, framed_cell_positions, framed_cells, framed_free_cells,
+from .envs.dynamics import (NUM_ACTIONS, framed_cell_positions, framed_cells, framed_free_cells, joint_action_table,
                              joint_successors, table_lookup)
 from .envs.observations import AGENT, BLOCK, DISTANCE_STEP, GOAL
 
@@ -204,7 +204,7 @@ class QNetwork(nn.Module):
             if num_actions != NUM_ACTIONS**n:
                 raise ValueError(f"model.branching: {num_actions} outputs are not the 5**{n} joint actions")
             # (n·5, 5ⁿ) one-hot: row i·5 + aᵢ is 1 at every joint action in which agent i takes aᵢ.
-            table = decode_joint_action(torch.arange(num_actions), n)
+            table = joint_action_table(n)
             member = torch.zeros(n * NUM_ACTIONS, num_actions)
             member.scatter_(0, (torch.arange(n) * NUM_ACTIONS + table).T, 1.0)
             self.register_buffer("member", member, persistent=False)
@@ -291,7 +291,7 @@ class DistancePrior(nn.Module):
             raise ValueError(f"model.distance_prior reads distance planes (1 + 2n, H, W) and scores the 5^n joint "
                              f"actions, got planes {tuple(obs_shape)} and {num_actions} actions")
         self.n, self.grid, self.weight = num_agents, (H, W), weight
-        self.register_buffer("joint", decode_joint_action(torch.arange(num_actions), num_agents), persistent=False)
+        self.register_buffer("joint", joint_action_table(num_agents), persistent=False)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         (H, W), n, x = self.grid, self.n, obs.reshape(-1, *obs.shape[-3:])

@@ -56,6 +56,11 @@ def decode_joint_action(joint: torch.Tensor, num_agents: int) -> torch.Tensor:
     return torch.div(joint.unsqueeze(-1), powers, rounding_mode="floor") % NUM_ACTIONS
 
 
+def joint_action_table(num_agents: int, device: torch.device | str | None = None) -> torch.Tensor:
+    """``(5ⁿ, n)``: the per-agent actions of every joint id, in id order."""
+    return decode_joint_action(torch.arange(num_joint_actions(num_agents), device=device), num_agents)
+
+
 def resolve_moves(
     positions: torch.Tensor, actions: torch.Tensor, blocked: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:

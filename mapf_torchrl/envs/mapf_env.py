@@ -11,12 +11,12 @@ from torchrl.envs import EnvBase
 
 from .dynamics import (
     NUM_ACTIONS,
-    decode_joint_action,
     framed_cell_positions,
     framed_cells,
     framed_free_cells,
     framed_valid_moves,
     joint_action_mask,
+    joint_action_table,
     num_joint_actions,
     resolve_framed_moves,
     table_lookup,
@@ -266,7 +266,7 @@ class MAPFEnv(EnvBase):
             self._agent_static = torch.zeros(N, n, 3, H * W, device=dev)
         else:  # the (5ⁿ, n) table of per-agent actions of every joint id
             self._num_joint_actions = num_joint_actions(n)
-            self._joint_actions = decode_joint_action(torch.arange(self._num_joint_actions, device=dev), n)
+            self._joint_actions = joint_action_table(n, dev)
 
     def _set_seed(self, seed: int | None) -> None:
         self._rng = torch.Generator(device=self.device)
