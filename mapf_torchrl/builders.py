@@ -28,6 +28,7 @@ from torchrl.record.loggers import get_logger
 
 from .envs import MAPFEnv, RandomInstances, parse_ascii_map, seed_instance, validate_instance
 from .envs.instances import InstancePool, ScenarioInstances, movingai_pool
+from .envs.pogema import POGEMA_SETS, load_instances, pogema_benchmark
 from .exploration import EXPLORATIONS
 from .models import make_agent_qnet, make_qnet
 from .samplers import PrioritizedSampler
@@ -100,12 +101,29 @@ def _ascii_source(c, split):
     return InstancePool([validate_instance(parse_ascii_map(c.rows), c.starts, c.goals)])
 
 
-#: ``(env config, split) -> InstanceSource``; fixed instances ignore the split (their task is the instance).
+def _pogema_source(c, split):
+    if c.set is None:
+        raise ValueError(f"env.kind=pogema needs env.set, one of {', '.join(POGEMA_SETS)}")
+    pool = InstancePool(pogema_benchmark(c.set, c.num_agents), sequential=split == "eval", pad=True)
+    pool.max_steps = POGEMA_SETS[c.set].max_steps  # the protocol's step limit, not env.max_steps
+    return pool
+
+
+def _file_source(c, split):
+    if not c.path:
+        raise ValueError("env.kind=instances needs env.path, a JSON file of instances (see envs/pogema.py)")
+    return InstancePool(load_instances(c.path, c.num_agents), sequential=split == "eval", pad=True)
+
+
+#: ``(env config, split) -> InstanceSource``; fixed instances ignore the split (their task is the instance),
+#: except that instance lists (pogema, instances) play in order for evaluation, each instance once per pass.
 ENV_KINDS = {
     "seed": lambda c, split: InstancePool([seed_instance(c.num_agents)]),
     "ascii": _ascii_source,
     "random": lambda c, split: RandomInstances(c.height, c.width, c.num_agents, c.density, split=split),
     "movingai": _movingai_source,
+    "pogema": _pogema_source,
+    "instances": _file_source,
 }
 
 
@@ -119,10 +137,11 @@ def make_source(env_cfg, split: str = "train"):
 def make_env(cfg, *, num_envs: int | None = None, seed: int | None = None, device=None,
              split: str = "train") -> MAPFEnv:
     """The batched training env, or with ``split="eval"`` the held-out evaluation one."""
+    source = make_source(cfg.env, split)
     return MAPFEnv(
-        source=make_source(cfg.env, split),
+        source=source,
         batch_size=(num_envs or cfg.env.num_envs,),
-        max_steps=cfg.env.max_steps,
+        max_steps=getattr(source, "max_steps", None) or cfg.env.max_steps,
         heuristic=cfg.heuristic.name,
         heuristic_weight=cfg.heuristic.weight,
         gamma=cfg.gamma,
@@ -131,6 +150,7 @@ def make_env(cfg, *, num_envs: int | None = None, seed: int | None = None, devic
         observation=cfg.observation.name,
         action_mask=cfg.env.action_mask,
         action_mode=get_algo(cfg).action_mode,
+        collisions=cfg.env.collisions,
     )
 
 

@@ -21,7 +21,7 @@ from hydra.core.config_store import ConfigStore
 
 @dataclasses.dataclass
 class EnvConfig:
-    """Where instances come from (``kind``: seed, random, movingai or ascii) and episode settings.
+    """Where instances come from (``kind``: seed, random, movingai, ascii, pogema or instances) and episode settings.
 
     Random sources (``random``, and ``movingai`` with ``agents=random``) split their instances in
     two: training draws from the ``train`` part, evaluation from the held-out ``eval`` part.
@@ -44,6 +44,9 @@ class EnvConfig:
     action_mask: bool = False  #: mask joint actions that move an agent into a block (exploration and Q argmax)
     curriculum_frames: int = 0  #: random: raise the density from curriculum_density to density over these frames
     curriculum_density: float = 0.0
+    collisions: str = "classic"  #: conflict rule: classic (all of a vertex conflict wait) or pogema (lowest index enters)
+    set: Optional[str] = None  #: pogema: the benchmark set (puzzles, random, mazes, warehouse, movingai)
+    path: Optional[str] = None  #: instances: a JSON file of instances (format in mapf_torchrl/envs/pogema.py)
 
 
 @dataclasses.dataclass

@@ -126,7 +126,7 @@ class LoopBreaker:
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
         here = framed_cells(td["positions"], self.env.width)
         self.visited.append(configuration_key(here, self.num_cells))
-        successors = joint_successors(here, framed_free_cells(td["grid"]), self.env.width, self.joint)
+        successors = joint_successors(here, framed_free_cells(td["grid"]), self.env.width, self.joint, self.env.collisions)
         keys = configuration_key(successors, self.num_cells)  # (B, 5ⁿ)
         seen = (keys.unsqueeze(-1) == torch.stack(self.visited, -1).unsqueeze(1)).any(-1)
         q = self.joint_values(td)
@@ -180,7 +180,7 @@ class ShortestPathPolicy(torch.nn.Module):
             q = -self.env.goal_distances(cells.transpose(1, 2)).transpose(1, 2)
             td["agents", "action_value"], td["agents", "action"] = q, q.argmax(-1)
             return td
-        cells, cancelled = joint_outcomes(here, free, self.env.width, self.table)
+        cells, cancelled = joint_outcomes(here, free, self.env.width, self.table, self.env.collisions)
         # Distances differ by whole steps; within a tie, no cancelled move first (a bump into a block
         # or an agent lands where staying does, but counts as a collision), then the learnt values.
         q = -self.env.goal_distances(cells).sum(-1) - 0.5 * cancelled.any(-1)  # (B, 5ⁿ)

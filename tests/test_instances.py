@@ -303,8 +303,11 @@ def test_parse_ascii_map():
 def test_instance_pool_checks():
     with pytest.raises(ValueError, match=r"at least one instance"):
         InstancePool([])
-    with pytest.raises(ValueError, match=r"same grid shape and agent count"):
+    with pytest.raises(ValueError, match=r"same agent count"):
         InstancePool([seed_instance(2), seed_instance(3)])
+    small = validate_instance([[0, 0], [0, 0]], [(0, 0), (1, 1)], [(1, 1), (0, 0)])
+    with pytest.raises(ValueError, match=r"same grid shape.*pad=True"):
+        InstancePool([seed_instance(2), small])
 
 
 # --------------------------------------------------------------------------- random instances

@@ -1,4 +1,4 @@
-"""Pure tensor dynamics of classic MAPF on a 4-connected grid.
+"""Pure tensor dynamics of MAPF on a 4-connected grid: the classic rule and POGEMA's.
 
 No TorchRL in here: every function takes and returns plain tensors with a
 leading flat batch dimension ``B``, so the environment, the gymnasium adapter,
@@ -14,6 +14,12 @@ Conflict rules (a cancelled move leaves the agent where it was):
   cancelled; cancellations cascade until nothing conflicts;
 * following an agent that leaves its cell, and rotations of three or more
   agents, are allowed.
+
+``collisions="pogema"`` is POGEMA 1.4.0's ``collision_system="soft"`` instead (its
+``Pogema.move_agents``): the same rules except the vertex conflict, where the
+lowest-index agent entering a cell moves and the others wait. Swaps, blocks, the
+frame and entering a cell whose occupant stays still cancel, and cancellations
+cascade. ``tests/test_pogema.py`` replays episodes recorded in POGEMA itself.
 """
 
 from __future__ import annotations
@@ -29,6 +35,15 @@ ACTION_DELTAS = ((-1, 0), (1, 0), (0, 1), (0, -1), (0, 0))
 ACTION_NAMES = ("up", "down", "right", "left", "stay")
 NUM_ACTIONS = len(ACTION_DELTAS)
 STAY = 4
+#: Conflict rules: ``classic`` (every agent of a vertex conflict waits) and ``pogema`` (the lowest index moves).
+COLLISION_RULES = ("classic", "pogema")
+
+
+def check_collisions(collisions: str) -> str:
+    """``collisions`` itself if it names a rule of :data:`COLLISION_RULES`; otherwise a ``ValueError``."""
+    if collisions not in COLLISION_RULES:
+        raise ValueError(f"collisions={collisions!r}: must be one of {', '.join(COLLISION_RULES)}")
+    return collisions
 
 
 def action_deltas(device: torch.device | str | None = None) -> torch.Tensor:
@@ -62,14 +77,15 @@ def joint_action_table(num_agents: int, device: torch.device | str | None = None
 
 
 def resolve_moves(
-    positions: torch.Tensor, actions: torch.Tensor, blocked: torch.Tensor
+    positions: torch.Tensor, actions: torch.Tensor, blocked: torch.Tensor, collisions: str = "classic"
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Apply one joint move under the classic MAPF conflict rules.
+    """Apply one joint move under the MAPF conflict rules.
 
     Args:
         positions: ``(B, n, 2)`` long (row, col) cells, pairwise distinct and free.
         actions: ``(B, n)`` long per-agent action ids in ``[0, 5)``.
         blocked: ``(B, H, W)`` bool, True on blocks.
+        collisions: a rule of :data:`COLLISION_RULES`.
 
     Returns:
         ``(new_positions, collided)``: ``(B, n, 2)`` long and ``(B, n)`` bool,
@@ -78,7 +94,7 @@ def resolve_moves(
     """
     H, W = blocked.shape[-2:]
     here = framed_cells(positions, W)
-    new_cells, collided = resolve_framed_moves(here, actions, framed_free_cells(blocked), W)
+    new_cells, collided = resolve_framed_moves(here, actions, framed_free_cells(blocked), W, collisions)
     return table_lookup(framed_cell_positions(H, W, positions.device), new_cells), collided
 
 
@@ -125,7 +141,7 @@ def _others(num_agents: int, device: torch.device) -> torch.Tensor:
 
 
 def resolve_framed_moves(
-    here: torch.Tensor, actions: torch.Tensor, free: torch.Tensor, width: int
+    here: torch.Tensor, actions: torch.Tensor, free: torch.Tensor, width: int, collisions: str = "classic"
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`resolve_moves` on framed cell ids.
 
@@ -134,6 +150,7 @@ def resolve_framed_moves(
         actions: ``(B, n)`` long per-agent action ids in ``[0, 5)``.
         free: ``(B, (H + 2)·(W + 2))`` bool, from :func:`framed_free_cells`.
         width: the grid's ``W``.
+        collisions: a rule of :data:`COLLISION_RULES`.
 
     Returns:
         ``(new_cells, collided)``: ``(B, n)`` long framed cell ids and ``(B, n)`` bool.
@@ -142,26 +159,28 @@ def resolve_framed_moves(
     moving = actions != STAY
     # A move into a block or off the grid (onto the frame) is cancelled.
     going = moving & free.gather(1, target)
-    going = _cancel_conflicts(here, target, going)
+    going = _cancel_conflicts(here, target, going, collisions == "pogema")
     return torch.where(going, target, here), moving & ~going
 
 
-def joint_successors(here: torch.Tensor, free: torch.Tensor, width: int, joint_actions: torch.Tensor) -> torch.Tensor:
+def joint_successors(
+    here: torch.Tensor, free: torch.Tensor, width: int, joint_actions: torch.Tensor, collisions: str = "classic"
+) -> torch.Tensor:
     """``(B, J, n)`` framed cells reached from ``here`` ``(B, n)`` by each of the ``J`` joint actions ``(J, n)``.
 
-    :func:`resolve_framed_moves` applied to every joint action at once (``free`` as there).
+    :func:`resolve_framed_moves` applied to every joint action at once (``free`` and ``collisions`` as there).
     """
-    return joint_outcomes(here, free, width, joint_actions)[0]
+    return joint_outcomes(here, free, width, joint_actions, collisions)[0]
 
 
 def joint_outcomes(
-    here: torch.Tensor, free: torch.Tensor, width: int, joint_actions: torch.Tensor
+    here: torch.Tensor, free: torch.Tensor, width: int, joint_actions: torch.Tensor, collisions: str = "classic"
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`joint_successors` and, ``(B, J, n)`` bool, which agents' moves each joint action has cancelled."""
     B, n = here.shape
     J = joint_actions.shape[0]
     cells, collided = resolve_framed_moves(
-        here.repeat_interleave(J, 0), joint_actions.repeat(B, 1), free.repeat_interleave(J, 0), width
+        here.repeat_interleave(J, 0), joint_actions.repeat(B, 1), free.repeat_interleave(J, 0), width, collisions
     )
     return cells.reshape(B, J, n), collided.reshape(B, J, n)
 
@@ -211,8 +230,18 @@ def joint_action_mask(valid: torch.Tensor, joint_actions: torch.Tensor) -> torch
     return mask
 
 
-def _cancel_conflicts(here: torch.Tensor, target: torch.Tensor, going: torch.Tensor) -> torch.Tensor:
-    """The agents of ``going`` ``(B, n)`` whose moves ``here -> target`` survive the conflict rules."""
+@functools.lru_cache(maxsize=None)
+def _lower(num_agents: int, device: torch.device) -> torch.Tensor:
+    """``(n, n, 1)`` bool, True where the first index is below the second: agent j outranks agent i at ``[j, i]``."""
+    return torch.ones(num_agents, num_agents, dtype=torch.bool, device=device).triu(1).unsqueeze(-1)
+
+
+def _cancel_conflicts(here: torch.Tensor, target: torch.Tensor, going: torch.Tensor, by_index: bool = False) -> torch.Tensor:
+    """The agents of ``going`` ``(B, n)`` whose moves ``here -> target`` survive the conflict rules.
+
+    With ``by_index`` (POGEMA's rule) a going agent yields only to an agent that ends in its target
+    cell and either waits there or has a lower index; otherwise to any agent ending there.
+    """
     n, on_cuda = here.shape[1], here.is_cuda
     # Agent-major (n, B) copies: the pairwise (n, n, B) comparisons below then run over
     # contiguous batch rows; on (B, n, n) their innermost dimension would be n, which the
@@ -230,10 +259,15 @@ def _cancel_conflicts(here: torch.Tensor, target: torch.Tensor, going: torch.Ten
     # at most n - 1 agents can be cancelled, at least one per round; if all n go,
     # the first cancellation is a clash of two of them, then at least one per round.
     # On CUDA all rounds run rather than asking the host whether to stop early.
+    # With by_index a clash may cancel only one of the two, so all n may fall one per round: n rounds.
     others = _others(n, here.device)
-    for _ in range(n - 1):
+    lower = _lower(n, here.device) if by_index else None
+    for _ in range(n if by_index else n - 1):
         final = torch.where(going, target, here)
-        clash = going & ((final.unsqueeze(1) == final) & others).any(1)
+        same = (final.unsqueeze(1) == final) & others  # [j, i]: agent j ends where agent i ends
+        if by_index:
+            same = same & (lower | ~going.unsqueeze(1))
+        clash = going & same.any(0)
         if not on_cuda and not bool(clash.any()):
             break
         going = going & ~clash

@@ -86,6 +86,30 @@ def bfs_distance_map(grid: np.ndarray, source: Sequence[int]) -> np.ndarray:
     return dist
 
 
+def component_labels(grid: np.ndarray) -> np.ndarray:
+    """(H, W) int64: the 4-connected component of every free cell, numbered from 0 (−1 on blocks).
+
+    One pass over the grid, so checking that n goals are reachable costs one search, not n.
+    """
+    H, W = grid.shape
+    labels = np.full((H, W), -1, dtype=np.int64)
+    free = ~grid
+    count = 0
+    for r0, c0 in zip(*np.nonzero(free)):
+        if labels[r0, c0] >= 0:
+            continue
+        labels[r0, c0] = count
+        queue = deque([(r0, c0)])
+        while queue:
+            r, c = queue.popleft()
+            for nr, nc in ((r - 1, c), (r + 1, c), (r, c + 1), (r, c - 1)):
+                if 0 <= nr < H and 0 <= nc < W and free[nr, nc] and labels[nr, nc] < 0:
+                    labels[nr, nc] = count
+                    queue.append((nr, nc))
+        count += 1
+    return labels
+
+
 def validate_instance(grid, starts, goals) -> Instance:
     """Check an instance and return it normalised; one ``ValueError`` naming the first problem."""
     g = as_grid(grid)
@@ -107,8 +131,9 @@ def validate_instance(grid, starts, goals) -> Instance:
             if cell in seen:
                 raise ValueError(f"duplicate {name}s: agents {seen[cell]} and {i} both use {cell}")
             seen[cell] = i
+    labels = component_labels(g)
     for i, (start, goal) in enumerate(zip(s, t)):
-        if bfs_distance_map(g, goal)[start[0], start[1]] >= UNREACHABLE:
+        if labels[start[0], start[1]] != labels[goal[0], goal[1]]:
             raise ValueError(f"agent {i}: goal {tuple(goal.tolist())} is unreachable from start {tuple(start.tolist())}")
     return Instance(g, s, t)
 

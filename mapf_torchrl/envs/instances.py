@@ -81,14 +81,26 @@ class InstanceSource:
 
 
 class InstancePool(InstanceSource):
-    """A fixed list of instances of one size; reset draws uniformly among them (one instance: always it)."""
+    """A fixed list of instances; reset draws uniformly among them (one instance: always it).
 
-    def __init__(self, instances: Sequence[Instance]):
+    Args:
+        instances: instances with one agent count.
+        sequential: hand out the instances in order, cycling (reseeding starts again at the first),
+            so that ``B`` envs play instances ``0 … B−1``, then ``B … 2B−1``: each one once per pass.
+        pad: accept maps of different sizes: each is padded with blocks on its bottom and right to the
+            largest height and width, so every position stays in its map's own frame.
+    """
+
+    def __init__(self, instances: Sequence[Instance], sequential: bool = False, pad: bool = False):
         if not instances:
             raise ValueError("an instance pool needs at least one instance")
-        shapes = {(i.shape, i.num_agents) for i in instances}
-        if len(shapes) != 1:
-            raise ValueError(f"all instances of a pool need the same grid shape and agent count, got {sorted(shapes)}")
+        counts = {i.num_agents for i in instances}
+        if len(counts) != 1:
+            raise ValueError(f"all instances of a pool need the same agent count, got {sorted(counts)}")
+        shapes = {i.shape for i in instances}
+        if len(shapes) != 1 and not pad:
+            raise ValueError(f"all instances of a pool need the same grid shape, got {sorted(shapes)}; "
+                             "pad=True pads them with blocks")
         solved = [k for k, inst in enumerate(instances) if np.array_equal(inst.starts, inst.goals)]
         if solved:
             raise ValueError(
@@ -96,22 +108,33 @@ class InstancePool(InstanceSource):
                 "so its episode would end at reset"
             )
         self.instances = list(instances)
-        (self.height, self.width), self.num_agents = shapes.pop()
+        self.height, self.width = max(h for h, _ in shapes), max(w for _, w in shapes)
+        self.num_agents = counts.pop()
+        self.sequential, self._cursor = bool(sequential), 0
         self._cache: dict[torch.device, tuple[torch.Tensor, ...]] = {}
 
     def _tensors(self, device: torch.device) -> tuple[torch.Tensor, ...]:
         if device not in self._cache:
-            blocked = torch.as_tensor(np.stack([i.grid for i in self.instances]), device=device)
+            grids = [np.pad(i.grid, ((0, self.height - i.shape[0]), (0, self.width - i.shape[1])),
+                            constant_values=True) for i in self.instances]
+            blocked = torch.as_tensor(np.stack(grids), device=device)
             starts = torch.as_tensor(np.stack([i.starts for i in self.instances]), device=device)
             goals = torch.as_tensor(np.stack([i.goals for i in self.instances]), device=device)
             self._cache[device] = (blocked, starts, goals, bfs_distances(blocked, goals))
         return self._cache[device]
 
+    def reseed(self) -> None:
+        self._cursor = 0
+
     def sample(self, count, generator, device):
         tensors = self._tensors(torch.device(device))
         if len(self.instances) == 1:
             return tuple(t.expand(count, *t.shape[1:]) for t in tensors)
-        idx = torch.randint(len(self.instances), (count,), generator=generator, device=device)
+        if self.sequential:
+            idx = (self._cursor + torch.arange(count, device=device)) % len(self.instances)
+            self._cursor = (self._cursor + count) % len(self.instances)
+        else:
+            idx = torch.randint(len(self.instances), (count,), generator=generator, device=device)
         return tuple(t[idx] for t in tensors)
 
 

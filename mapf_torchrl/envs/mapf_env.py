@@ -11,6 +11,7 @@ from torchrl.envs import EnvBase
 
 from .dynamics import (
     NUM_ACTIONS,
+    check_collisions,
     framed_cell_positions,
     framed_cells,
     framed_free_cells,
@@ -50,7 +51,7 @@ class MAPFEnv(EnvBase):
     """Centralized multi-agent path finding on a 4-connected grid (seed §2–4).
 
     One joint action per step moves all ``n`` agents under the classic MAPF
-    rules of :mod:`mapf_torchrl.envs.dynamics`; with ``action_mode="factored"`` each agent
+    rules of :mod:`mapf_torchrl.envs.dynamics` (or POGEMA's, with ``collisions="pogema"``); with ``action_mode="factored"`` each agent
     chooses its own action instead, under TorchRL's multi-agent conventions (an ``"agents"``
     group), and the same dynamics apply. ``B`` instances step together
     in one vectorized call; each batch element may hold a different instance
@@ -76,6 +77,9 @@ class MAPFEnv(EnvBase):
             moves into a block or off the grid (factored: ``("agents", "action_mask")``, per agent).
         action_mode: ``"joint"`` (one action id over ``5ⁿ`` joint actions) or ``"factored"``
             (one ``Categorical(5)`` action per agent; no ``max_joint_actions`` limit).
+        collisions: ``"classic"`` (every agent of a vertex conflict waits) or ``"pogema"``
+            (POGEMA 1.4.0's ``collision_system="soft"``: the lowest-index agent enters);
+            :data:`~mapf_torchrl.envs.dynamics.COLLISION_RULES`.
 
     Specs:
         With ``n`` agents on an ``H×W`` grid and batch ``*B``:
@@ -140,6 +144,7 @@ class MAPFEnv(EnvBase):
         observation: str = "seed",
         action_mask: bool = False,
         action_mode: str = "joint",
+        collisions: str = "classic",
     ):
         if source is None:
             if grid is None or starts is None or goals is None:
@@ -156,6 +161,7 @@ class MAPFEnv(EnvBase):
         if action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
         self.factored = action_mode == "factored"
+        self.collisions = check_collisions(collisions)
         if not self.factored and num_joint_actions(n) > max_joint_actions:
             raise ValueError(
                 f"{n} agents make a joint action space of 5**{n} = {num_joint_actions(n)} actions, above "
@@ -398,7 +404,7 @@ class MAPFEnv(EnvBase):
         arrival_step = self._flat(tensordict, "arrival_step", n)
 
         here = framed_cells(positions, self.width)
-        cells, collided = resolve_framed_moves(here, actions, self._free, self.width)
+        cells, collided = resolve_framed_moves(here, actions, self._free, self.width, self.collisions)
         new_positions = table_lookup(self._cell_positions, cells)
         was_at_goal = here == self._goal_cells
         at_goal = cells == self._goal_cells

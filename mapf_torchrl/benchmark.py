@@ -1,0 +1,456 @@
+"""``python -m mapf_torchrl.benchmark suite=<set or file> policy=<run dir>|rule|cbs|lacam [agents=[2,3,4]] …``.
+
+The POGEMA protocol on a whole instance set: every instance of every asked agent count is played once
+under POGEMA's collision rule, for the set's step limit (128 steps; 256 on movingai), and scored with
+POGEMA's metric names (CSR, ISR, SoC, makespan; :func:`~mapf_torchrl.metrics.pogema_metrics`), plus the
+SoC over a reference plan's on the instances both solve. Writes into its Hydra run dir:
+
+* ``benchmark.json``: the config, one row per instance, and the summary;
+* ``benchmark.md`` / ``benchmark.csv``: mean and 95 % interval per agent count, with the published
+  results of every algorithm on the same instances (sets only; ``puzzle-06`` left out, as the
+  benchmark's own summary does);
+* ``csr_vs_agents.png`` / ``soc_vs_agents.png``: one line per algorithm, log-scale agent axis.
+
+Policies: a training run dir (its greedy actor; a per-agent network plays any map size and agent count,
+the joint dqn only its own), ``rule`` (:class:`~mapf_torchrl.evaluation.ShortestPathPolicy`, joint where
+5ⁿ allows, else independent), or a planner (``cbs``, ``lacam``) whose plan is replayed through the env.
+Plans are cached on disk by instance hash (``cache_dir``), so reruns are free, and planned in parallel
+(``workers``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Optional
+
+import hydra
+import numpy as np
+import torch
+from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from .baselines import Plan, path_costs, plan_to_actions, solve_optimal, solve_suboptimal
+from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
+from .envs import MAPFEnv
+from .envs.dynamics import encode_joint_action
+from .envs.instances import InstancePool
+from .envs.pogema import POGEMA_SETS, BenchmarkInstance, load_instances, pogema_benchmark, published_results
+from .evaluation import LOOP_BREAK_MAX_AGENTS, ShortestPathPolicy, check_loop_escape, greedy_rollout
+from .metrics import pogema_metrics
+from .plots import save_figure
+from .utils import json_safe, write_text_atomic
+
+PLANNERS = ("cbs", "lacam")
+REFERENCES = ("auto", "cbs", "lacam", "none")
+METRICS = ("CSR", "ISR", "SoC", "makespan")
+
+
+@dataclasses.dataclass
+class BenchmarkConfig:
+    """What ``benchmark`` reads.
+
+    ``reference=auto`` takes CBS's optimum up to ``cbs_max_agents`` agents (LaCAM's plan where CBS
+    runs out of ``planner_time_limit``) and LaCAM's plan above; ``none`` skips references.
+    ``max_steps`` and ``collisions`` apply to instance files; a POGEMA set always plays its own protocol.
+    """
+
+    suite: str = MISSING  #: a POGEMA set (puzzles, random, mazes, warehouse, movingai) or a JSON file of instances
+    policy: str = MISSING  #: a training run dir, rule, cbs or lacam
+    agents: Optional[list[int]] = None  #: agent counts to play; null: all of the suite's
+    loop_break: bool = False  #: never re-enter a visited joint configuration (LoopBreaker; at most 5 agents)
+    loop_escape: str = "value"  #: how LoopBreaker leaves a loop: value, distance or handover
+    reference: str = "auto"  #: the plan SoC is compared with: auto, cbs, lacam or none
+    cbs_max_agents: int = 8  #: reference=auto: CBS up to this many agents, LaCAM above
+    planner_time_limit: float = 10.0  #: seconds per instance for each planner
+    workers: int = 1  #: planner processes (joblib)
+    cache_dir: Optional[str] = None  #: plan cache; null: $XDG_CACHE_HOME/mapf_torchrl/plans (~/.cache/…)
+    batch: int = 256  #: instances played side by side
+    max_steps: int = 128  #: instance files only: the step limit
+    collisions: str = "pogema"  #: instance files only: the conflict rule (pogema or classic)
+    device: str = "cpu"
+    progress: bool = True  #: tqdm bars on stderr
+
+
+ConfigStore.instance().store(name="benchmark_schema", node=BenchmarkConfig)
+
+
+# --------------------------------------------------------------------------- instances and plans
+
+
+def suite_instances(cfg) -> tuple[str, list[BenchmarkInstance], int, str, bool]:
+    """``(name, instances, max_steps, collisions, is_set)`` of ``cfg.suite``, excluded maps dropped."""
+    if cfg.suite in POGEMA_SETS:
+        pset = POGEMA_SETS[cfg.suite]
+        instances = [i for i in pogema_benchmark(cfg.suite) if i.map_name not in pset.excluded_maps]
+        return cfg.suite, instances, pset.max_steps, "pogema", True
+    if not Path(cfg.suite).is_file():
+        raise ValueError(f"suite={cfg.suite}: neither a POGEMA set ({', '.join(POGEMA_SETS)}) nor an instance file")
+    return Path(cfg.suite).name, load_instances(cfg.suite), cfg.max_steps, cfg.collisions, False
+
+
+def instance_hash(inst) -> str:
+    """A stable id of an instance (map, starts, goals), the plan cache's key."""
+    h = hashlib.sha256()
+    for part in (np.asarray(inst.grid.shape), inst.grid.astype(np.uint8), inst.starts, inst.goals):
+        h.update(np.ascontiguousarray(part, dtype=np.int64 if part.dtype != np.uint8 else np.uint8).tobytes())
+    return h.hexdigest()[:32]
+
+
+def default_cache_dir() -> Path:
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "mapf_torchrl" / "plans"
+
+
+def _solve(inst, algorithm: str, time_limit: float) -> dict:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if algorithm == "cbs":
+            plan = solve_optimal(inst.grid, inst.starts, inst.goals, time_limit=time_limit)
+        else:
+            plan = solve_suboptimal(inst.grid, inst.starts, inst.goals, algorithm=algorithm, time_limit=time_limit)
+    return dataclasses.asdict(plan)
+
+
+def plans(instances, algorithm: str, cfg) -> list[Plan]:
+    """``algorithm``'s plan of every instance, from the disk cache where it has them, in parallel otherwise."""
+    from joblib import Parallel, delayed
+
+    folder = Path(cfg.cache_dir) if cfg.cache_dir else default_cache_dir()
+    folder = folder / f"{algorithm}-{cfg.planner_time_limit:g}s"
+    paths = [folder / f"{instance_hash(i)}.json" for i in instances]
+    missing = [k for k, p in enumerate(paths) if not p.is_file()]
+    if missing:
+        jobs = (delayed(_solve)(instances[k], algorithm, cfg.planner_time_limit) for k in missing)
+        results = Parallel(n_jobs=cfg.workers, return_as="generator")(jobs)
+        for k, plan in zip(missing, _bar(results, cfg, len(missing), f"{algorithm} plans")):
+            write_text_atomic(paths[k], json.dumps(plan))
+    return [Plan(**json.loads(p.read_text())) for p in paths]
+
+
+def _bar(iterable, cfg, total: int, desc: str):
+    if not cfg.progress:
+        return iterable
+    from tqdm.auto import tqdm
+
+    return tqdm(iterable, total=total, desc=desc, dynamic_ncols=True, file=sys.stderr)
+
+
+def reference_plans(instances, num_agents: int, cfg) -> list[Plan | None]:
+    """The reference plan of each instance (see :class:`BenchmarkConfig`), ``None`` for ``reference=none``."""
+    if cfg.reference == "none":
+        return [None] * len(instances)
+    first = "cbs" if cfg.reference == "cbs" or (cfg.reference == "auto" and num_agents <= cfg.cbs_max_agents) \
+        else "lacam"
+    out = plans(instances, first, cfg)
+    if cfg.reference == "auto" and first == "cbs" and not all(p.solved for p in out):
+        retry = [k for k, p in enumerate(out) if not p.solved]
+        for k, plan in zip(retry, plans([instances[k] for k in retry], "lacam", cfg)):
+            out[k] = plan
+    return out
+
+
+# --------------------------------------------------------------------------- policies
+
+
+class PlanPolicy(torch.nn.Module):
+    """Plays fixed per-agent action sequences ``(B, T, n)``: element ``b`` takes ``actions[b, step_count]``.
+
+    Past ``T`` every agent stays. Writes a joint action on a joint env and per-agent actions on a factored one.
+    """
+
+    def __init__(self, actions: torch.Tensor, factored: bool):
+        super().__init__()
+        self.actions, self.factored = actions, factored
+
+    def forward(self, td):
+        B, T, n = self.actions.shape
+        t = td["step_count"].reshape(B).clamp(max=T - 1)
+        act = self.actions[torch.arange(B), t]
+        act = torch.where((td["step_count"].reshape(B) < T).unsqueeze(-1), act, torch.full_like(act, 4))
+        if self.factored:
+            td["agents", "action"] = act
+        else:
+            td["action"] = encode_joint_action(act)
+        return td
+
+
+def plan_actions(batch_plans: list[Plan], num_agents: int) -> torch.Tensor:
+    """``(B, T, n)`` actions of solved plans, stay-padded; an unsolved plan stays throughout."""
+    seqs = [plan_to_actions(p.paths) if p.solved else torch.full((1, num_agents), 4) for p in batch_plans]
+    T = max(len(s) for s in seqs)
+    out = torch.full((len(seqs), T, num_agents), 4, dtype=torch.long)
+    for b, s in enumerate(seqs):
+        out[b, : len(s)] = s
+    return out
+
+
+def load_run_policy(run_dir: str):
+    """``(train_cfg, make_actor(env))`` of a training run; a ``ValueError`` naming what is missing."""
+    from . import builders as B
+    from .checkpoint import load_checkpoint
+    from .config import TrainConfig
+
+    ckpt = load_checkpoint(run_dir, key="policy")
+    train_cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), ckpt["config"])
+
+    def make(env):
+        actor = B.make_actor(train_cfg, env)
+        try:
+            actor.load_state_dict(ckpt["actor"])
+        except RuntimeError:
+            raise ValueError(f"policy={run_dir}: its network does not fit {env.height}x{env.width} maps with "
+                             f"{env.num_agents} agents (a joint network is tied to its map size)") from None
+        return actor.to(env.device)
+
+    return train_cfg, make
+
+
+def check_policy(cfg, agent_counts) -> None:
+    """Before anything runs: the policy names something that can play these agent counts."""
+    if cfg.policy in ("rule", *PLANNERS):
+        return
+    if not Path(cfg.policy).is_dir():
+        raise ValueError(f"policy={cfg.policy}: not rule, cbs, lacam nor a training run directory")
+    from . import builders as B
+
+    train_cfg, _ = load_run_policy(cfg.policy)
+    joint = B.get_algo(train_cfg).action_mode == "joint" or train_cfg.model.agent_id
+    others = sorted(set(agent_counts) - {train_cfg.env.num_agents})
+    if joint and others:
+        raise ValueError(f"policy={cfg.policy} is a {train_cfg.algo.name} network for {train_cfg.env.num_agents} "
+                         f"agents; it cannot play {', '.join(map(str, others))} agents "
+                         f"(pass agents=[{train_cfg.env.num_agents}])")
+
+
+def make_protocol_env(instances, cfg, max_steps: int, collisions: str, train_cfg=None) -> MAPFEnv:
+    """A batched env that plays ``instances`` in order (padded to one size), with the run's settings if any."""
+    n = instances[0].num_agents
+    batch = min(cfg.batch, len(instances))
+    source = InstancePool(instances, sequential=True, pad=True)
+    device = torch.device(cfg.device)
+    if train_cfg is None:  # rule and planners: joint where 5ⁿ is small enough for the joint rule
+        mode = "joint" if n <= LOOP_BREAK_MAX_AGENTS else "factored"
+        return MAPFEnv(source=source, batch_size=(batch,), max_steps=max_steps, collisions=collisions,
+                       action_mode=mode, observation="seed" if mode == "joint" else "distance", device=device, seed=0)
+    from . import builders as B
+
+    return MAPFEnv(source=source, batch_size=(batch,), max_steps=max_steps, collisions=collisions,
+                   action_mode=B.get_algo(train_cfg).action_mode, observation=train_cfg.observation.name,
+                   action_mask=train_cfg.env.action_mask, heuristic=train_cfg.heuristic.name,
+                   gamma=train_cfg.gamma, device=device, seed=0, max_joint_actions=5**8)
+
+
+# --------------------------------------------------------------------------- the protocol
+
+
+def play(cfg, instances, max_steps: int, collisions: str, run=None) -> list[dict]:
+    """POGEMA metrics of the policy on every instance (one agent count), in order."""
+    env = make_protocol_env(instances, cfg, max_steps, collisions, None if run is None else run[0])
+    n, B = env.num_agents, env.batch_size[0]
+    if cfg.policy in PLANNERS:
+        planned = plans(instances, cfg.policy, cfg)
+    else:
+        policy = run[1](env) if run is not None else ShortestPathPolicy(env, joint=n <= LOOP_BREAK_MAX_AGENTS)
+    rows = []
+    env.set_seed(0)
+    for start in _bar(range(0, len(instances), B), cfg, math.ceil(len(instances) / B), f"{n} agents"):
+        chunk = instances[start: start + B]
+        if cfg.policy in PLANNERS:
+            acts = plan_actions(planned[start: start + B], n)
+            acts = torch.cat([acts, acts[-1:].expand(B - len(chunk), *acts.shape[1:])]) if len(chunk) < B else acts
+            policy = PlanPolicy(acts.to(env.device), env.factored)
+        rollout, final = greedy_rollout(policy, env, loop_break=cfg.loop_break and n <= LOOP_BREAK_MAX_AGENTS,
+                                        keep_steps=False, loop_escape=cfg.loop_escape)
+        first = rollout[:, 0]
+        for b, inst in enumerate(chunk):
+            # The pool hands instances out in order: check that this element holds its own.
+            if not np.array_equal(first["positions"][b].cpu().numpy(), inst.starts):
+                raise RuntimeError(f"batch element {b} does not hold instance {start + b}")
+        m = {k: v.cpu() for k, v in pogema_metrics(final).items()}
+        rows += [{"map_name": inst.map_name, "seed": inst.seed, "num_agents": n,
+                  **{k: (float(m[k][b]) if k in ("CSR", "ISR") else int(m[k][b])) for k in METRICS},
+                  "ep_length": int(m["ep_length"][b])} for b, inst in enumerate(chunk)]
+    return rows
+
+
+def add_references(rows: list[dict], instances, cfg) -> None:
+    """Each row's reference SoC and algorithm, and its SoC over the reference where both solved."""
+    for row, plan in zip(rows, reference_plans(instances, instances[0].num_agents, cfg)):
+        solved = plan is not None and plan.solved
+        # POGEMA's cost of an agent is at least 1, even one that starts on its goal.
+        ref = int(sum(max(c, 1) for c in path_costs(plan.paths))) if solved else None
+        row["ref_SoC"], row["ref_algorithm"] = ref, plan.algorithm if solved else None
+        row["SoC_over_ref"] = row["SoC"] / ref if solved and row["CSR"] == 1.0 else None
+
+
+def mean_ci(values) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % normal interval (0 for one value); NaN for none."""
+    xs = np.asarray([v for v in values if v is not None], dtype=float)
+    if not len(xs):
+        return math.nan, math.nan
+    half = 1.96 * xs.std(ddof=1) / math.sqrt(len(xs)) if len(xs) > 1 else 0.0
+    return float(xs.mean()), float(half)
+
+
+def summarize(rows: list[dict]) -> list[dict]:
+    """Per agent count: instances, and mean ± 95 % interval of CSR, ISR, SoC, makespan and SoC over the reference."""
+    out = []
+    for n in sorted({r["num_agents"] for r in rows}):
+        part = [r for r in rows if r["num_agents"] == n]
+        entry = {"num_agents": n, "instances": len(part)}
+        for k in (*METRICS, "SoC_over_ref"):
+            entry[k], entry[f"{k}_ci95"] = mean_ci([r.get(k) for r in part])
+        out.append(entry)
+    return out
+
+
+def published_summary(set_name: str, rows: list[dict]) -> dict[str, list[dict]]:
+    """Each published algorithm's mean metrics on exactly the instances of ``rows`` (those it reports).
+
+    Its SoC/ref uses the same reference plans as ``rows``; records without a seed (EPH on warehouse)
+    match every seed of their map and agent count, and get no SoC/ref.
+    """
+    refs = {(r["map_name"], r["num_agents"], r["seed"]): r.get("ref_SoC") for r in rows}
+    maps = {key[:2] for key in refs}
+    out = {}
+    for algorithm, records in published_results(set_name).items():
+        mine = []
+        for r in records:
+            key = (r["map_name"], r["num_agents"], r["seed"])
+            if key in refs or (r["seed"] is None and key[:2] in maps):
+                ref = refs.get(key)
+                mine.append({**r, "SoC_over_ref": r["SoC"] / ref if ref and r["CSR"] == 1.0 else None})
+        if mine:
+            out[algorithm] = summarize(mine)
+    return out
+
+
+def _fmt(mean: float, half: float | None = None, digits: int = 3) -> str:
+    if mean is None or math.isnan(mean):
+        return "–"
+    return f"{mean:.{digits}f}" + (f" ± {half:.{digits}f}" if half else "")
+
+
+def markdown(name: str, label: str, summary: list[dict], published: dict) -> str:
+    """The results table: this policy (bold) with intervals, then each published algorithm's means."""
+    lines = [f"POGEMA protocol on `{name}`: {label}. Mean ± 95 % interval over instances; SoC/ref over the "
+             "instances each algorithm solved, against the same reference plans.", "",
+             "| algorithm | agents | instances | CSR | ISR | SoC | makespan | SoC/ref |", "|---|---|---|---|---|---|---|---|"]
+    for s in summary:
+        lines.append(f"| **{label}** | {s['num_agents']} | {s['instances']} | " + " | ".join(
+            _fmt(s[k], s[f"{k}_ci95"], 1 if k in ("SoC", "makespan") else 3) for k in (*METRICS, "SoC_over_ref")) + " |")
+    for algorithm, rows in sorted(published.items()):
+        for s in rows:
+            lines.append(f"| {algorithm} | {s['num_agents']} | {s['instances']} | " + " | ".join(
+                _fmt(s[k], None, 1 if k in ("SoC", "makespan") else 3) for k in (*METRICS, "SoC_over_ref")) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def csv_text(label: str, summary: list[dict], published: dict) -> str:
+    """The table of :func:`markdown` as CSV, with the interval columns (empty where not known)."""
+    head = ["num_agents", "instances"] + [c for k in (*METRICS, "SoC_over_ref") for c in (k, f"{k}_ci95")]
+
+    def cell(value) -> str:
+        return "" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:g}"
+
+    lines = [",".join(["algorithm", *head])]
+    for algorithm, rows in [(label, summary), *sorted(published.items())]:
+        lines += [",".join([f'"{algorithm}"', *(cell(s.get(c)) for c in head)]) for s in rows]
+    return "\n".join(lines) + "\n"
+
+
+def save_plot(metric: str, label: str, summary: list[dict], published: dict, path: Path, title: str) -> None:
+    """``metric`` against the agent count (log axis): one thin line per published algorithm, this policy bold."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4.2, 3.4))
+    ax = fig.subplots()
+    for algorithm, rows in sorted(published.items()):
+        ax.plot([s["num_agents"] for s in rows], [s[metric] for s in rows], marker=".", lw=1, alpha=0.8,
+                label=algorithm)
+    ax.plot([s["num_agents"] for s in summary], [s[metric] for s in summary], marker="o", lw=2.5, color="black",
+            label=label)
+    ax.set_xscale("log")
+    ns = sorted({s["num_agents"] for s in summary})
+    ax.set_xticks(ns, [str(n) for n in ns])
+    ax.minorticks_off()
+    ax.set(xlabel="agents", ylabel=metric, title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def run_benchmark(cfg: DictConfig, out_dir: Path) -> dict:
+    """The protocol of the module docstring; returns what ``benchmark.json`` holds."""
+    check_loop_escape(cfg.loop_escape)
+    if cfg.reference not in REFERENCES:
+        raise ValueError(f"reference={cfg.reference}: must be one of {', '.join(REFERENCES)}")
+    name, instances, max_steps, collisions, is_set = suite_instances(cfg)
+    counts = sorted({i.num_agents for i in instances})
+    agents = list(cfg.agents) if cfg.agents is not None else counts
+    missing = sorted(set(agents) - set(counts))
+    if missing:
+        raise ValueError(f"suite={cfg.suite} has no {', '.join(map(str, missing))}-agent instances; "
+                         f"its agent counts are {', '.join(map(str, counts))}")
+    check_policy(cfg, agents)
+    run = None if cfg.policy in ("rule", *PLANNERS) else load_run_policy(cfg.policy)
+    start = time.perf_counter()
+    rows = []
+    for n in agents:
+        part = [i for i in instances if i.num_agents == n]
+        played = play(cfg, part, max_steps, collisions, run)
+        add_references(played, part, cfg)
+        rows += played
+    wall = time.perf_counter() - start
+    summary = summarize(rows)
+    published = published_summary(name, rows) if is_set else {}
+    label = cfg.policy if run is None else f"{run[0].algo.name} run {cfg.policy}"
+    label += " + loop_break" if cfg.loop_break else ""
+    result = {"suite": name, "policy": cfg.policy, "label": label, "max_steps": max_steps, "collisions": collisions,
+              "config": OmegaConf.to_container(cfg), "wall_s": wall, "summary": summary,
+              "published": published, "rows": rows}
+    write_text_atomic(out_dir / "benchmark.json", json.dumps(json_safe(result), indent=1))
+    write_text_atomic(out_dir / "benchmark.md", markdown(name, label, summary, published))
+    write_text_atomic(out_dir / "benchmark.csv", csv_text(label, summary, published))
+    save_plot("CSR", label, summary, published, out_dir / "csr_vs_agents.png", name)
+    save_plot("SoC", label, summary, published, out_dir / "soc_vs_agents.png", name)
+    for s in summary:
+        print(f"{name} {s['num_agents']} agents ({s['instances']} instances): CSR {_fmt(s['CSR'], s['CSR_ci95'])} | "
+              f"ISR {_fmt(s['ISR'])} | SoC {_fmt(s['SoC'], None, 1)} | SoC/ref {_fmt(s['SoC_over_ref'])}")
+    print(f"{label}: {len(rows)} instances in {wall:.1f} s -> {out_dir}")
+    return result
+
+
+def precheck(cfg: DictConfig) -> None:
+    """Before Hydra makes a run dir: the suite, the agent counts and the policy make sense."""
+    for key in ("suite", "policy"):
+        if OmegaConf.is_missing(cfg, key) or not str(cfg[key]).strip():
+            raise ValueError(f"{key}=<…> is required: suite=<{'|'.join(POGEMA_SETS)}|file> "
+                             "policy=<run dir|rule|cbs|lacam>")
+    if cfg.suite not in POGEMA_SETS and not Path(cfg.suite).is_file():
+        raise ValueError(f"suite={cfg.suite}: neither a POGEMA set ({', '.join(POGEMA_SETS)}) nor an instance file")
+    if cfg.policy not in ("rule", *PLANNERS):
+        check_policy(cfg, list(cfg.agents) if cfg.agents is not None else [])
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="benchmark")
+@clean_errors
+def _main(cfg: DictConfig) -> None:
+    run_benchmark(cfg, Path(HydraConfig.get().runtime.output_dir))
+
+
+def main() -> None:
+    hydra_main_with_clean_errors(_main, "benchmark", precheck=precheck)
+
+
+if __name__ == "__main__":
+    main()
