@@ -18,6 +18,7 @@ Usage::
     python benchmarks/env_throughput.py                      # full table
     python benchmarks/env_throughput.py --skip-pogema --batch-sizes 1024 8192 --agents 2
     python benchmarks/env_throughput.py --json results.json
+    python benchmarks/env_throughput.py --skip-pogema --collisions classic pogema   # the two rules side by side
 
 Each number is the best of ``--repeats`` timed runs of ``--steps`` calls after
 ``--warmup`` untimed ones. ``--threads`` sets torch's CPU threads (default 1, as
@@ -50,10 +51,12 @@ POGEMA_SCRIPT = ROOT / "benchmarks" / "pogema_throughput.py"
 POGEMA_VERSION = "1.4.0"
 
 
-def mapf_throughput(batch: int, agents: int, steps: int, warmup: int, repeats: int, device: str) -> float:
+def mapf_throughput(batch: int, agents: int, steps: int, warmup: int, repeats: int, device: str,
+                    collisions: str = "classic") -> float:
     """Best agent-steps/s of MAPFEnv on the seed instance with random actions and auto-reset."""
     inst = seed_instance(agents)
-    env = MAPFEnv(inst.grid, inst.starts, inst.goals, batch_size=(batch,), device=device, seed=0)
+    env = MAPFEnv(inst.grid, inst.starts, inst.goals, batch_size=(batch,), device=device, seed=0,
+                  collisions=collisions)
     num_actions = env.action_spec.space.n
     gen = torch.Generator(device=device)
     gen.manual_seed(0)
@@ -149,6 +152,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timed runs per configuration; the best is kept")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     parser.add_argument("--skip-pogema", action="store_true", help="do not measure POGEMA")
+    parser.add_argument("--collisions", nargs="+", default=["classic"], choices=["classic", "pogema"],
+                        help="MAPFEnv's conflict rules to measure (each row names its rule)")
     parser.add_argument("--json", metavar="OUT", help="also write the results to this JSON file (atomically)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -176,19 +181,21 @@ def main() -> None:
     for device in devices:
         for batch in args.batch_sizes:
             for n in args.agents:
-                ours = mapf_throughput(batch, n, args.steps, args.warmup, args.repeats, device)
-                theirs = pogema[n]["agent_steps_per_s"] if n in pogema else None
-                rows.append(
-                    {
-                        "device": device,
-                        "batch_size": batch,
-                        "num_agents": n,
-                        "mapf_torchrl_agent_steps_per_s": ours,
-                        "pogema_agent_steps_per_s": theirs,
-                        "ratio": None if theirs is None else ours / theirs,
-                    }
-                )
-                print(f"  {device} B={batch} n={n}: {fmt(ours)} agent-steps/s", file=sys.stderr, flush=True)
+                for rule in args.collisions:
+                    ours = mapf_throughput(batch, n, args.steps, args.warmup, args.repeats, device, rule)
+                    theirs = pogema[n]["agent_steps_per_s"] if n in pogema else None
+                    rows.append(
+                        {
+                            "device": device,
+                            "batch_size": batch,
+                            "num_agents": n,
+                            "collisions": rule,
+                            "mapf_torchrl_agent_steps_per_s": ours,
+                            "pogema_agent_steps_per_s": theirs,
+                            "ratio": None if theirs is None else ours / theirs,
+                        }
+                    )
+                    print(f"  {device} B={batch} n={n} {rule}: {fmt(ours)} agent-steps/s", file=sys.stderr, flush=True)
 
     print(f"Date: {info['date']}  ")
     print(f"torch {info['torch']}, {info['torch_threads']} threads; machine: {info['machine']}  ")
@@ -203,14 +210,22 @@ def main() -> None:
         )
     )
     print()
-    print("| device | B | n | mapf_torchrl agent-steps/s | POGEMA agent-steps/s | ratio |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print("| device | B | n | collisions | mapf_torchrl agent-steps/s | POGEMA agent-steps/s | ratio |")
+    print("|---|---:|---:|---|---:|---:|---:|")
     for r in rows:
         ratio = "n/a" if r["ratio"] is None else f"{r['ratio']:.1f}x"
         print(
-            f"| {r['device']} | {r['batch_size']} | {r['num_agents']} | {fmt(r['mapf_torchrl_agent_steps_per_s'])} "
-            f"| {fmt(r['pogema_agent_steps_per_s'])} | {ratio} |"
+            f"| {r['device']} | {r['batch_size']} | {r['num_agents']} | {r['collisions']} "
+            f"| {fmt(r['mapf_torchrl_agent_steps_per_s'])} | {fmt(r['pogema_agent_steps_per_s'])} | {ratio} |"
         )
+    if len(args.collisions) > 1:
+        print()
+        by_key = {(r["device"], r["batch_size"], r["num_agents"], r["collisions"]): r for r in rows}
+        for (device, batch, n, rule), r in by_key.items():
+            if rule != args.collisions[0]:
+                base = by_key[(device, batch, n, args.collisions[0])]["mapf_torchrl_agent_steps_per_s"]
+                print(f"{device} B={batch} n={n}: {rule} / {args.collisions[0]} = "
+                      f"{r['mapf_torchrl_agent_steps_per_s'] / base:.3f}")
     if args.json:
         write_json_atomically(args.json, {**info, "pogema": pogema, "results": rows})
 

@@ -38,7 +38,8 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from .baselines import Plan, path_costs, plan_to_actions, solve_optimal, solve_suboptimal
+from .baselines import (EXHAUSTIVE_MAX_AGENTS, Plan, exhaustive_optimal, path_costs, plan_to_actions, solve_optimal,
+                        solve_suboptimal)
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
 from .envs import MAPFEnv
 from .envs.dynamics import encode_joint_action
@@ -50,7 +51,7 @@ from .plots import save_figure
 from .utils import json_safe, write_text_atomic
 
 PLANNERS = ("cbs", "lacam")
-REFERENCES = ("auto", "cbs", "lacam", "none")
+REFERENCES = ("auto", "exhaustive", "cbs", "lacam", "none")
 METRICS = ("CSR", "ISR", "SoC", "makespan")
 
 
@@ -58,8 +59,10 @@ METRICS = ("CSR", "ISR", "SoC", "makespan")
 class BenchmarkConfig:
     """What ``benchmark`` reads.
 
-    ``reference=auto`` takes CBS's optimum up to ``cbs_max_agents`` agents (LaCAM's plan where CBS
-    runs out of ``planner_time_limit``) and LaCAM's plan above; ``none`` skips references.
+    ``reference=auto`` takes the exact joint-space search's optimum where the instance has at most
+    ``exhaustive_max_configurations`` joint configurations (the puzzles), CBS's up to ``cbs_max_agents``
+    agents, LaCAM's plan above, and LaCAM's where CBS runs out of ``planner_time_limit``; ``none`` skips
+    references.
     ``max_steps`` and ``collisions`` apply to instance files; a POGEMA set always plays its own protocol.
     """
 
@@ -70,6 +73,7 @@ class BenchmarkConfig:
     loop_escape: str = "value"  #: how LoopBreaker leaves a loop: value, distance or handover
     reference: str = "auto"  #: the plan SoC is compared with: auto, cbs, lacam or none
     cbs_max_agents: int = 8  #: reference=auto: CBS up to this many agents, LaCAM above
+    exhaustive_max_configurations: int = 100_000  #: reference=auto: exact search on instances this small
     planner_time_limit: float = 10.0  #: seconds per instance for each planner
     workers: int = 1  #: planner processes (joblib)
     cache_dir: Optional[str] = None  #: plan cache; null: $XDG_CACHE_HOME/mapf_torchrl/plans (~/.cache/…)
@@ -109,26 +113,31 @@ def default_cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "mapf_torchrl" / "plans"
 
 
-def _solve(inst, algorithm: str, time_limit: float) -> dict:
+def _solve(inst, algorithm: str, time_limit: float, max_steps: int, max_configurations: int) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         if algorithm == "cbs":
             plan = solve_optimal(inst.grid, inst.starts, inst.goals, time_limit=time_limit)
+        elif algorithm == "exhaustive":
+            plan = exhaustive_optimal(inst.grid, inst.starts, inst.goals, max_steps=max_steps,
+                                      max_configurations=max_configurations)
         else:
             plan = solve_suboptimal(inst.grid, inst.starts, inst.goals, algorithm=algorithm, time_limit=time_limit)
     return dataclasses.asdict(plan)
 
 
-def plans(instances, algorithm: str, cfg) -> list[Plan]:
+def plans(instances, algorithm: str, cfg, max_steps: int) -> list[Plan]:
     """``algorithm``'s plan of every instance, from the disk cache where it has them, in parallel otherwise."""
     from joblib import Parallel, delayed
 
     folder = Path(cfg.cache_dir) if cfg.cache_dir else default_cache_dir()
-    folder = folder / f"{algorithm}-{cfg.planner_time_limit:g}s"
+    limit = f"{max_steps}steps" if algorithm == "exhaustive" else f"{cfg.planner_time_limit:g}s"
+    folder = folder / f"{algorithm}-{limit}"
     paths = [folder / f"{instance_hash(i)}.json" for i in instances]
     missing = [k for k, p in enumerate(paths) if not p.is_file()]
     if missing:
-        jobs = (delayed(_solve)(instances[k], algorithm, cfg.planner_time_limit) for k in missing)
+        jobs = (delayed(_solve)(instances[k], algorithm, cfg.planner_time_limit, max_steps,
+                                cfg.exhaustive_max_configurations) for k in missing)
         results = Parallel(n_jobs=cfg.workers, return_as="generator")(jobs)
         for k, plan in zip(missing, _bar(results, cfg, len(missing), f"{algorithm} plans")):
             write_text_atomic(paths[k], json.dumps(plan))
@@ -143,21 +152,31 @@ def _bar(iterable, cfg, total: int, desc: str):
     return tqdm(iterable, total=total, desc=desc, dynamic_ncols=True, file=sys.stderr)
 
 
-def reference_plans(instances, num_agents: int, cfg) -> list[Plan | None]:
+def _tiny(inst, cfg) -> bool:
+    """Small enough for the exact joint-space search (:func:`~mapf_torchrl.baselines.exhaustive_optimal`)."""
+    return (inst.num_agents <= EXHAUSTIVE_MAX_AGENTS
+            and math.perm(int((~inst.grid).sum()), inst.num_agents) <= cfg.exhaustive_max_configurations)
+
+
+def reference_plans(instances, cfg, max_steps: int) -> list[Plan | None]:
     """The reference plan of each instance (see :class:`BenchmarkConfig`), ``None`` for ``reference=none``."""
     if cfg.reference == "none":
         return [None] * len(instances)
-    first = "cbs" if cfg.reference == "cbs" or (cfg.reference == "auto" and num_agents <= cfg.cbs_max_agents) \
-        else "lacam"
-    out = plans(instances, first, cfg)
-    if cfg.reference == "auto" and first == "cbs" and not all(p.solved for p in out):
-        retry = [k for k, p in enumerate(out) if not p.solved]
-        for k, plan in zip(retry, plans([instances[k] for k in retry], "lacam", cfg)):
+    if cfg.reference != "auto":
+        return plans(instances, cfg.reference, cfg, max_steps)
+    n = instances[0].num_agents
+    out: list[Plan | None] = [None] * len(instances)
+    is_tiny = [_tiny(inst, cfg) for inst in instances]
+    tiny = [k for k, t in enumerate(is_tiny) if t]
+    rest = [k for k, t in enumerate(is_tiny) if not t]
+    for group, algorithm in ((tiny, "exhaustive"), (rest, "cbs" if n <= cfg.cbs_max_agents else "lacam")):
+        for k, plan in zip(group, plans([instances[k] for k in group], algorithm, cfg, max_steps)):
             out[k] = plan
+    # LaCAM where CBS ran out of time (a proven infeasible instance needs no second try).
+    retry = [k for k, p in enumerate(out) if not p.solved and p.status != "infeasible" and p.algorithm != "lacam"]
+    for k, plan in zip(retry, plans([instances[k] for k in retry], "lacam", cfg, max_steps)):
+        out[k] = plan
     return out
-
-
-# --------------------------------------------------------------------------- policies
 
 
 class PlanPolicy(torch.nn.Module):
@@ -256,7 +275,7 @@ def play(cfg, instances, max_steps: int, collisions: str, run=None) -> list[dict
     env = make_protocol_env(instances, cfg, max_steps, collisions, None if run is None else run[0])
     n, B = env.num_agents, env.batch_size[0]
     if cfg.policy in PLANNERS:
-        planned = plans(instances, cfg.policy, cfg)
+        planned = plans(instances, cfg.policy, cfg, max_steps)
     else:
         policy = run[1](env) if run is not None else ShortestPathPolicy(env, joint=n <= LOOP_BREAK_MAX_AGENTS)
     rows = []
@@ -281,13 +300,14 @@ def play(cfg, instances, max_steps: int, collisions: str, run=None) -> list[dict
     return rows
 
 
-def add_references(rows: list[dict], instances, cfg) -> None:
+def add_references(rows: list[dict], instances, cfg, max_steps: int) -> None:
     """Each row's reference SoC and algorithm, and its SoC over the reference where both solved."""
-    for row, plan in zip(rows, reference_plans(instances, instances[0].num_agents, cfg)):
+    for row, plan in zip(rows, reference_plans(instances, cfg, max_steps)):
         solved = plan is not None and plan.solved
         # POGEMA's cost of an agent is at least 1, even one that starts on its goal.
         ref = int(sum(max(c, 1) for c in path_costs(plan.paths))) if solved else None
         row["ref_SoC"], row["ref_algorithm"] = ref, plan.algorithm if solved else None
+        row["ref_optimal"] = solved and plan.optimal
         row["SoC_over_ref"] = row["SoC"] / ref if solved and row["CSR"] == 1.0 else None
 
 
@@ -408,7 +428,7 @@ def run_benchmark(cfg: DictConfig, out_dir: Path) -> dict:
     for n in agents:
         part = [i for i in instances if i.num_agents == n]
         played = play(cfg, part, max_steps, collisions, run)
-        add_references(played, part, cfg)
+        add_references(played, part, cfg, max_steps)
         rows += played
     wall = time.perf_counter() - start
     summary = summarize(rows)
