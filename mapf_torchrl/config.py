@@ -1,4 +1,4 @@
-"""Structured config: dataclass schemas registered in Hydra's ConfigStore.
+"""Structured config: dataclass schemas registered in Hydra's ConfigStore, each field with its valid values.
 
 ``conf/config.yaml`` starts its defaults list with ``schema`` (the
 :class:`TrainConfig` below), so every group option is merged into a typed
@@ -8,15 +8,204 @@ Each group's options name an entry of the matching Python registry
 :data:`~mapf_torchrl.builders.ALGOS`, ``heuristic.name``
 → :data:`~mapf_torchrl.envs.rewards.HEURISTICS`, ``model.name`` →
 :data:`~mapf_torchrl.models.MODELS`, …).
+
+Ranges: a field declares the values it accepts where it is declared,
+``num_envs: int = ranged(256, at_least(1))``, with one of the checkers :func:`at_least`,
+:func:`greater_than`, :func:`between` (finite numbers; NaN and ±inf never pass), :func:`one_of`
+(fixed choices, or a callable read lazily such as :func:`registry`), :func:`optional` (``null``
+allowed, and what it means), :func:`each` (every entry of a list) or a :class:`Check` of its own.
+Fields without a check are booleans and free text (paths, names) checked where they are read.
+:func:`validate` is the one place the checks run: it walks a schema's fields, recursively through
+its sub-configs, against a composed config, then runs the schema's :func:`cross_check` functions
+(constraints between fields), and raises ``ValueError("<dotted.key>=<value>: must be …")``.
+Another schema reuses it as is: declare its fields with :func:`ranged` and call
+``validate(cfg, MySchema)``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import math
+import typing
 from dataclasses import field
-from typing import Optional
+from typing import Any, Callable, Iterable, Optional, Union
 
 from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, ListConfig, OmegaConf
+
+__all__ = [
+    "Check", "Range", "OneOf", "Optional_", "Each", "at_least", "greater_than", "between", "one_of", "optional",
+    "each", "registry", "ranged", "cross_check", "validate", "checked_fields", "COUNT", "FRACTION", "PROBABILITY",
+    "SEED", "DEVICE", "CELL", "EnvConfig", "ObservationConfig",
+    "HeuristicConfig", "ModelConfig", "AlgoConfig", "ExplorationConfig", "TargetUpdateConfig", "ReplayConfig",
+    "LoggerConfig", "CollectorConfig", "TrainConfig", "register_configs",
+]
+
+
+# --------------------------------------------------------------------------------------------- checkers
+
+
+class Check:
+    """A field's valid values: ``ok(value)`` says whether ``value`` is one, ``allowed()`` says which.
+
+    ``allowed()`` completes "must be …" in the error message. ``outside`` holds a few values
+    out of range, for checks whose complement the tests cannot derive (a custom predicate).
+    """
+
+    def __init__(self, ok: Callable[[Any], bool], allowed: str, outside: tuple = ()):
+        self._ok, self._allowed, self.outside = ok, allowed, outside
+
+    def ok(self, value) -> bool:
+        return bool(self._ok(value))
+
+    def allowed(self) -> str:
+        return self._allowed
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(x)
+
+
+class Range(Check):
+    """A finite number within optional bounds (each closed or open); booleans are not numbers here."""
+
+    def __init__(self, lo=None, hi=None, lo_open: bool = False, hi_open: bool = False):
+        self.lo, self.hi, self.lo_open, self.hi_open, self.outside = lo, hi, lo_open, hi_open, ()
+
+    def ok(self, value) -> bool:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            return False
+        if self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo):
+            return False
+        return self.hi is None or (value < self.hi if self.hi_open else value <= self.hi)
+
+    def allowed(self) -> str:
+        if self.lo is not None and self.hi is not None:
+            return f"in {'(' if self.lo_open else '['}{_num(self.lo)}, {_num(self.hi)}{')' if self.hi_open else ']'}"
+        if self.lo is not None:
+            return f"{'>' if self.lo_open else '>='} {_num(self.lo)}"
+        if self.hi is not None:
+            return f"{'<' if self.hi_open else '<='} {_num(self.hi)}"
+        return "a finite number"
+
+
+def at_least(lo) -> Range:
+    """``>= lo`` (counts: ``at_least(1)``; ``at_least(0)`` where 0 means "none")."""
+    return Range(lo)
+
+
+def greater_than(lo) -> Range:
+    """``> lo`` (positive reals: ``greater_than(0)``)."""
+    return Range(lo, lo_open=True)
+
+
+def between(lo, hi, lo_open: bool = False, hi_open: bool = False) -> Range:
+    """``lo ≤ x ≤ hi``, either end open: ``between(0, 1, lo_open=True)`` is (0, 1]."""
+    return Range(lo, hi, lo_open, hi_open)
+
+
+class OneOf(Check):
+    """One of ``choices``: a tuple, or a callable returning them (read at check time, e.g. a registry)."""
+
+    def __init__(self, choices: Union[Iterable[str], Callable[[], Iterable[str]]], ignore_case: bool = False):
+        self._choices, self.ignore_case, self.outside = choices, ignore_case, ()
+
+    def choices(self) -> list[str]:
+        return list(self._choices() if callable(self._choices) else self._choices)
+
+    def ok(self, value) -> bool:
+        if not isinstance(value, str):
+            return False
+        choices = self.choices()
+        return (value.lower() in [c.lower() for c in choices]) if self.ignore_case else value in choices
+
+    def allowed(self) -> str:
+        return "one of " + ", ".join(self.choices())
+
+
+def one_of(*choices, ignore_case: bool = False) -> OneOf:
+    """``one_of("a", "b")``, or ``one_of(registry("builders", "ALGOS"))`` for a lazily read registry."""
+    if len(choices) == 1 and callable(choices[0]):
+        return OneOf(choices[0], ignore_case)
+    return OneOf(tuple(choices), ignore_case)
+
+
+def registry(module: str, name: str) -> Callable[[], list[str]]:
+    """The sorted keys of ``mapf_torchrl.<module>.<name>`` (a dict, or a function returning names), read when checked.
+
+    Reading at check time keeps this module free of the heavy imports and of import cycles.
+    """
+
+    def read() -> list[str]:
+        names = getattr(importlib.import_module(f"mapf_torchrl.{module}"), name)
+        return sorted(names() if callable(names) else names)
+
+    return read
+
+
+class Optional_(Check):
+    """``null`` (with the meaning given) or a value ``inner`` accepts."""
+
+    def __init__(self, inner: Check, meaning: str):
+        self.inner, self.meaning, self.outside = inner, meaning, inner.outside
+
+    def ok(self, value) -> bool:
+        return value is None or self.inner.ok(value)
+
+    def allowed(self) -> str:
+        return f"{self.inner.allowed()}, or null {self.meaning}"
+
+
+def optional(inner: Check, meaning: str) -> Optional_:
+    """``optional(greater_than(0), "for no time limit")``: the message says what ``null`` means."""
+    return Optional_(inner, meaning)
+
+
+class Each(Check):
+    """A list whose every entry ``inner`` accepts."""
+
+    def __init__(self, inner: Check):
+        self.inner, self.outside = inner, ()
+
+    def ok(self, value) -> bool:
+        return isinstance(value, (list, tuple)) and all(self.inner.ok(v) for v in value)
+
+    def allowed(self) -> str:
+        return f"a list of values each {self.inner.allowed()}"
+
+
+def each(inner: Check) -> Each:
+    return Each(inner)
+
+
+def ranged(default=dataclasses.MISSING, check: Optional[Check] = None, *, factory=dataclasses.MISSING):
+    """A dataclass field with its valid values: ``ranged(0.95, between(0, 1, lo_open=True))``."""
+    return field(default=default, default_factory=factory, metadata={"check": check})
+
+
+def _is_device(name) -> bool:
+    import torch
+
+    try:
+        torch.device(name)
+    except (RuntimeError, TypeError, ValueError):
+        return False
+    return True
+
+
+#: Named ranges shared by several fields.
+DEVICE = Check(lambda v: isinstance(v, str) and (v == "auto" or _is_device(v)),
+               "auto or a torch device (cpu, cuda, cuda:0, mps, …)", outside=("gpu", "", "cuda:-1", "cpu:x"))
+CELL = Check(lambda v: isinstance(v, (list, tuple)) and len(v) == 2 and all(isinstance(x, int) and x >= 0 for x in v),
+             "a [row, col] pair of integers >= 0", outside=([1], [0, -1], [1, 2, 3]))
+SEED = between(0, 2**32 - 1)  # NumPy's np.random.seed takes no more
+COUNT = at_least(1)
+FRACTION = between(0, 1, hi_open=True)  # obstacle densities: a grid all blocks has no room for agents
+PROBABILITY = between(0, 1)
+
+
+# --------------------------------------------------------------------------------------------- schemas
 
 
 @dataclasses.dataclass
@@ -27,96 +216,102 @@ class EnvConfig:
     two: training draws from the ``train`` part, evaluation from the held-out ``eval`` part.
     """
 
-    kind: str = "seed"
-    num_agents: int = 2
-    height: int = 10
-    width: int = 10
-    density: float = 0.15
+    kind: str = ranged("seed", one_of(registry("builders", "ENV_KINDS")))
+    num_agents: int = ranged(2, COUNT)
+    height: int = ranged(10, at_least(3))  #: random: a walled grid (the outer ring blocked) needs 3 or more
+    width: int = ranged(10, at_least(3))
+    density: float = ranged(0.15, FRACTION)
     map: Optional[str] = None  #: MovingAI .map (a path, or a file name shipped in mapf_torchrl/data/movingai)
     scens: list[str] = field(default_factory=list)  #: MovingAI .scen files
-    agents: str = "first"  #: movingai: "first" num_agents of each file (a fixed pool) or "random" per episode
+    #: movingai: "first" num_agents of each file (a fixed pool) or "random" per episode
+    agents: str = ranged("first", one_of("first", "random"))
     rows: list[str] = field(default_factory=list)  #: ascii: the map, '#' block and '.' free
-    starts: list[list[int]] = field(default_factory=list)  #: ascii: (row, col) per agent
-    goals: list[list[int]] = field(default_factory=list)  #: ascii: (row, col) per agent
-    max_steps: int = 64
-    num_envs: int = 256  #: batch size B of the training env
-    eval_seed: int = 1_000_003  #: seeds the evaluation instance stream (held out from training)
+    starts: list[list[int]] = ranged(check=each(CELL), factory=list)  #: ascii: (row, col) per agent
+    goals: list[list[int]] = ranged(check=each(CELL), factory=list)  #: ascii: (row, col) per agent
+    max_steps: int = ranged(64, COUNT)
+    num_envs: int = ranged(256, COUNT)  #: batch size B of the training env
+    eval_seed: int = ranged(1_000_003, SEED)  #: seeds the evaluation instance stream (held out from training)
     action_mask: bool = False  #: mask joint actions that move an agent into a block (exploration and Q argmax)
-    curriculum_frames: int = 0  #: random: raise the density from curriculum_density to density over these frames
-    curriculum_density: float = 0.0
+    #: random: raise the density from curriculum_density to density over these frames (0: no curriculum)
+    curriculum_frames: int = ranged(0, at_least(0))
+    curriculum_density: float = ranged(0.0, FRACTION)
 
 
 @dataclasses.dataclass
 class ObservationConfig:
-    name: str = "seed"  #: seed (flat seed encoding), channels or distance (stacked planes)
+    #: seed (flat seed encoding), channels or distance (stacked planes)
+    name: str = ranged("seed", one_of(registry("envs.observations", "OBSERVATIONS")))
 
 
 @dataclasses.dataclass
 class HeuristicConfig:
-    name: str = "bfs"
-    weight: float = 1.0
+    name: str = ranged("bfs", one_of(registry("envs.rewards", "HEURISTICS")))
+    weight: float = ranged(1.0, at_least(0))  #: scale of the shaping term (0: no shaping, as heuristic=none)
 
 
 @dataclasses.dataclass
 class ModelConfig:
-    name: str = "mlp"
-    hidden: list[int] = field(default_factory=lambda: [256, 256])
-    input: str = "onehot"  #: "scale" (x / max code) or "onehot" (block, goal and one plane per agent)
-    init_std: Optional[float] = None  #: N(0, std) weights (seed §3.1 uses 0.1); None = PyTorch default
-    channels: list[int] = field(default_factory=list)  #: cnn: widths of its 3x3 convolutions
-    radius: int = 2  #: cnn: the (2r+1)x(2r+1) window read out around each agent
+    name: str = ranged("mlp", one_of(registry("models", "MODELS")))
+    hidden: list[int] = ranged(check=each(COUNT), factory=lambda: [256, 256])  #: widths of the hidden layers
+    #: "scale" (x / max code) or "onehot" (block, goal and one plane per agent)
+    input: str = ranged("onehot", one_of("scale", "onehot"))
+    #: N(0, std) weights (seed §3.1 uses 0.1)
+    init_std: Optional[float] = ranged(None, optional(greater_than(0), "for PyTorch's default initialisation"))
+    channels: list[int] = ranged(check=each(COUNT), factory=list)  #: cnn: widths of its 3x3 convolutions
+    radius: int = ranged(2, at_least(0))  #: cnn: the (2r+1)x(2r+1) window read out around each agent (0: its cell)
     dueling: bool = True  #: V + A − mean(A) head
     agent_id: bool = False  #: per-agent algos: append the agent's one-hot index (the net then fits one n only)
     branching: bool = False  #: cnn, algo=dqn: add shared per-agent advantages Σᵢ Aᵢ(s, aᵢ) to the joint ones
-    #: observation=distance: add −w × the agents' BFS steps to go after the action (models.DistancePrior)
-    distance_prior: float = 0.0
+    #: observation=distance: add −w × the agents' BFS steps to go after the action (models.DistancePrior; 0: off)
+    distance_prior: float = ranged(0.0, at_least(0))
 
 
 @dataclasses.dataclass
 class AlgoConfig:
     """What learns: ``dqn`` (one Q-network over joint actions) or a per-agent Q-network (``iql``, ``vdn``, ``qmix``)."""
 
-    name: str = "dqn"
-    mixing_embed_dim: int = 8  #: qmix: width of the QMixer hypernetworks' mixing layer
+    name: str = ranged("dqn", one_of(registry("builders", "ALGOS")))
+    mixing_embed_dim: int = ranged(8, COUNT)  #: qmix: width of the QMixer hypernetworks' mixing layer
 
 
 @dataclasses.dataclass
 class ExplorationConfig:
-    name: str = "linear"
-    eps_init: float = 1.0
-    eps_end: float = 0.05
-    annealing_frames: int = 800_000  #: linear: frames from eps_init to eps_end
-    every_episodes: int = 100  #: staircase: greedy probability +0.1 every this many episodes
+    name: str = ranged("linear", one_of(registry("exploration", "EXPLORATIONS")))
+    eps_init: float = ranged(1.0, PROBABILITY)  #: probability of a random action at the start
+    eps_end: float = ranged(0.05, PROBABILITY)
+    annealing_frames: int = ranged(800_000, COUNT)  #: linear: frames from eps_init to eps_end
+    every_episodes: int = ranged(100, COUNT)  #: staircase: greedy probability +0.1 every this many episodes
 
 
 @dataclasses.dataclass
 class TargetUpdateConfig:
-    name: str = "hard"
-    interval: int = 20  #: hard: optimizer steps between copies (seed §3.4 used 100)
-    tau: float = 0.005  #: soft: Polyak rate
+    name: str = ranged("hard", one_of(registry("builders", "TARGET_UPDATERS")))
+    interval: int = ranged(20, COUNT)  #: hard: optimizer steps between copies (seed §3.4 used 100)
+    tau: float = ranged(0.005, between(0, 1, lo_open=True))  #: soft: Polyak rate (1: a copy every step)
 
 
 @dataclasses.dataclass
 class ReplayConfig:
-    name: str = "uniform"
-    memory_capacity: int = 100_000
-    batch_size: int = 512
-    alpha: float = 0.6  #: prioritized only
-    beta: float = 0.4  #: prioritized only
+    name: str = ranged("uniform", one_of(registry("builders", "SAMPLERS")))
+    memory_capacity: int = ranged(100_000, COUNT)  #: at least batch_size
+    batch_size: int = ranged(512, COUNT)
+    alpha: float = ranged(0.6, at_least(0))  #: prioritized only (0: uniform)
+    beta: float = ranged(0.4, PROBABILITY)  #: prioritized only
     save: bool = False  #: include the buffer in checkpoints
 
 
 @dataclasses.dataclass
 class LoggerConfig:
-    name: str = "csv"
+    name: str = ranged("csv", one_of(registry("builders", "LOGGERS")))
     project: str = "mapf_torchrl"  #: wandb project
-    mode: str = "offline"  #: wandb mode
+    mode: str = ranged("offline", one_of("online", "offline", "disabled"))  #: wandb mode
 
 
 @dataclasses.dataclass
 class CollectorConfig:
-    name: str = "single"  #: "single" (Collector) or "multisync" (MultiSyncCollector)
-    num_workers: int = 2  #: multisync only
+    #: "single" (Collector) or "multisync" (MultiSyncCollector)
+    name: str = ranged("single", one_of(registry("builders", "COLLECTORS")))
+    num_workers: int = ranged(2, COUNT)  #: multisync only
 
 
 @dataclasses.dataclass
@@ -132,36 +327,178 @@ class TrainConfig:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
 
-    seed: int = 0
-    device: str = "auto"  #: auto picks CUDA when present
-    threads: int = 2  #: torch CPU threads (2 fill the 2-core reference machine; 1 per job when two run side by side)
-    total_frames: int = 2_000_000
-    frames_per_batch: int = 4096
-    init_random_frames: int = 0
-    updates_per_batch: int = 8
-    lr: float = 1e-3
-    gamma: float = 0.95
-    n_steps: int = 1  #: n-step returns (TorchRL MultiStep) when > 1
-    reward_scale: float = 0.1  #: the learner sees reward × reward_scale (RewardScaling); logs show raw returns
+    seed: int = ranged(0, SEED)
+    device: str = ranged("auto", DEVICE)  #: auto picks CUDA when present
+    #: torch CPU threads (2 fill the 2-core reference machine; 1 per job when two run side by side)
+    threads: int = ranged(2, COUNT)
+    total_frames: int = ranged(2_000_000, COUNT)  #: rounded up to whole batches
+    frames_per_batch: int = ranged(4096, COUNT)  #: a multiple of env.num_envs
+    init_random_frames: int = ranged(0, at_least(0))  #: frames of random actions first (0: none)
+    updates_per_batch: int = ranged(8, at_least(0))  #: optimizer steps per batch (0: collect only, no learning)
+    lr: float = ranged(1e-3, greater_than(0))
+    gamma: float = ranged(0.95, between(0, 1, lo_open=True))  #: discount; the goal-leaving penalty is −100/γ
+    n_steps: int = ranged(1, COUNT)  #: n-step returns (TorchRL MultiStep) when > 1
+    #: the learner sees reward × reward_scale (RewardScaling); logs show raw returns
+    reward_scale: float = ranged(0.1, greater_than(0))
     double_dqn: bool = True
-    loss_function: str = "smooth_l1"
-    max_grad_norm: Optional[float] = 10.0
-    eval_interval: int = 8192  #: frames between greedy evaluations
-    eval_episodes: int = 32
+    loss_function: str = ranged("smooth_l1", one_of("l1", "l2", "smooth_l1"))
+    #: gradient-norm clip
+    max_grad_norm: Optional[float] = ranged(10.0, optional(greater_than(0), "for no clipping"))
+    #: frames between greedy evaluations (the final one is always run)
+    eval_interval: Optional[int] = ranged(8192, optional(COUNT, "for no periodic evaluation"))
+    eval_episodes: int = ranged(32, COUNT)
     loop_break: bool = False  #: evaluations: never step back into a visited joint configuration (LoopBreaker)
     #: ... leaving a loop for the best-valued new successor (value), the nearest to the goals (distance),
     #: or that from the first loop on (handover)
-    loop_escape: str = "value"
+    loop_escape: str = ranged("value", one_of(registry("evaluation", "LOOP_ESCAPES")))
     stop_on_success: bool = True  #: stop once greedy evaluation succeeds (see below) at SOC ≤ stop_soc_ratio × optimal
-    stop_soc_ratio: float = 1.05
-    stop_success_rate: float = 1.0  #: ... and a greedy success rate of at least this
-    time_limit_s: Optional[float] = None  #: stop training (then evaluate and save) after this much wall time
-    checkpoint_interval: int = 51_200  #: frames between periodic checkpoints
-    cbs_time_limit: float = 10.0  #: seconds per instance for CBS
-    reference_fallback: Optional[str] = None  #: pymapf solver ("lacam", 10 s) as the reference where CBS times out
+    stop_soc_ratio: float = ranged(1.05, at_least(1))  #: no SOC is below the optimum: below 1 nothing could stop
+    stop_success_rate: float = ranged(1.0, PROBABILITY)  #: ... and a greedy success rate of at least this
+    #: stop training (then evaluate and save) after this much wall time
+    time_limit_s: Optional[float] = ranged(None, optional(greater_than(0), "for no time limit"))
+    #: frames between periodic checkpoints (one is always written at the end, on a signal and on success)
+    checkpoint_interval: Optional[int] = ranged(51_200, optional(COUNT, "for no periodic checkpoint"))
+    cbs_time_limit: float = ranged(10.0, greater_than(0))  #: seconds per instance for CBS
+    #: pymapf solver ("lacam", 10 s) as the reference where CBS times out
+    reference_fallback: Optional[str] = ranged(
+        None, optional(one_of(registry("baselines", "suboptimal_solvers"), ignore_case=True), "for CBS only"))
     gif: bool = True
     progress: bool = True
     resume: Optional[str] = None  #: a previous run dir to continue from its checkpoint.pt
+
+
+# --------------------------------------------------------------------------------------------- validation
+
+#: schema → functions ``(cfg) -> None`` raising ``ValueError`` for values that do not fit together.
+CROSS_CHECKS: dict[type, list[Callable]] = {}
+
+
+def cross_check(schema: type) -> Callable:
+    """Register the decorated ``fn(cfg)`` to run after the field checks of ``schema``.
+
+    Only for that class, not its subclasses: :class:`~mapf_torchrl.evaluate.EvaluateConfig` extends
+    :class:`TrainConfig` but does not train, so the training constraints are not its own.
+    """
+
+    def deco(fn: Callable) -> Callable:
+        CROSS_CHECKS.setdefault(schema, []).append(fn)
+        return fn
+
+    return deco
+
+
+def _dataclass_in(hint) -> Optional[type]:
+    """The dataclass a field holds (``X`` or ``Optional[X]``), else ``None``."""
+    args = [a for a in typing.get_args(hint) if a is not type(None)] if typing.get_origin(hint) is Union else [hint]
+    return args[0] if len(args) == 1 and dataclasses.is_dataclass(args[0]) else None
+
+
+def checked_fields(schema: type, prefix: str = "") -> list[tuple[str, dataclasses.Field, Any]]:
+    """Every leaf field of ``schema`` as ``(dotted key, field, type)``, recursing into sub-configs."""
+    hints, out = typing.get_type_hints(schema), []
+    for f in dataclasses.fields(schema):
+        sub = _dataclass_in(hints[f.name])
+        out += checked_fields(sub, f"{prefix}{f.name}.") if sub else [(f"{prefix}{f.name}", f, hints[f.name])]
+    return out
+
+
+def _show(value) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return str(value).lower()
+    return str(value)
+
+
+_ABSENT = object()
+
+
+def _get(cfg, name: str):
+    if isinstance(cfg, DictConfig):
+        if name not in cfg or OmegaConf.is_missing(cfg, name):
+            return _ABSENT
+        value = cfg[name]
+        return OmegaConf.to_container(value, resolve=True) if isinstance(value, ListConfig) else value
+    if isinstance(cfg, dict):
+        return cfg.get(name, _ABSENT)
+    return getattr(cfg, name, _ABSENT)
+
+
+def _check(cfg, schema: type, prefix: str) -> None:
+    hints = typing.get_type_hints(schema)
+    for f in dataclasses.fields(schema):
+        value = _get(cfg, f.name)
+        if value is _ABSENT:  # a required value not given (``???``) is the caller's to report
+            continue
+        sub = _dataclass_in(hints[f.name])
+        if sub is not None:
+            if value is not None:
+                _check(value, sub, f"{prefix}{f.name}.")
+            continue
+        check = f.metadata.get("check")
+        if check is not None and not check.ok(value):
+            what = check.allowed()
+            if isinstance(value, float) and not math.isfinite(value):
+                what = f"finite and {what}"
+            raise ValueError(f"{prefix}{f.name}={_show(value)}: must be {what}")
+
+
+def validate(cfg, schema: type = TrainConfig) -> None:
+    """Check ``cfg`` against the values ``schema``'s fields declare, then against its cross checks.
+
+    Args:
+        cfg: a composed ``DictConfig``, a plain dict or a ``schema`` instance.
+        schema: the dataclass ``cfg`` follows.
+
+    Raises:
+        ValueError: ``"<dotted.key>=<value>: must be <what is allowed>"`` for the first field out of
+            range (in declaration order), or the first failing cross check's message.
+    """
+    _check(cfg, schema, "")
+    for check in CROSS_CHECKS.get(schema, ()):
+        check(cfg)
+
+
+@cross_check(TrainConfig)
+def _batches_fill_the_envs(cfg) -> None:
+    if cfg.frames_per_batch % cfg.env.num_envs:
+        raise ValueError(f"frames_per_batch={cfg.frames_per_batch}: must be a multiple of "
+                         f"env.num_envs={cfg.env.num_envs} (each batch is whole steps of all envs)")
+
+
+@cross_check(TrainConfig)
+def _replay_holds_a_batch(cfg) -> None:
+    if cfg.replay.memory_capacity < cfg.replay.batch_size:
+        raise ValueError(f"replay.memory_capacity={cfg.replay.memory_capacity}: must be >= "
+                         f"replay.batch_size={cfg.replay.batch_size}")
+
+
+@cross_check(TrainConfig)
+def _algo_fits(cfg) -> None:
+    from .builders import get_algo
+
+    algo = get_algo(cfg)  # checks the model and the observation against the algo
+    if cfg.model.distance_prior and cfg.observation.name != "distance":  # as make_actor, before any build
+        raise ValueError(f"model.distance_prior reads the BFS distance planes: add observation=distance "
+                         f"(got observation={cfg.observation.name})")
+    if cfg.n_steps > 1 and algo.action_mode != "joint":
+        raise ValueError(f"n_steps={cfg.n_steps}: n-step returns are implemented for algo=dqn only, "
+                         f"not algo={cfg.algo.name}; use n_steps=1")
+
+
+@cross_check(TrainConfig)
+def _loop_break_fits(cfg) -> None:
+    if cfg.loop_break:
+        from .evaluation import check_loop_break
+
+        check_loop_break(cfg.env.num_agents, cfg.loop_escape)
+
+
+@cross_check(TrainConfig)
+def _curriculum_fits(cfg) -> None:
+    if cfg.env.curriculum_frames > 0 and (cfg.env.kind != "random" or cfg.collector.name != "single"):
+        raise ValueError("env.curriculum_frames needs env.kind=random and collector=single (it changes the "
+                         "density of the env in this process)")
 
 
 def register_configs() -> None:

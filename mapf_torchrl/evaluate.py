@@ -26,8 +26,8 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from . import builders as B
 from .checkpoint import CHECKPOINT, load_checkpoint
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
-from .config import EnvConfig, TrainConfig
-from .evaluation import OptimumCache, breakdown, check_loop_escape, evaluate, reference_note, scalar_metrics
+from .config import COUNT, FRACTION, SEED, EnvConfig, TrainConfig, optional, ranged, validate
+from .evaluation import OptimumCache, breakdown, evaluate, reference_note, scalar_metrics
 from .plots import save_ratio_histogram
 from .render import render_rollout_gif
 from .utils import json_safe, write_text_atomic
@@ -39,24 +39,31 @@ class EvaluateConfig(TrainConfig):
 
     It extends :class:`TrainConfig` so that an ``env=`` option carrying its own training
     recipe (other groups' choices, top-level values) composes here too; of all that,
-    only the ``env`` node is used. Observation and model come from the run itself.
+    only the ``env`` node is used. Observation and model come from the run itself. The
+    inherited fields keep their declared ranges (``validate(cfg, EvaluateConfig)`` checks them all).
     """
 
     run_dir: str = MISSING  #: a training run directory holding checkpoint.pt and config.yaml
-    episodes: int = 100
+    episodes: int = ranged(100, COUNT)
     env: Optional[EnvConfig] = None  #: another env option than the run's (``env=random_10x10``)
-    density: Optional[float] = None  #: another obstacle density for random instances
-    seed: Optional[int] = None  #: instance stream seed; default the run's env.eval_seed
-    batch: int = 256  #: episodes run side by side
+    #: another obstacle density for random instances
+    density: Optional[float] = ranged(None, optional(FRACTION, "for the run's own"))
+    #: instance stream seed
+    seed: Optional[int] = ranged(None, optional(SEED, "for the run's env.eval_seed"))
+    batch: int = ranged(256, COUNT)  #: episodes run side by side
 
 
 ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
 
 
 def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
-    if cfg.episodes <= 0:
-        raise ValueError(f"episodes must be > 0, got {cfg.episodes}")
-    check_loop_escape(cfg.loop_escape)
+    """Evaluate the run ``cfg.run_dir`` and write the results into ``out_dir``; returns them.
+
+    Raises:
+        ValueError: a value out of its declared range (:func:`~mapf_torchrl.config.validate`), a
+            missing or corrupt checkpoint, or an env the run's network cannot serve.
+    """
+    validate(cfg, EvaluateConfig)
     ckpt = load_checkpoint(cfg.run_dir, key="run_dir")
     train_cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), ckpt["config"])
     if cfg.env is not None:
@@ -114,7 +121,7 @@ def breakdown_markdown(tables: dict) -> str:
 
 
 def check_run_dir(cfg: DictConfig) -> None:
-    """Before Hydra creates ``<run_dir>/evaluate/…``: ``run_dir`` must be given and hold a checkpoint."""
+    """Before Hydra creates ``<run_dir>/evaluate/…``: ``run_dir`` given, with a checkpoint; every value in range."""
     if OmegaConf.is_missing(cfg, "run_dir"):
         raise ValueError("run_dir=<training run dir> is required")
     run_dir = Path(cfg.run_dir)
@@ -122,6 +129,7 @@ def check_run_dir(cfg: DictConfig) -> None:
         raise ValueError(f"run_dir={run_dir}: no such run directory")
     if not (run_dir / CHECKPOINT).is_file():
         raise ValueError(f"run_dir={run_dir}: it has no {CHECKPOINT}")
+    validate(cfg, EvaluateConfig)
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="evaluate")

@@ -25,34 +25,12 @@ from torchrl.envs import Compose, RewardScaling, RewardSum, TransformedEnv
 
 from . import builders as B
 from .checkpoint import REPLAY_DIR, load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from .config import TrainConfig
+from .config import TrainConfig, validate
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors, run_dir_of
-from .evaluation import OptimumCache, check_loop_break, check_loop_escape, evaluate, reference_note, scalar_metrics
+from .evaluation import OptimumCache, evaluate, reference_note, scalar_metrics
 from .plots import save_learning_curve
 from .render import render_rollout_gif
 from .utils import json_safe, write_text_atomic
-
-
-def validate(cfg) -> None:
-    """Reject settings that cannot run, with one message each."""
-    if cfg.total_frames <= 0:
-        raise ValueError(f"total_frames must be > 0, got {cfg.total_frames}")
-    if cfg.frames_per_batch <= 0 or cfg.frames_per_batch % cfg.env.num_envs:
-        raise ValueError(
-            f"frames_per_batch={cfg.frames_per_batch} must be a positive multiple of env.num_envs={cfg.env.num_envs}"
-        )
-    if cfg.n_steps < 1:
-        raise ValueError(f"n_steps must be >= 1, got {cfg.n_steps}")
-    if cfg.n_steps > 1 and B.get_algo(cfg).action_mode != "joint":
-        raise ValueError(f"n_steps > 1 is implemented for algo=dqn only, not algo={cfg.algo.name}")
-    check_loop_escape(cfg.loop_escape)
-    if cfg.loop_break:
-        check_loop_break(cfg.env.num_agents, cfg.loop_escape)
-    if cfg.updates_per_batch < 0:
-        raise ValueError(f"updates_per_batch must be >= 0, got {cfg.updates_per_batch}")
-    if cfg.env.curriculum_frames > 0 and (cfg.env.kind != "random" or cfg.collector.name != "single"):
-        raise ValueError("env.curriculum_frames needs env.kind=random and collector=single (it changes the "
-                         "density of the env in this process)")
 
 
 class StopFlag:
@@ -112,10 +90,18 @@ class Learner:
 
 
 def train(cfg, run_dir: Path) -> dict:
-    """Train, evaluate and write the run's files into ``run_dir``; returns the final metrics."""
-    validate(cfg)
+    """Train, evaluate and write the run's files into ``run_dir``; returns the final metrics.
+
+    Raises:
+        ValueError: a value out of its declared range (:func:`~mapf_torchrl.config.validate`), or a
+            ``resume`` whose ``total_frames`` is below the frames it has done; nothing is written then.
+    """
+    validate(cfg, TrainConfig)
     device = B.resolve_device(cfg.device)
     ckpt = load_checkpoint(cfg.resume) if cfg.resume else None
+    total = whole_batches(cfg)
+    if ckpt is not None:
+        check_resume_total(cfg, total, ckpt["counters"]["frames"])
     torch.set_num_threads(cfg.threads)
     random.seed(cfg.seed), np.random.seed(cfg.seed), torch.manual_seed(cfg.seed)
     env = B.make_env(cfg, device=device)
@@ -151,12 +137,13 @@ def train(cfg, run_dir: Path) -> dict:
             logger.log_scalar(f"eval/{k}", metrics[k], step=counters["frames"])
         return metrics
 
-    total = -(-cfg.total_frames // cfg.frames_per_batch) * cfg.frames_per_batch  # whole batches
     # Every reward key is scaled: the team "reward" and, in the factored mode, ("agents", "reward").
     train_env = lambda: TransformedEnv(  # noqa: E731
         env, Compose(RewardSum(), RewardScaling(0.0, cfg.reward_scale, in_keys=list(env.reward_keys))))
-    collector = B.make_collector(cfg, train_env, B.make_policy(learner.actor, learner.explore),
-                                 total - counters["frames"], device)
+    # TorchRL reads a total <= 0 as "no end": a run with nothing left to collect builds no collector.
+    remaining = total - counters["frames"]
+    collector = B.make_collector(cfg, train_env, B.make_policy(learner.actor, learner.explore), remaining,
+                                 device) if remaining > 0 else ()
     multistep = MultiStep(cfg.gamma, cfg.n_steps) if cfg.n_steps > 1 else None
     replay_keys = B.replay_keys(cfg) + (("steps_to_next_obs",) if multistep is not None else ())
     stop, bar = StopFlag(), progress_bar(cfg, total, counters["frames"])
@@ -181,7 +168,8 @@ def train(cfg, run_dir: Path) -> dict:
             logger.log_scalar("train/epsilon", eps, step=step)
             logger.log_scalar("time/frames_per_s", step / counters["wall_time_s"], step=step)
             logger.log_scalar("time/wall_s", counters["wall_time_s"], step=step)
-            if step - last_eval >= cfg.eval_interval or step >= total:
+            periodic = cfg.eval_interval is not None and step - last_eval >= cfg.eval_interval
+            if periodic or step >= total:
                 metrics, last_eval = run_eval(), step
             if bar is not None:
                 bar.update(batch.numel())
@@ -189,14 +177,16 @@ def train(cfg, run_dir: Path) -> dict:
                                 fps=f"{step / counters['wall_time_s']:,.0f}")
             solved = cfg.stop_on_success and last_eval == step and is_solved(curve[-1], cfg)
             out_of_time = cfg.time_limit_s is not None and counters["wall_time_s"] >= cfg.time_limit_s
-            if stop.signal or solved or step - last_ckpt >= cfg.checkpoint_interval:
+            periodic = cfg.checkpoint_interval is not None and step - last_ckpt >= cfg.checkpoint_interval
+            if stop.signal or solved or periodic:
                 checkpoint()
                 last_ckpt = step
             if stop.signal or solved or out_of_time:
                 break
     finally:
         stop.restore()
-        collector.shutdown()
+        if remaining > 0:
+            collector.shutdown()
         if bar is not None:
             bar.close()
     if stop.signal:
@@ -210,6 +200,18 @@ def train(cfg, run_dir: Path) -> dict:
     _, rollout = evaluate(learner.actor, gif_env, 1, optimum, loop_break=cfg.loop_break,
                           loop_escape=cfg.loop_escape)
     return finish(cfg, run_dir, metrics, counters, curve, rollout, gif_env)
+
+
+def whole_batches(cfg) -> int:
+    """``total_frames`` rounded up to whole batches: the frames a run collects in all."""
+    return -(-cfg.total_frames // cfg.frames_per_batch) * cfg.frames_per_batch
+
+
+def check_resume_total(cfg, total: int, done: int) -> None:
+    """A resumed run must not be asked for fewer frames than it has done (equal: it ends at once)."""
+    if total < done:
+        raise ValueError(f"total_frames={cfg.total_frames}: resume={cfg.resume} has already done {done} frames; "
+                         f"give total_frames={done} or more (equal ends at once, more continues)")
 
 
 def is_solved(point: dict, cfg) -> bool:
@@ -282,7 +284,7 @@ def _main(cfg: DictConfig) -> None:
 
 
 def main() -> None:
-    hydra_main_with_clean_errors(_main, "config")
+    hydra_main_with_clean_errors(_main, "config", precheck=lambda cfg: validate(cfg, TrainConfig))
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 import mapf_torchrl.cli as cli
 from conftest import compose_train
 from mapf_torchrl import builders as B
-from mapf_torchrl.config import TrainConfig
+from mapf_torchrl.config import TrainConfig, validate
 from mapf_torchrl.envs.observations import OBSERVATIONS
 from mapf_torchrl.envs.rewards import HEURISTICS
 from mapf_torchrl.exploration import EXPLORATIONS
@@ -61,6 +61,7 @@ def test_defaults_compose_to_the_schema():
 def test_every_option_composes(group, option):
     cfg = compose_train(f"{group}={option}")
     OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
+    validate(cfg)  # every shipped option is within the declared ranges
     key, registry = REGISTRIES[group]
     assert cfg[group][key] in registry, f"conf/{group}/{option}.yaml: {key}={cfg[group][key]!r} is not a registry key"
 

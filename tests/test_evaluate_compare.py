@@ -101,7 +101,8 @@ def test_evaluate_reloads_the_checkpoint_and_writes_its_files(trained_run, tmp_p
     assert json.loads((run / "eval.json").read_text())["frames"] == 2048
 
 
-@pytest.mark.parametrize("case", ["missing_run_dir", "corrupt_checkpoint", "agent_count_mismatch", "no_run_dir"])
+@pytest.mark.parametrize("case", ["missing_run_dir", "corrupt_checkpoint", "agent_count_mismatch", "no_run_dir",
+                                  "zero_episodes", "density_out_of_range"])
 def test_evaluate_bad_input_is_one_error_line(trained_run, tmp_path, case):
     if case == "missing_run_dir":
         target = tmp_path / "no_such_run"
@@ -114,6 +115,10 @@ def test_evaluate_bad_input_is_one_error_line(trained_run, tmp_path, case):
         args, needles = [f"run_dir={target}"], ("garbled", "corrupt")
     elif case == "agent_count_mismatch":  # trained with 2 agents: another joint action space
         args, needles = [f"run_dir={trained_run.run_dir}", "env=seed_3", "episodes=1"], ("2 agents",)
+    elif case == "zero_episodes":  # declared ranges, checked before Hydra creates <run_dir>/evaluate/…
+        args, needles = [f"run_dir={trained_run.run_dir}", "episodes=0"], ("episodes=0: must be >= 1",)
+    elif case == "density_out_of_range":
+        args, needles = [f"run_dir={trained_run.run_dir}", "density=1.5"], ("density=1.5: must be in [0, 1)",)
     else:
         args, needles = [], ("run_dir",)
     before = evaluate_dirs(trained_run.run_dir)
@@ -126,6 +131,8 @@ def test_evaluate_bad_input_is_one_error_line(trained_run, tmp_path, case):
     if case == "missing_run_dir":
         assert not target.exists(), "evaluate must not create the missing run dir"
     assert not any((p / "eval.json").exists() for p in evaluate_dirs(trained_run.run_dir) - before)
+    if case in ("zero_episodes", "density_out_of_range"):
+        assert evaluate_dirs(trained_run.run_dir) == before, "no output dir for a value out of range"
 
 
 # --------------------------------------------------------------------------------------------- compare

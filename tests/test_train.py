@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 import signal
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -220,7 +221,19 @@ BAD_TRAIN = {
                                    ("loop_break", "num_agents=6")),
     "unknown_loop_escape": (["loop_escape=nearest"], ("loop_escape", "nearest")),
     "distance_prior_without_distance_planes": (["model.distance_prior=0.2"], ("distance_prior", "observation=distance")),
+    # Declared ranges (mapf_torchrl.config.validate), checked before Hydra creates the run dir.
+    "gamma_above_one": (["gamma=1.5"], ("gamma=1.5: must be in (0, 1]",)),
+    "no_envs": (["env=random_10x10", "env.num_envs=-4"], ("env.num_envs=-4: must be >= 1",)),
+    "no_threads": (["threads=0"], ("threads=0: must be >= 1",)),
+    "multisync_without_workers": (["collector=multisync", "collector.num_workers=0"], ("collector.num_workers=0",)),
+    "nan_heuristic_weight": (["heuristic.weight=nan"], ("heuristic.weight=nan", "finite")),
+    "zero_eval_interval": (["eval_interval=0"], ("eval_interval=0", "null for no periodic evaluation")),
 }
+
+#: The cases rejected by the declared ranges: no Hydra run dir at all.
+RANGE_CASES = ("gamma_above_one", "no_envs", "no_threads", "multisync_without_workers", "nan_heuristic_weight",
+               "zero_eval_interval", "zero_total_frames", "negative_total_frames", "memory_below_batch",
+               "unknown_reference_fallback", "unknown_loop_escape", "loop_break_too_many_agents")
 
 
 def _bad_cases() -> list[str]:
@@ -258,7 +271,39 @@ def test_bad_input_is_one_error_line(case, bad_train_runs):
     assert len(errors) == 1, proc.stderr[-3000:]
     assert all(n in errors[0] for n in needles), errors[0]
     assert not (cwd / "run" / "checkpoint.pt").exists()
+    if case in RANGE_CASES:
+        assert not (cwd / "run").exists(), "checked before Hydra creates the run dir"
     assert (corrupt / "checkpoint.pt").read_bytes() == corrupt_bytes, "a corrupt checkpoint is left as it was"
+
+
+def _run_files(run_dir: Path) -> dict[str, bytes]:
+    """Every file of a run dir, by relative path (the checkpoint, eval.json, config.yaml, the CSV metrics, …)."""
+    return {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*")) if p.is_file()}
+
+
+def test_resume_below_the_frames_done_is_an_error_and_leaves_the_run_as_it_was(trained_run, tmp_path):
+    run_dir = tmp_path / "finished"
+    shutil.copytree(trained_run.run_dir, run_dir)  # a copy: the shared run must survive a regression here
+    before = _run_files(run_dir)
+    assert "checkpoint.pt" in before and "eval.json" in before and any(k.endswith(".csv") for k in before)
+    proc = run_cli("train", f"resume={run_dir}", "total_frames=1024", f"hydra.run.dir={tmp_path / 'hydra'}",
+                   cwd=tmp_path, check=False, timeout=120)
+    assert proc.returncode != 0
+    assert_no_traceback(proc.stderr)
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and "total_frames=1024" in errors[0] and "2048 frames" in errors[0], proc.stderr[-3000:]
+    assert _run_files(run_dir) == before, "the finished run's files are byte-identical"
+
+
+def test_resume_with_the_frames_done_ends_at_once(trained_run, tmp_path):
+    run_dir = tmp_path / "finished"
+    shutil.copytree(trained_run.run_dir, run_dir)
+    loss = (scalars(run_dir) / "train" / "loss.csv").read_text()
+    proc = run_cli("train", f"resume={run_dir}", "total_frames=2048", f"hydra.run.dir={tmp_path / 'hydra'}",
+                   cwd=tmp_path, timeout=120)
+    assert proc.stdout.strip().splitlines()[-1].startswith("done: 2048 frames")
+    assert json.loads((run_dir / "eval.json").read_text())["frames"] == 2048
+    assert (scalars(run_dir) / "train" / "loss.csv").read_text() == loss, "no batch was collected"
 
 
 # --------------------------------------------------------------------------------------------- sweeps
