@@ -41,11 +41,12 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from .baselines import (EXHAUSTIVE_MAX_AGENTS, Plan, exhaustive_optimal, path_costs, plan_to_actions, solve_optimal,
                         solve_suboptimal)
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
+from .config import COUNT, DEVICE, at_least, each, greater_than, one_of, optional, ranged, registry, validate
 from .envs import MAPFEnv
 from .envs.dynamics import encode_joint_action
 from .envs.instances import InstancePool
 from .envs.pogema import POGEMA_SETS, BenchmarkInstance, load_instances, pogema_benchmark, published_results
-from .evaluation import LOOP_BREAK_MAX_AGENTS, ShortestPathPolicy, check_loop_escape, greedy_rollout
+from .evaluation import LOOP_BREAK_MAX_AGENTS, ShortestPathPolicy, greedy_rollout
 from .metrics import pogema_metrics
 from .plots import save_figure
 from .utils import json_safe, write_text_atomic
@@ -68,19 +69,23 @@ class BenchmarkConfig:
 
     suite: str = MISSING  #: a POGEMA set (puzzles, random, mazes, warehouse, movingai) or a JSON file of instances
     policy: str = MISSING  #: a training run dir, rule, cbs or lacam
-    agents: Optional[list[int]] = None  #: agent counts to play; null: all of the suite's
+    #: agent counts to play
+    agents: Optional[list[int]] = ranged(None, optional(each(COUNT), "for all of the suite's"))
     loop_break: bool = False  #: never re-enter a visited joint configuration (LoopBreaker; at most 5 agents)
-    loop_escape: str = "value"  #: how LoopBreaker leaves a loop: value, distance or handover
-    reference: str = "auto"  #: the plan SoC is compared with: auto, cbs, lacam or none
-    cbs_max_agents: int = 8  #: reference=auto: CBS up to this many agents, LaCAM above
-    exhaustive_max_configurations: int = 100_000  #: reference=auto: exact search on instances this small
-    planner_time_limit: float = 10.0  #: seconds per instance for each planner
-    workers: int = 1  #: planner processes (joblib)
+    #: how LoopBreaker leaves a loop
+    loop_escape: str = ranged("value", one_of(registry("evaluation", "LOOP_ESCAPES")))
+    reference: str = ranged("auto", one_of(*REFERENCES))  #: the plan SoC is compared with (see above)
+    cbs_max_agents: int = ranged(8, at_least(0))  #: reference=auto: CBS up to this many agents, LaCAM above
+    #: reference=auto: the exact search on instances with at most this many joint configurations (0: never)
+    exhaustive_max_configurations: int = ranged(100_000, at_least(0))
+    planner_time_limit: float = ranged(10.0, greater_than(0))  #: seconds per instance for each planner
+    workers: int = ranged(1, COUNT)  #: planner processes (joblib)
     cache_dir: Optional[str] = None  #: plan cache; null: $XDG_CACHE_HOME/mapf_torchrl/plans (~/.cache/…)
-    batch: int = 256  #: instances played side by side
-    max_steps: int = 128  #: instance files only: the step limit
-    collisions: str = "pogema"  #: instance files only: the conflict rule (pogema or classic)
-    device: str = "cpu"
+    batch: int = ranged(256, COUNT)  #: instances played side by side
+    max_steps: int = ranged(128, COUNT)  #: instance files only: the step limit
+    #: instance files only: the conflict rule
+    collisions: str = ranged("pogema", one_of(registry("envs.dynamics", "COLLISION_RULES")))
+    device: str = ranged("cpu", DEVICE)
     progress: bool = True  #: tqdm bars on stderr
 
 
@@ -411,9 +416,7 @@ def save_plot(metric: str, label: str, summary: list[dict], published: dict, pat
 
 def run_benchmark(cfg: DictConfig, out_dir: Path) -> dict:
     """The protocol of the module docstring; returns what ``benchmark.json`` holds."""
-    check_loop_escape(cfg.loop_escape)
-    if cfg.reference not in REFERENCES:
-        raise ValueError(f"reference={cfg.reference}: must be one of {', '.join(REFERENCES)}")
+    validate(cfg, BenchmarkConfig)
     name, instances, max_steps, collisions, is_set = suite_instances(cfg)
     counts = sorted({i.num_agents for i in instances})
     agents = list(cfg.agents) if cfg.agents is not None else counts
@@ -451,7 +454,8 @@ def run_benchmark(cfg: DictConfig, out_dir: Path) -> dict:
 
 
 def precheck(cfg: DictConfig) -> None:
-    """Before Hydra makes a run dir: the suite, the agent counts and the policy make sense."""
+    """Before Hydra makes a run dir: every value in range, and the suite and the policy name something."""
+    validate(cfg, BenchmarkConfig)
     for key in ("suite", "policy"):
         if OmegaConf.is_missing(cfg, key) or not str(cfg[key]).strip():
             raise ValueError(f"{key}=<…> is required: suite=<{'|'.join(POGEMA_SETS)}|file> "
