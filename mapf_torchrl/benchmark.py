@@ -49,7 +49,7 @@ from .envs.pogema import POGEMA_SETS, BenchmarkInstance, load_instances, pogema_
 from .evaluation import LOOP_BREAK_MAX_AGENTS, ShortestPathPolicy, greedy_rollout
 from .metrics import pogema_metrics
 from .plots import save_figure
-from .utils import json_safe, write_text_atomic
+from .utils import json_safe, provenance, write_text_atomic
 
 PLANNERS = ("cbs", "lacam")
 REFERENCES = ("auto", "exhaustive", "cbs", "lacam", "none")
@@ -436,9 +436,9 @@ def run_benchmark(cfg: DictConfig, out_dir: Path) -> dict:
     wall = time.perf_counter() - start
     summary = summarize(rows)
     published = published_summary(name, rows) if is_set else {}
-    label = cfg.policy if run is None else f"{run[0].algo.name} run {cfg.policy}"
+    label = cfg.policy if run is None else f"{run[0].algo.name} {Path(cfg.policy).name}"
     label += " + loop_break" if cfg.loop_break else ""
-    result = {"suite": name, "policy": cfg.policy, "label": label, "max_steps": max_steps, "collisions": collisions,
+    result = {**provenance(), "suite": name, "policy": cfg.policy, "label": label, "max_steps": max_steps, "collisions": collisions,
               "config": OmegaConf.to_container(cfg), "wall_s": wall, "summary": summary,
               "published": published, "rows": rows}
     write_text_atomic(out_dir / "benchmark.json", json.dumps(json_safe(result), indent=1))

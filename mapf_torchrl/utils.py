@@ -45,6 +45,22 @@ def fail(message: str, code: int = 2) -> None:
     raise SystemExit(code)
 
 
+def provenance() -> dict:
+    """Where a result came from: the command line, the git commit (if any), the date and the machine."""
+    import datetime
+    import platform
+    import subprocess
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).parent, text=True,
+                                capture_output=True, timeout=5).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {"command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), "commit": commit,
+            "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+            "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}"}
+
+
 def json_safe(value):
     """NaN (e.g. no solved episode) becomes null, recursively, so JSON output is strict JSON."""
     if isinstance(value, float) and math.isnan(value):
