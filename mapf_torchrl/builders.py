@@ -331,17 +331,17 @@ def make_replay(cfg, device) -> TensorDictReplayBuffer:
 # no InitTracker (TorchRL 0.14 warns that it would add one from 0.15).
 
 
-def _make_single(make_env_fn, policy, frames, cfg, device):
+def _make_single(make_env_fn, policy, frames, random_frames, cfg, device):
     return Collector(
         make_env_fn(), policy, frames_per_batch=cfg.frames_per_batch, total_frames=frames,
-        init_random_frames=cfg.init_random_frames, device=device, auto_register_policy_transforms=False,
+        init_random_frames=random_frames, device=device, auto_register_policy_transforms=False,
     )
 
 
-def _make_multisync(make_env_fn, policy, frames, cfg, device):
+def _make_multisync(make_env_fn, policy, frames, random_frames, cfg, device):
     collector = MultiSyncCollector(
         [make_env_fn] * cfg.collector.num_workers, policy, frames_per_batch=cfg.frames_per_batch,
-        total_frames=frames, init_random_frames=cfg.init_random_frames, device=device,
+        total_frames=frames, init_random_frames=random_frames, device=device,
         auto_register_policy_transforms=False,
     )
     collector.set_seed(cfg.seed)  # distinct seeds per worker, or their random instances would repeat
@@ -351,11 +351,15 @@ def _make_multisync(make_env_fn, policy, frames, cfg, device):
 COLLECTORS = {"single": _make_single, "multisync": _make_multisync}
 
 
-def make_collector(cfg, make_env_fn, policy, total_frames: int, device):
-    """``Collector`` (or ``MultiSyncCollector`` workers) running ``policy`` for ``total_frames`` frames."""
+def make_collector(cfg, make_env_fn, policy, total_frames: int, device, done_frames: int = 0):
+    """``Collector`` (or ``MultiSyncCollector`` workers) running ``policy`` for ``total_frames`` frames.
+
+    ``done_frames``: frames a resumed run has already collected, which count against ``init_random_frames``.
+    """
     if cfg.collector.name not in COLLECTORS:
         raise ValueError(f"unknown collector {cfg.collector.name!r}; choose one of {sorted(COLLECTORS)}")
-    return COLLECTORS[cfg.collector.name](make_env_fn, policy, total_frames, cfg, device)
+    random_frames = max(0, cfg.init_random_frames - done_frames)
+    return COLLECTORS[cfg.collector.name](make_env_fn, policy, total_frames, random_frames, cfg, device)
 
 
 LOGGERS = {"csv": "csv", "tensorboard": "tensorboard", "wandb": "wandb"}

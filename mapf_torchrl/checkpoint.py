@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from tensordict import TensorDict
+
 from .utils import atomic_path
 
 CHECKPOINT = "checkpoint.pt"
@@ -64,3 +66,38 @@ def load_checkpoint(run_dir: str | Path, key: str = "resume") -> dict:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a truncated/corrupt file
         raise ValueError(f"{path} is corrupt or not a mapf_torchrl checkpoint ({type(err).__name__})") from None
+
+
+#: MAPFEnv's per-element instance buffers, refilled at each (partial) reset: the instances of the episodes in flight.
+ENV_BUFFERS = ("_blocked", "_starts", "_goals", "_dist", "_static_obs", "_free", "_goal_cells", "_agent_static")
+
+
+def episode_state(collector, env) -> dict | None:
+    """The episodes in flight at a batch boundary, which a fresh collector would otherwise reset.
+
+    The single collector's carry (each element's state, ``episode_reward``), the env's instance
+    of each element and its last output, and the random instance stream's buffered draws. ``None``
+    for a collector without a carry here (multisync: the episodes live in its worker processes).
+    """
+    carrier = getattr(collector, "_carrier", None)
+    if not isinstance(carrier, TensorDict) or env._last is None:
+        return None
+    state = {"carrier": carrier.to_dict(), "last": env._last.to_dict(),
+             "env": {k: getattr(env, k) for k in ENV_BUFFERS if hasattr(env, k)}}
+    if getattr(env.source, "_buffer", None) is not None:
+        state["stream"] = {"buffer": list(env.source._buffer), "next": env.source._next}
+    return state
+
+
+def set_episode_state(state: dict | None, collector, env) -> None:
+    """Put back what :func:`episode_state` took (a no-op for ``None`` or a collector without a carry)."""
+    carrier = getattr(collector, "_carrier", None)
+    if state is None or not isinstance(carrier, TensorDict):
+        return
+    carrier.update(TensorDict(state["carrier"], batch_size=carrier.batch_size, device=carrier.device))
+    env._last = TensorDict(state["last"], batch_size=env.batch_size, device=env.device)
+    for key, value in state["env"].items():
+        setattr(env, key, value.to(env.device))
+    if "stream" in state:
+        env.source._buffer = tuple(t.to(env.device) for t in state["stream"]["buffer"])
+        env.source._next = state["stream"]["next"]

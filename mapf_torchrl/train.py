@@ -24,7 +24,8 @@ from torchrl.data.postprocs import MultiStep
 from torchrl.envs import Compose, RewardScaling, RewardSum, TransformedEnv
 
 from . import builders as B
-from .checkpoint import REPLAY_DIR, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from .checkpoint import (REPLAY_DIR, episode_state, load_checkpoint, rng_state, save_checkpoint, set_episode_state,
+                         set_rng_state)
 from .config import TrainConfig
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors, run_dir_of
 from .evaluation import OptimumCache, check_loop_break, check_loop_escape, evaluate, reference_note, scalar_metrics
@@ -103,12 +104,16 @@ class Learner:
         return loss.detach()
 
     def state_dict(self) -> dict:
+        # HardUpdate counts updates since its last copy in a plain attribute, outside every state_dict.
         return {"actor": self.actor.state_dict(), "loss": self.loss.state_dict(),
-                "optim": self.optim.state_dict(), "exploration": self.explore.state_dict()}
+                "optim": self.optim.state_dict(), "exploration": self.explore.state_dict(),
+                "target_counter": getattr(self.target, "counter", 0)}
 
     def load_state_dict(self, state: dict) -> None:
         self.actor.load_state_dict(state["actor"]), self.loss.load_state_dict(state["loss"])
         self.optim.load_state_dict(state["optim"]), self.explore.load_state_dict(state["exploration"])
+        if hasattr(self.target, "counter"):
+            self.target.counter = int(state.get("target_counter", 0))
 
 
 def train(cfg, run_dir: Path) -> dict:
@@ -126,7 +131,6 @@ def train(cfg, run_dir: Path) -> dict:
     if ckpt is not None:
         learner.load_state_dict(ckpt)
         counters, curve = ckpt["counters"], ckpt["curve"]
-        set_rng_state(ckpt["rng"], env._rng)
         if (run_dir / REPLAY_DIR).is_dir():
             learner.replay.loads(run_dir / REPLAY_DIR)
         if cfg.logger.name == "csv":
@@ -137,7 +141,8 @@ def train(cfg, run_dir: Path) -> dict:
 
     def checkpoint():
         save_checkpoint(run_dir, {**learner.state_dict(), "counters": dict(counters), "curve": curve,
-                                  "rng": rng_state(env._rng), "config": OmegaConf.to_container(cfg, resolve=True)},
+                                  "rng": rng_state(env._rng), "config": OmegaConf.to_container(cfg, resolve=True),
+                                  "episodes": episode_state(collector, env)},
                         learner.replay if cfg.replay.save else None)
 
     def run_eval():
@@ -156,7 +161,10 @@ def train(cfg, run_dir: Path) -> dict:
     train_env = lambda: TransformedEnv(  # noqa: E731
         env, Compose(RewardSum(), RewardScaling(0.0, cfg.reward_scale, in_keys=list(env.reward_keys))))
     collector = B.make_collector(cfg, train_env, B.make_policy(learner.actor, learner.explore),
-                                 total - counters["frames"], device)
+                                 total - counters["frames"], device, done_frames=counters["frames"])
+    if ckpt is not None:  # after the collector's first reset, which draws from the env's RNG
+        set_rng_state(ckpt["rng"], env._rng)
+        set_episode_state(ckpt.get("episodes"), collector, env)
     multistep = MultiStep(cfg.gamma, cfg.n_steps) if cfg.n_steps > 1 else None
     replay_keys = B.replay_keys(cfg) + (("steps_to_next_obs",) if multistep is not None else ())
     stop, bar = StopFlag(), progress_bar(cfg, total, counters["frames"])

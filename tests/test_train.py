@@ -346,3 +346,42 @@ def test_sigint_ends_the_whole_multirun_not_only_its_current_job(tmp_path):
     assert_no_traceback(stderr)
     assert (sweep / "0" / "checkpoint.pt").is_file()
     assert not (sweep / "1").exists(), "the sweep went on to its next job after Ctrl-C"
+
+
+# --------------------------------------------------------------------------------------------- resume equivalence
+
+
+#: tiny_4x4 with the buffer in the checkpoint, 3 updates per batch and a hard target copy every 4 updates
+#: (so that the target updater's counter is mid-cycle at the interruption), evaluated at 1024 and 2048.
+RESUME_ARGS = ("env=tiny_4x4", *tiny("gif=false", "device=cpu", "replay.save=true", "updates_per_batch=3",
+                                     "target_update.interval=4", "eval_interval=1024"))
+
+
+def _stopped_and_resumed(tmp_path: Path, *extra: str) -> tuple[Path, Path]:
+    """An uninterrupted 2048-frame run, and one stopped at 1024 frames then resumed to 2048."""
+    full, half = tmp_path / "full", tmp_path / "half"
+    run_cli("train", *RESUME_ARGS, *extra, "total_frames=2048", f"hydra.run.dir={full}", cwd=tmp_path)
+    run_cli("train", *RESUME_ARGS, *extra, "total_frames=1024", f"hydra.run.dir={half}", cwd=tmp_path)
+    assert (half / "replay_buffer").is_dir(), "replay.save=true writes the buffer beside the checkpoint"
+    run_cli("train", f"resume={half}", "total_frames=2048", f"hydra.run.dir={tmp_path / 'resume_hydra'}",
+            cwd=tmp_path)
+    return full, half
+
+
+@pytest.mark.parametrize("extra", [(), ("init_random_frames=1536", "updates_per_batch=1")],
+                         ids=["updates", "init_random_frames"])
+def test_resume_at_half_equals_an_uninterrupted_run(tmp_path, extra):
+    """Stopping at N/2 and resuming to N gives the uninterrupted run's actor weights and eval.json.
+
+    The checkpoint has to carry, besides weights, optimizer, ε, buffer and RNGs: the hard target
+    updater's counter, the collector's in-flight episodes (and the env's instance of each, and the
+    instance stream's buffered draws), and how many of ``init_random_frames`` are already played.
+    """
+    full, half = _stopped_and_resumed(tmp_path, *extra)
+    wa, wb = (torch.load(d / "checkpoint.pt", weights_only=True) for d in (full, half))
+    assert wa["counters"]["frames"] == wb["counters"]["frames"] == 2048
+    assert wa["actor"].keys() == wb["actor"].keys()
+    for k in wa["actor"]:
+        assert torch.equal(wa["actor"][k], wb["actor"][k]), f"actor weight {k} differs after resume"
+    ra, rb = (json.loads((d / "eval.json").read_text()) for d in (full, half))
+    assert json.dumps(without_wall_time(ra), sort_keys=True) == json.dumps(without_wall_time(rb), sort_keys=True)
