@@ -217,3 +217,65 @@ def test_loop_break_follows_a_policy_that_ranks_joint_actions_on_a_factored_env(
         done = rollout["next", "done"][b].squeeze(-1).nonzero()
         row = keys[b, : int(done[0]) + 1 if len(done) else None].tolist()
         assert len(set(row)) == len(row), "no configuration is entered twice"
+
+
+def dead_end_env(action_mode: str) -> MAPFEnv:
+    """One agent in a 1x4 corridor, its goal east; :func:`west_values` walk it into the west dead end."""
+    grid = torch.zeros(1, 4, dtype=torch.long).numpy()
+    return MAPFEnv(grid, [[0, 1]], [[0, 3]], batch_size=(4,), max_steps=8, seed=0, action_mode=action_mode,
+                   observation="distance")
+
+
+def west_values(shape, gen):
+    """Random values with "left" (action 3) far ahead: at the dead end, every successor has been visited."""
+    return lambda td: torch.randn(shape, generator=gen) + 10.0 * (torch.arange(5) == 3).expand(shape)
+
+
+@pytest.mark.parametrize("action_mode", ["joint", "factored"])
+@pytest.mark.parametrize("make_env", [random_env, dead_end_env], ids=["random_10x10", "dead_end_1x4"])
+def test_loop_breaker_value_escape_is_the_brute_force_argmax_over_unvisited_successors(make_env, action_mode):
+    """Every one of the 5ⁿ joint actions applied by the env's rules: the breaker keeps a greedy action into a new
+    configuration, else takes the best-valued joint action into a new one, else (all visited) the greedy one."""
+    env = make_env(action_mode)
+    B, n = env.batch_size[0], env.num_agents
+    joint = decode_joint_action(torch.arange(5**n), n)
+    gen = torch.Generator().manual_seed(3)
+    shape = (B, n, 5) if env.factored else (B, 5**n)
+    values = west_values(shape, gen) if make_env is dead_end_env else lambda td: torch.randn(shape, generator=gen)
+    policy = FixedValues(env, values)
+    breaker, visited = LoopBreaker(env, "value"), [set() for _ in range(B)]
+    td, counts = env.reset(), {"kept": 0, "escaped": 0, "all_visited": 0}
+    ended = torch.zeros(B, dtype=torch.bool)
+    for _ in range(env.max_steps):
+        td = policy(td)
+        q = td["action_value"] if not env.factored else sum(td["agents", "action_value"][:, i, joint[:, i]]
+                                                             for i in range(n))  # (B, 5ⁿ)
+        greedy = q.argmax(-1)
+        here, free = framed_cells(td["positions"], env.width), framed_free_cells(td["grid"])
+        for b, key in enumerate(configuration_key(here, (env.height + 2) * (env.width + 2)).tolist()):
+            visited[b].add(key)
+        after = torch.stack([configuration_key(resolve_framed_moves(here, joint[j].expand(B, n), free, env.width)[0],
+                                               (env.height + 2) * (env.width + 2)) for j in range(5**n)], 1)
+        td = breaker(td)
+        chosen = (td["agents", "action"].unsqueeze(1) == joint).all(-1).float().argmax(-1) if env.factored \
+            else td["action"]
+        for b in range(B):
+            if ended[b]:
+                continue
+            new = [j for j in range(5**n) if after[b, j].item() not in visited[b]]
+            if after[b, greedy[b]].item() not in visited[b]:
+                expected, case = greedy[b], "kept"
+            elif new:
+                expected, case = max(new, key=lambda j: q[b, j].item()), "escaped"
+            else:
+                expected, case = greedy[b], "all_visited"
+            assert int(chosen[b]) == int(expected), f"{case}: element {b} took {int(chosen[b])}, not {int(expected)}"
+            counts[case] += 1
+        td = env.step(td)["next"]
+        ended |= td["done"].squeeze(-1)
+        if bool(ended.all()):
+            break
+    if make_env is dead_end_env:  # west into the dead end, then every step stuck there
+        assert counts == {"kept": B, "escaped": 0, "all_visited": B * (env.max_steps - 1)}, counts
+    else:
+        assert counts["kept"] > 0 and counts["escaped"] > 0, counts
