@@ -139,10 +139,10 @@ def train(cfg, run_dir: Path) -> dict:
         write_text_atomic(run_dir / "config.yaml", OmegaConf.to_yaml(cfg))  # what resume= reads back
     logger = B.make_logger(cfg, run_dir)
 
-    def checkpoint():
+    def checkpoint(episodes):
         save_checkpoint(run_dir, {**learner.state_dict(), "counters": dict(counters), "curve": curve,
                                   "rng": rng_state(env._rng), "config": OmegaConf.to_container(cfg, resolve=True),
-                                  "episodes": episode_state(collector, env)},
+                                  "episodes": episodes},
                         learner.replay if cfg.replay.save else None)
 
     def run_eval():
@@ -198,12 +198,13 @@ def train(cfg, run_dir: Path) -> dict:
             solved = cfg.stop_on_success and last_eval == step and is_solved(curve[-1], cfg)
             out_of_time = cfg.time_limit_s is not None and counters["wall_time_s"] >= cfg.time_limit_s
             if stop.signal or solved or step - last_ckpt >= cfg.checkpoint_interval:
-                checkpoint()
+                checkpoint(episode_state(collector, env))
                 last_ckpt = step
             if stop.signal or solved or out_of_time:
                 break
     finally:
         stop.restore()
+        in_flight = episode_state(collector, env)  # shutdown() drops the collector's carry
         collector.shutdown()
         if bar is not None:
             bar.close()
@@ -213,7 +214,7 @@ def train(cfg, run_dir: Path) -> dict:
         return {"interrupted": stop.signal, **counters}
     if last_eval != counters["frames"] or metrics is None:
         metrics = run_eval()
-    checkpoint()
+    checkpoint(in_flight)
     gif_env = B.make_env(cfg, num_envs=1, seed=cfg.env.eval_seed, device=device, split="eval")
     _, rollout = evaluate(learner.actor, gif_env, 1, optimum, loop_break=cfg.loop_break,
                           loop_escape=cfg.loop_escape)

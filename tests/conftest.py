@@ -39,6 +39,7 @@ TINY = (
     "checkpoint_interval=1000000",
     "stop_on_success=false",
     "progress=false",
+    "device=cpu",
 )
 
 
@@ -54,9 +55,14 @@ TRAINED_RUN_ARGS = ("env=random_10x10", "seed=0", *TINY, "gif=true")
 
 
 def cli_env() -> dict:
-    """The subprocess environment: ours, minus anything that would change Hydra's error output."""
+    """The subprocess environment: ours, minus anything that would change Hydra's error output, CUDA hidden.
+
+    With a GPU present ``device=auto`` would train there, where the exact-equality tests do not hold;
+    ``benchmarks/gpu_smoke.py`` checks the CUDA paths instead.
+    """
     env = dict(os.environ)
     env.pop("HYDRA_FULL_ERROR", None)
+    env["CUDA_VISIBLE_DEVICES"] = ""
     env["MPLBACKEND"] = "Agg"
     env["PYTHONUNBUFFERED"] = "1"
     return env

@@ -223,8 +223,6 @@ BAD_TRAIN = {
 }
 
 
-def _bad_cases() -> list[str]:
-    return [c for c in BAD_TRAIN if not (c == "cuda_without_gpu" and torch.cuda.is_available())]
 
 
 @pytest.fixture(scope="module")
@@ -241,15 +239,13 @@ def bad_train_runs(trained_run, tmp_path_factory):
         return cwd, run_cli("train", *tiny(*args), f"hydra.run.dir={cwd / 'run'}", cwd=cwd, check=False)
 
     with ThreadPoolExecutor(max_workers=2) as pool:
-        runs = dict(zip(_bad_cases(), pool.map(one, _bad_cases())))
+        runs = dict(zip(BAD_TRAIN, pool.map(one, BAD_TRAIN)))
     return runs, corrupt, corrupt_bytes
 
 
 @pytest.mark.parametrize("case", list(BAD_TRAIN))
 def test_bad_input_is_one_error_line(case, bad_train_runs):
     runs, corrupt, corrupt_bytes = bad_train_runs
-    if case not in runs:
-        pytest.skip("this machine has a GPU")
     cwd, proc = runs[case]
     needles = BAD_TRAIN[case][1]
     assert proc.returncode != 0
@@ -306,7 +302,7 @@ def _learning_args() -> list[str]:
         "collector=single", "lr=0.001", "gamma=0.99", "double_dqn=true", "loss_function=smooth_l1",
         "max_grad_norm=10.0", "init_random_frames=0", "frames_per_batch=512", "updates_per_batch=8",
         "total_frames=81920", "eval_interval=2048", "eval_episodes=2", "stop_on_success=true",
-        "stop_soc_ratio=100", "checkpoint_interval=1000000", "seed=0", "progress=false", "gif=false",
+        "stop_soc_ratio=100", "checkpoint_interval=1000000", "seed=0", "progress=false", "gif=false", "device=cpu",
     ]
     args += [f"{'.'.join(k)}={v}" for k, v in OPTIONAL_PINS.items() if _has_field(k)]
     return args
@@ -351,31 +347,39 @@ def test_sigint_ends_the_whole_multirun_not_only_its_current_job(tmp_path):
 # --------------------------------------------------------------------------------------------- resume equivalence
 
 
-#: tiny_4x4 with the buffer in the checkpoint, 3 updates per batch and a hard target copy every 4 updates
-#: (so that the target updater's counter is mid-cycle at the interruption), evaluated at 1024 and 2048.
-RESUME_ARGS = ("env=tiny_4x4", *tiny("gif=false", "device=cpu", "replay.save=true", "updates_per_batch=3",
-                                     "target_update.interval=4", "eval_interval=1024"))
+#: The buffer in the checkpoint, 3 updates per batch and a hard target copy every 4 updates (the target
+#: updater's counter is mid-cycle at the interruption), evaluations at 1024 and 2048 frames, and episodes
+#: of at most 12 steps, so that the interruption after 16 steps per env cuts through episodes.
+RESUME_ARGS = tiny("gif=false", "replay.save=true", "updates_per_batch=3", "target_update.interval=4",
+                   "eval_interval=1024", "env.max_steps=12")
 
 
 def _stopped_and_resumed(tmp_path: Path, *extra: str) -> tuple[Path, Path]:
     """An uninterrupted 2048-frame run, and one stopped at 1024 frames then resumed to 2048."""
     full, half = tmp_path / "full", tmp_path / "half"
-    run_cli("train", *RESUME_ARGS, *extra, "total_frames=2048", f"hydra.run.dir={full}", cwd=tmp_path)
-    run_cli("train", *RESUME_ARGS, *extra, "total_frames=1024", f"hydra.run.dir={half}", cwd=tmp_path)
+    with ThreadPoolExecutor(max_workers=2) as pool:  # two independent runs, mostly torch's import time
+        list(pool.map(lambda a: run_cli("train", *RESUME_ARGS, *extra, *a, cwd=tmp_path),
+                      [("total_frames=2048", f"hydra.run.dir={full}"), ("total_frames=1024", f"hydra.run.dir={half}")]))
     assert (half / "replay_buffer").is_dir(), "replay.save=true writes the buffer beside the checkpoint"
     run_cli("train", f"resume={half}", "total_frames=2048", f"hydra.run.dir={tmp_path / 'resume_hydra'}",
             cwd=tmp_path)
     return full, half
 
 
-@pytest.mark.parametrize("extra", [(), ("init_random_frames=1536", "updates_per_batch=1")],
-                         ids=["updates", "init_random_frames"])
+#: tiny_4x4; and random 5x5 instances (a stream drawn in chunks) with random actions for the first 1536 frames.
+RESUME_CASES = {"tiny_4x4": ("env=tiny_4x4",),
+                "random_5x5_init_random_frames": ("env.kind=random", "env.height=5", "env.width=5", "env.density=0.1",
+                                                  "init_random_frames=1536")}
+
+
+@pytest.mark.parametrize("extra", list(RESUME_CASES.values()), ids=list(RESUME_CASES))
 def test_resume_at_half_equals_an_uninterrupted_run(tmp_path, extra):
     """Stopping at N/2 and resuming to N gives the uninterrupted run's actor weights and eval.json.
 
     The checkpoint has to carry, besides weights, optimizer, ε, buffer and RNGs: the hard target
     updater's counter, the collector's in-flight episodes (and the env's instance of each, and the
-    instance stream's buffered draws), and how many of ``init_random_frames`` are already played.
+    instance stream's buffered draws), and how many of ``init_random_frames`` are already played
+    (random actions until 1536 frames: the resumed collector must play only 512 more of them).
     """
     full, half = _stopped_and_resumed(tmp_path, *extra)
     wa, wb = (torch.load(d / "checkpoint.pt", weights_only=True) for d in (full, half))
