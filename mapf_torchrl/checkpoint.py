@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-
 from tensordict import TensorDict
 
 from .utils import atomic_path
@@ -83,7 +82,7 @@ def episode_state(collector, env) -> dict | None:
     if not isinstance(carrier, TensorDict) or env._last is None:
         return None
     state = {"carrier": carrier.clone().to_dict(), "last": env._last.clone().to_dict(),
-             "env": {k: getattr(env, k) for k in ENV_BUFFERS if hasattr(env, k)}}
+             "env": {k: getattr(env, k).clone() for k in ENV_BUFFERS if hasattr(env, k)}}
     if getattr(env.source, "_buffer", None) is not None:
         state["stream"] = {"buffer": list(env.source._buffer), "next": env.source._next}
     return state

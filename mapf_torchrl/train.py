@@ -138,6 +138,7 @@ def train(cfg, run_dir: Path) -> dict:
     else:
         write_text_atomic(run_dir / "config.yaml", OmegaConf.to_yaml(cfg))  # what resume= reads back
     logger = B.make_logger(cfg, run_dir)
+    B.set_curriculum(cfg, env, counters["frames"])  # before the collector's first reset draws instances
 
     def checkpoint(episodes):
         save_checkpoint(run_dir, {**learner.state_dict(), "counters": dict(counters), "curve": curve,

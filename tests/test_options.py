@@ -155,3 +155,15 @@ def test_logged_epsilon_of_the_trained_run_is_the_linear_formula(trained_run):
     for step, value in rows:
         k = int(float(step))
         assert float(value) == f32(c.eps_init + min(1.0, k / c.annealing_frames) * (c.eps_end - c.eps_init))
+
+
+def test_a_curriculum_draws_its_first_instances_at_its_initial_density(tmp_path, monkeypatch):
+    from mapf_torchrl.envs.instances import RandomInstances
+
+    densities, draw = [], RandomInstances._draw
+    monkeypatch.setattr(RandomInstances, "_draw", lambda self, *a: densities.append(self.density) or draw(self, *a))
+    cfg = compose_train("env.kind=random", "env.height=5", "env.width=5", "env.density=0.2",
+                        "env.curriculum_frames=100000", "env.curriculum_density=0.0",
+                        *tiny("total_frames=512", "gif=false", "updates_per_batch=0"))
+    train(cfg, tmp_path)
+    assert densities[0] == 0.0, "the training env's first chunk is drawn at env.curriculum_density"

@@ -366,8 +366,10 @@ def _stopped_and_resumed(tmp_path: Path, *extra: str) -> tuple[Path, Path]:
     return full, half
 
 
-#: tiny_4x4; and random 5x5 instances (a stream drawn in chunks) with random actions for the first 1536 frames.
-RESUME_CASES = {"tiny_4x4": ("env=tiny_4x4",),
+#: tiny_4x4 with prioritized replay (its sampler state goes with the buffer); random 5x5 instances (a stream
+#: drawn in chunks) with random actions for the first 1536 frames.
+RESUME_CASES = {"tiny_4x4_prioritized": ("env=tiny_4x4", "replay=prioritized", "replay.memory_capacity=4096",
+                                         "replay.batch_size=64"),
                 "random_5x5_init_random_frames": ("env.kind=random", "env.height=5", "env.width=5", "env.density=0.1",
                                                   "init_random_frames=1536")}
 
