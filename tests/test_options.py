@@ -100,8 +100,8 @@ def test_prioritized_replay_updates_the_priorities_it_samples_by(tmp_path):
 
 
 def test_multisync_collector_trains(tmp_path):
-    result = short_train(tmp_path, "collector=multisync", "collector.num_workers=2")
-    assert (result["frames"], result["updates"]) == (1024, 4)
+    result = short_train(tmp_path, "collector=multisync", "collector.num_workers=2", "total_frames=512")
+    assert (result["frames"], result["updates"]) == (512, 2)
 
 
 def test_time_limit_stops_after_the_first_batch_then_evaluates_and_saves(tmp_path):

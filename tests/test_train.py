@@ -14,8 +14,9 @@ import pytest
 import torch
 import yaml
 
-from conftest import TRAINED_RUN_ARGS, popen_cli, run_cli, tiny
+from conftest import TRAINED_RUN_ARGS, compose_train, popen_cli, run_cli, tiny
 from mapf_torchrl.config import TrainConfig
+from mapf_torchrl.train import train
 
 EVAL_KEYS = ("success_rate", "sum_of_costs", "optimal_sum_of_costs", "soc_ratio", "makespan",
              "collisions_per_episode", "frames", "wall_time_s")
@@ -355,11 +356,14 @@ RESUME_ARGS = tiny("gif=false", "replay.save=true", "updates_per_batch=3", "targ
 
 
 def _stopped_and_resumed(tmp_path: Path, *extra: str) -> tuple[Path, Path]:
-    """An uninterrupted 2048-frame run, and one stopped at 1024 frames then resumed to 2048."""
+    """An uninterrupted 2048-frame run, and one stopped at 1024 frames then resumed to 2048 by ``resume=``.
+
+    The first two run in this process (cheaper than a fresh torch each); the resume is the train command's.
+    """
     full, half = tmp_path / "full", tmp_path / "half"
-    with ThreadPoolExecutor(max_workers=2) as pool:  # two independent runs, mostly torch's import time
-        list(pool.map(lambda a: run_cli("train", *RESUME_ARGS, *extra, *a, cwd=tmp_path),
-                      [("total_frames=2048", f"hydra.run.dir={full}"), ("total_frames=1024", f"hydra.run.dir={half}")]))
+    for total, run_dir in ((2048, full), (1024, half)):
+        run_dir.mkdir()
+        train(compose_train(*RESUME_ARGS, *extra, f"total_frames={total}"), run_dir)
     assert (half / "replay_buffer").is_dir(), "replay.save=true writes the buffer beside the checkpoint"
     run_cli("train", f"resume={half}", "total_frames=2048", f"hydra.run.dir={tmp_path / 'resume_hydra'}",
             cwd=tmp_path)
