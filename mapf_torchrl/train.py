@@ -24,7 +24,8 @@ from torchrl.data.postprocs import MultiStep
 from torchrl.envs import Compose, RewardScaling, RewardSum, TransformedEnv
 
 from . import builders as B
-from .checkpoint import REPLAY_DIR, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from .checkpoint import (REPLAY_DIR, episode_state, load_checkpoint, rng_state, save_checkpoint, set_episode_state,
+                         set_rng_state)
 from .config import TrainConfig, validate
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors, run_dir_of
 from .evaluation import OptimumCache, evaluate, reference_note, scalar_metrics
@@ -81,12 +82,16 @@ class Learner:
         return loss.detach()
 
     def state_dict(self) -> dict:
+        # HardUpdate counts updates since its last copy in a plain attribute, outside every state_dict.
         return {"actor": self.actor.state_dict(), "loss": self.loss.state_dict(),
-                "optim": self.optim.state_dict(), "exploration": self.explore.state_dict()}
+                "optim": self.optim.state_dict(), "exploration": self.explore.state_dict(),
+                "target_counter": getattr(self.target, "counter", 0)}
 
     def load_state_dict(self, state: dict) -> None:
         self.actor.load_state_dict(state["actor"]), self.loss.load_state_dict(state["loss"])
         self.optim.load_state_dict(state["optim"]), self.explore.load_state_dict(state["exploration"])
+        if hasattr(self.target, "counter"):
+            self.target.counter = int(state.get("target_counter", 0))
 
 
 def train(cfg, run_dir: Path) -> dict:
@@ -112,7 +117,6 @@ def train(cfg, run_dir: Path) -> dict:
     if ckpt is not None:
         learner.load_state_dict(ckpt)
         counters, curve = ckpt["counters"], ckpt["curve"]
-        set_rng_state(ckpt["rng"], env._rng)
         if (run_dir / REPLAY_DIR).is_dir():
             learner.replay.loads(run_dir / REPLAY_DIR)
         if cfg.logger.name == "csv":
@@ -120,10 +124,12 @@ def train(cfg, run_dir: Path) -> dict:
     else:
         write_text_atomic(run_dir / "config.yaml", OmegaConf.to_yaml(cfg))  # what resume= reads back
     logger = B.make_logger(cfg, run_dir)
+    B.set_curriculum(cfg, env, counters["frames"])  # before the collector's first reset draws instances
 
-    def checkpoint():
+    def checkpoint(episodes):
         save_checkpoint(run_dir, {**learner.state_dict(), "counters": dict(counters), "curve": curve,
-                                  "rng": rng_state(env._rng), "config": OmegaConf.to_container(cfg, resolve=True)},
+                                  "rng": rng_state(env._rng), "config": OmegaConf.to_container(cfg, resolve=True),
+                                  "episodes": episodes},
                         learner.replay if cfg.replay.save else None)
 
     def run_eval():
@@ -143,7 +149,10 @@ def train(cfg, run_dir: Path) -> dict:
     # TorchRL reads a total <= 0 as "no end": a run with nothing left to collect builds no collector.
     remaining = total - counters["frames"]
     collector = B.make_collector(cfg, train_env, B.make_policy(learner.actor, learner.explore), remaining,
-                                 device) if remaining > 0 else ()
+                                 device, done_frames=counters["frames"]) if remaining > 0 else ()
+    if ckpt is not None:  # after the collector's first reset, which draws from the env's RNG
+        set_rng_state(ckpt["rng"], env._rng)
+        set_episode_state(ckpt.get("episodes"), collector, env)
     multistep = MultiStep(cfg.gamma, cfg.n_steps) if cfg.n_steps > 1 else None
     replay_keys = B.replay_keys(cfg) + (("steps_to_next_obs",) if multistep is not None else ())
     stop, bar = StopFlag(), progress_bar(cfg, total, counters["frames"])
@@ -179,12 +188,14 @@ def train(cfg, run_dir: Path) -> dict:
             out_of_time = cfg.time_limit_s is not None and counters["wall_time_s"] >= cfg.time_limit_s
             periodic = cfg.checkpoint_interval is not None and step - last_ckpt >= cfg.checkpoint_interval
             if stop.signal or solved or periodic:
-                checkpoint()
+                checkpoint(episode_state(collector, env))
                 last_ckpt = step
             if stop.signal or solved or out_of_time:
                 break
     finally:
         stop.restore()
+        # shutdown() drops the collector's carry; a run with nothing to collect keeps its checkpoint's.
+        in_flight = episode_state(collector, env) if remaining > 0 else (ckpt or {}).get("episodes")
         if remaining > 0:
             collector.shutdown()
         if bar is not None:
@@ -195,7 +206,7 @@ def train(cfg, run_dir: Path) -> dict:
         return {"interrupted": stop.signal, **counters}
     if last_eval != counters["frames"] or metrics is None:
         metrics = run_eval()
-    checkpoint()
+    checkpoint(in_flight)
     gif_env = B.make_env(cfg, num_envs=1, seed=cfg.env.eval_seed, device=device, split="eval")
     _, rollout = evaluate(learner.actor, gif_env, 1, optimum, loop_break=cfg.loop_break,
                           loop_escape=cfg.loop_escape)

@@ -15,8 +15,9 @@ import pytest
 import torch
 import yaml
 
-from conftest import TRAINED_RUN_ARGS, popen_cli, run_cli, tiny
+from conftest import TRAINED_RUN_ARGS, compose_train, popen_cli, run_cli, tiny
 from mapf_torchrl.config import TrainConfig
+from mapf_torchrl.train import train
 
 EVAL_KEYS = ("success_rate", "sum_of_costs", "optimal_sum_of_costs", "soc_ratio", "makespan",
              "collisions_per_episode", "frames", "wall_time_s")
@@ -236,8 +237,6 @@ RANGE_CASES = ("gamma_above_one", "no_envs", "no_threads", "multisync_without_wo
                "unknown_reference_fallback", "unknown_loop_escape", "loop_break_too_many_agents")
 
 
-def _bad_cases() -> list[str]:
-    return [c for c in BAD_TRAIN if not (c == "cuda_without_gpu" and torch.cuda.is_available())]
 
 
 @pytest.fixture(scope="module")
@@ -254,15 +253,13 @@ def bad_train_runs(trained_run, tmp_path_factory):
         return cwd, run_cli("train", *tiny(*args), f"hydra.run.dir={cwd / 'run'}", cwd=cwd, check=False)
 
     with ThreadPoolExecutor(max_workers=2) as pool:
-        runs = dict(zip(_bad_cases(), pool.map(one, _bad_cases())))
+        runs = dict(zip(BAD_TRAIN, pool.map(one, BAD_TRAIN)))
     return runs, corrupt, corrupt_bytes
 
 
 @pytest.mark.parametrize("case", list(BAD_TRAIN))
 def test_bad_input_is_one_error_line(case, bad_train_runs):
     runs, corrupt, corrupt_bytes = bad_train_runs
-    if case not in runs:
-        pytest.skip("this machine has a GPU")
     cwd, proc = runs[case]
     needles = BAD_TRAIN[case][1]
     assert proc.returncode != 0
@@ -351,7 +348,7 @@ def _learning_args() -> list[str]:
         "collector=single", "lr=0.001", "gamma=0.99", "double_dqn=true", "loss_function=smooth_l1",
         "max_grad_norm=10.0", "init_random_frames=0", "frames_per_batch=512", "updates_per_batch=8",
         "total_frames=81920", "eval_interval=2048", "eval_episodes=2", "stop_on_success=true",
-        "stop_soc_ratio=100", "checkpoint_interval=1000000", "seed=0", "progress=false", "gif=false",
+        "stop_soc_ratio=100", "checkpoint_interval=1000000", "seed=0", "progress=false", "gif=false", "device=cpu",
     ]
     args += [f"{'.'.join(k)}={v}" for k, v in OPTIONAL_PINS.items() if _has_field(k)]
     return args
@@ -391,3 +388,55 @@ def test_sigint_ends_the_whole_multirun_not_only_its_current_job(tmp_path):
     assert_no_traceback(stderr)
     assert (sweep / "0" / "checkpoint.pt").is_file()
     assert not (sweep / "1").exists(), "the sweep went on to its next job after Ctrl-C"
+
+
+# --------------------------------------------------------------------------------------------- resume equivalence
+
+
+#: The buffer in the checkpoint, 3 updates per batch and a hard target copy every 4 updates (the target
+#: updater's counter is mid-cycle at the interruption), evaluations at 1024 and 2048 frames, and episodes
+#: of at most 12 steps, so that the interruption after 16 steps per env cuts through episodes.
+RESUME_ARGS = tiny("gif=false", "replay.save=true", "updates_per_batch=3", "target_update.interval=4",
+                   "eval_interval=1024", "env.max_steps=12")
+
+
+def _stopped_and_resumed(tmp_path: Path, *extra: str) -> tuple[Path, Path]:
+    """An uninterrupted 2048-frame run, and one stopped at 1024 frames then resumed to 2048 by ``resume=``.
+
+    The first two run in this process (cheaper than a fresh torch each); the resume is the train command's.
+    """
+    full, half = tmp_path / "full", tmp_path / "half"
+    for total, run_dir in ((2048, full), (1024, half)):
+        run_dir.mkdir()
+        train(compose_train(*RESUME_ARGS, *extra, f"total_frames={total}"), run_dir)
+    assert (half / "replay_buffer").is_dir(), "replay.save=true writes the buffer beside the checkpoint"
+    run_cli("train", f"resume={half}", "total_frames=2048", f"hydra.run.dir={tmp_path / 'resume_hydra'}",
+            cwd=tmp_path)
+    return full, half
+
+
+#: tiny_4x4 with prioritized replay (its sampler state goes with the buffer); random 5x5 instances (a stream
+#: drawn in chunks) with random actions for the first 1536 frames.
+RESUME_CASES = {"tiny_4x4_prioritized": ("env=tiny_4x4", "replay=prioritized", "replay.memory_capacity=4096",
+                                         "replay.batch_size=64"),
+                "random_5x5_init_random_frames": ("env.kind=random", "env.height=5", "env.width=5", "env.density=0.1",
+                                                  "init_random_frames=1536")}
+
+
+@pytest.mark.parametrize("extra", list(RESUME_CASES.values()), ids=list(RESUME_CASES))
+def test_resume_at_half_equals_an_uninterrupted_run(tmp_path, extra):
+    """Stopping at N/2 and resuming to N gives the uninterrupted run's actor weights and eval.json.
+
+    The checkpoint has to carry, besides weights, optimizer, ε, buffer and RNGs: the hard target
+    updater's counter, the collector's in-flight episodes (and the env's instance of each, and the
+    instance stream's buffered draws), and how many of ``init_random_frames`` are already played
+    (random actions until 1536 frames: the resumed collector must play only 512 more of them).
+    """
+    full, half = _stopped_and_resumed(tmp_path, *extra)
+    wa, wb = (torch.load(d / "checkpoint.pt", weights_only=True) for d in (full, half))
+    assert wa["counters"]["frames"] == wb["counters"]["frames"] == 2048
+    assert wa["actor"].keys() == wb["actor"].keys()
+    for k in wa["actor"]:
+        assert torch.equal(wa["actor"][k], wb["actor"][k]), f"actor weight {k} differs after resume"
+    ra, rb = (json.loads((d / "eval.json").read_text()) for d in (full, half))
+    assert json.dumps(without_wall_time(ra), sort_keys=True) == json.dumps(without_wall_time(rb), sort_keys=True)
