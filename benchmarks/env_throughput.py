@@ -18,7 +18,7 @@ Usage::
     python benchmarks/env_throughput.py                      # full table
     python benchmarks/env_throughput.py --skip-pogema --batch-sizes 1024 8192 --agents 2
     python benchmarks/env_throughput.py --json results.json
-    python benchmarks/env_throughput.py --skip-pogema --collisions classic pogema   # the two rules side by side
+    python benchmarks/env_throughput.py --skip-pogema --agents 2 4 --collisions classic pogema   # both rules
 
 Each number is the best of ``--repeats`` timed runs of ``--steps`` calls after
 ``--warmup`` untimed ones. ``--threads`` sets torch's CPU threads (default 1, as

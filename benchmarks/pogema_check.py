@@ -8,7 +8,9 @@ the instance differs from the benchmark's. Plans are cached like the benchmark's
 
     python benchmarks/pogema_check.py --sets puzzles random mazes --max-agents 8 --json benchmarks/results/pogema/check.json
 
-Prints one line per (set, agent count) and exits 1 if any proven optimum exceeds the published SoC.
+Maps the benchmark's own summary drops (``puzzle-06``, infeasible for some agent counts) are left out, as
+the benchmark command leaves them out. Prints one line per (set, agent count) and exits 1 if any proven
+optimum exceeds the published SoC.
 """
 
 from __future__ import annotations
@@ -37,12 +39,12 @@ def main() -> None:
     args = parser.parse_args()
     cfg = OmegaConf.merge(OmegaConf.structured(BenchmarkConfig), {
         "reference": "auto", "cbs_max_agents": args.cbs_max_agents, "planner_time_limit": args.time_limit,
-        "workers": args.workers, "cache_dir": args.cache_dir, "progress": True,
+        "workers": args.workers, "cache_dir": args.cache_dir, "progress": False,
     })
     report, bad = [], 0
     for name in args.sets:
         lacam = {(r["map_name"], r["num_agents"], r["seed"]): r["SoC"] for r in published_results(name)["LaCAM"]}
-        instances = pogema_benchmark(name)
+        instances = [i for i in pogema_benchmark(name) if i.map_name not in POGEMA_SETS[name].excluded_maps]
         for n in sorted({i.num_agents for i in instances}):
             if n > args.max_agents:
                 continue

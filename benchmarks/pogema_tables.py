@@ -85,6 +85,20 @@ def results_block(runs) -> str:
         for r in results:
             lines.append(f"| {r['label']} | `{command(r)}` | {len(r['rows'])} | {r['wall_s']:.0f} | `{r['dir']}` |")
         lines.append("")
+    speed = RESULTS / "throughput_collisions.json"
+    if speed.is_file():
+        data = json.loads(speed.read_text())
+        rows = {(r["batch_size"], r["num_agents"], r["collisions"]): r["mapf_torchrl_agent_steps_per_s"]
+                for r in data["results"] if r["device"] == "cpu"}
+        lines += ["### The collision rules' cost", "",
+                  f"`python benchmarks/env_throughput.py --skip-pogema --batch-sizes 1024 8192 --agents 2 4 "
+                  f"--repeats 5 --collisions classic pogema` ({data['date'][:10]}, {data['machine']}):", "",
+                  "| B | n | classic agent-steps/s | pogema agent-steps/s | pogema / classic |", "|---|---|---|---|---|"]
+        for (b, n, rule), rate in rows.items():
+            if rule == "classic" and (b, n, "pogema") in rows:
+                other = rows[(b, n, "pogema")]
+                lines.append(f"| {b} | {n} | {rate:,.0f} | {other:,.0f} | {other / rate:.3f} |")
+        lines.append("")
     check = RESULTS / "check.json"
     if check.is_file():
         data = json.loads(check.read_text())

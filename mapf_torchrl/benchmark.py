@@ -436,7 +436,8 @@ def run_benchmark(cfg: DictConfig, out_dir: Path) -> dict:
     wall = time.perf_counter() - start
     summary = summarize(rows)
     published = published_summary(name, rows) if is_set else {}
-    label = cfg.policy if run is None else f"{run[0].algo.name} {Path(cfg.policy).name}"
+    label = {"rule": "rule", "cbs": "cbs (pymapf)", "lacam": "lacam (pymapf)"}.get(cfg.policy) or \
+        f"{run[0].algo.name} {Path(cfg.policy).name}"
     label += " + loop_break" if cfg.loop_break else ""
     result = {**provenance(), "suite": name, "policy": cfg.policy, "label": label, "max_steps": max_steps, "collisions": collisions,
               "config": OmegaConf.to_container(cfg), "wall_s": wall, "summary": summary,

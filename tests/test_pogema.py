@@ -118,7 +118,9 @@ def test_pogema_env_specs_and_option():
 
 
 def test_sets_load_with_names_seeds_and_counts():
-    puzzles = pg.pogema_benchmark("puzzles")
+    from mapf_torchrl.envs import pogema_benchmark
+
+    puzzles = pogema_benchmark("puzzles")
     assert len(puzzles) == 16 * 3 * 10 and {i.shape for i in puzzles} == {(5, 5)}
     three = pg.pogema_benchmark("puzzles", num_agents=3)
     assert len(three) == 160 and all(i.num_agents == 3 for i in three)

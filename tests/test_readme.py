@@ -23,3 +23,13 @@ def test_readme_shows_the_ci_commands_verbatim():
     readme = (ROOT / "README.md").read_text()
     missing = [c for c in ci_commands() if c not in readme]
     assert not missing, f"README.md lacks these .ci/run command lines (verbatim): {missing}"
+
+
+def test_pogema_tables_match_the_committed_results():
+    """README.md's and RESULTS.md's POGEMA tables are what benchmarks/pogema_tables.py makes of benchmarks/results."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "pogema_tables.py"), "--check"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr

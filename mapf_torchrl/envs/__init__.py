@@ -12,12 +12,15 @@ from .dynamics import (
 from .grid import Instance, bfs_distance_map, movingai_instance, read_map, read_scen, validate_instance
 from .instances import InstancePool, InstanceSource, RandomInstances, parse_ascii_map, seed_instance
 from .mapf_env import MAPFEnv
+from .pogema import POGEMA_SETS, BenchmarkInstance, load_instances, pogema_benchmark, published_results
 from .rewards import HEURISTICS, RewardConfig, get_heuristic, register_heuristic
 
 __all__ = [
     "ACTION_DELTAS",
     "ACTION_NAMES",
+    "BenchmarkInstance",
     "NUM_ACTIONS",
+    "POGEMA_SETS",
     "HEURISTICS",
     "Instance",
     "InstancePool",
@@ -29,9 +32,12 @@ __all__ = [
     "decode_joint_action",
     "encode_joint_action",
     "get_heuristic",
+    "load_instances",
     "movingai_instance",
     "num_joint_actions",
     "parse_ascii_map",
+    "pogema_benchmark",
+    "published_results",
     "read_map",
     "read_scen",
     "register_heuristic",

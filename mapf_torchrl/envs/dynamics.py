@@ -259,10 +259,12 @@ def _cancel_conflicts(here: torch.Tensor, target: torch.Tensor, going: torch.Ten
     # at most n - 1 agents can be cancelled, at least one per round; if all n go,
     # the first cancellation is a clash of two of them, then at least one per round.
     # On CUDA all rounds run rather than asking the host whether to stop early.
-    # With by_index a clash may cancel only one of the two, so all n may fall one per round: n rounds.
+    # With by_index a clash may cancel only one of the two, so all n may fall one per round: n rounds
+    # (tests/test_pogema.py has a case of 5). Two agents need one: the loser of a clash waits in a
+    # cell the winner does not enter.
     others = _others(n, here.device)
     lower = _lower(n, here.device) if by_index else None
-    for _ in range(n if by_index else n - 1):
+    for _ in range(n if by_index and n > 2 else n - 1):
         final = torch.where(going, target, here)
         same = (final.unsqueeze(1) == final) & others  # [j, i]: agent j ends where agent i ends
         if by_index:

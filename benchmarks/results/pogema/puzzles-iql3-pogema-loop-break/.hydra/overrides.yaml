@@ -1,0 +1,5 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql3-pogema
+- loop_break=true
+- workers=2
+- progress=false

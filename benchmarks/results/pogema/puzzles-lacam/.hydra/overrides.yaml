@@ -1,0 +1,4 @@
+- suite=puzzles
+- policy=lacam
+- workers=2
+- progress=false

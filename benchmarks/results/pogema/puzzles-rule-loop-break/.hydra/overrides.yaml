@@ -1,0 +1,5 @@
+- suite=puzzles
+- policy=rule
+- loop_break=true
+- workers=2
+- progress=false

@@ -1,0 +1,4 @@
+- suite=puzzles
+- policy=rule
+- workers=2
+- progress=false

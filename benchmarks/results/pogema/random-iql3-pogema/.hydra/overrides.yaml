@@ -1,0 +1,4 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql3-pogema
+- workers=2
+- progress=false

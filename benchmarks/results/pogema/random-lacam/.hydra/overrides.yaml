@@ -1,0 +1,4 @@
+- suite=random
+- policy=lacam
+- workers=2
+- progress=false

@@ -1,0 +1,4 @@
+- suite=random
+- policy=rule
+- workers=2
+- progress=false
