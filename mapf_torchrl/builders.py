@@ -34,6 +34,7 @@ from .models import make_agent_qnet, make_qnet
 from .samplers import PrioritizedSampler
 
 DATA_DIR = Path(__file__).parent / "data" / "movingai"
+INSTANCES_DIR = Path(__file__).parent / "data" / "instances"
 
 #: Keys a transition keeps in the replay buffer: the seed's (state, action, reward, next_state, done).
 REPLAY_KEYS = (
@@ -75,12 +76,13 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
-def _data_file(name: str) -> str:
+def _data_file(name: str, folder: Path = DATA_DIR, what: str = "MovingAI file") -> str:
+    """``name`` as given, else the file of that name shipped in ``folder``; a ``ValueError`` if neither exists."""
     path = Path(name)
-    if not path.is_absolute() and not path.exists() and (DATA_DIR / name).exists():
-        path = DATA_DIR / name
+    if not path.is_absolute() and not path.exists() and (folder / name).exists():
+        path = folder / name
     if not path.exists():
-        raise ValueError(f"MovingAI file {name!r} not found (looked as given and in {DATA_DIR})")
+        raise ValueError(f"{what} {name!r} not found (looked as given and in {folder})")
     return str(path)
 
 
@@ -112,7 +114,8 @@ def _pogema_source(c, split):
 def _file_source(c, split):
     if not c.path:
         raise ValueError("env.kind=instances needs env.path, a JSON file of instances (see envs/pogema.py)")
-    return InstancePool(load_instances(c.path, c.num_agents), sequential=split == "eval", pad=True)
+    return InstancePool(load_instances(_data_file(c.path, INSTANCES_DIR, "instance file"), c.num_agents),
+                        sequential=split == "eval", pad=True)
 
 
 #: ``(env config, split) -> InstanceSource``; fixed instances ignore the split (their task is the instance),

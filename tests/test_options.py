@@ -105,7 +105,8 @@ def test_multisync_collector_trains(tmp_path):
 
 
 def test_time_limit_stops_after_the_first_batch_then_evaluates_and_saves(tmp_path):
-    result = short_train(tmp_path, "time_limit_s=0.0", "total_frames=100000")
+    # Any first batch takes longer than a microsecond (0 is refused: null means no limit).
+    result = short_train(tmp_path, "time_limit_s=0.000001", "total_frames=100000")
     assert (result["frames"], result["updates"]) == (512, 2)
     assert [p["frames"] for p in result["curve"]] == [512], "evaluated once, at the stop"
     ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
