@@ -15,8 +15,11 @@ run puzzles rule policy=rule
 run puzzles rule-loop-break policy=rule loop_break=true
 run random lacam policy=lacam
 run random rule policy=rule
+run mazes lacam policy=lacam
+run mazes rule policy=rule
 if [ $# -ge 1 ]; then
   run puzzles "$(basename "$1")" policy="$1"
   run puzzles "$(basename "$1")-loop-break" policy="$1" loop_break=true
   run random "$(basename "$1")" policy="$1"
+  run mazes "$(basename "$1")" policy="$1"
 fi

@@ -1,0 +1,4 @@
+- suite=mazes
+- policy=benchmarks/results/pogema/runs/iql3-pogema
+- workers=2
+- progress=false

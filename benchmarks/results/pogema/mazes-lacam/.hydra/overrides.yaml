@@ -1,0 +1,4 @@
+- suite=mazes
+- policy=lacam
+- workers=2
+- progress=false

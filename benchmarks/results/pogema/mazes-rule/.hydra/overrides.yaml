@@ -1,0 +1,4 @@
+- suite=mazes
+- policy=rule
+- workers=2
+- progress=false
