@@ -135,18 +135,20 @@ def test_sets_load_with_names_seeds_and_counts():
 
 
 def test_published_lacam_soc_is_never_below_a_proven_optimum():
-    """The instances are the benchmark's own: on 2-agent puzzles CBS's optimum never beats published LaCAM."""
-    from mapf_torchrl.baselines import solve_optimal
+    """The instances are the benchmark's own: on 2-agent puzzles the exact optimum never beats published LaCAM."""
+    from mapf_torchrl.baselines import exhaustive_optimal
 
     lacam = {(r["map_name"], r["seed"]): r for r in pg.published_results("puzzles")["LaCAM"] if r["num_agents"] == 2}
     equal = 0
     for inst in pg.pogema_benchmark("puzzles", num_agents=2)[::10]:
-        plan = solve_optimal(inst.grid, inst.starts, inst.goals, time_limit=5.0)
-        if plan.optimal:
-            published = lacam[(inst.map_name, inst.seed)]["SoC"]
-            assert plan.sum_of_costs <= published
-            equal += plan.sum_of_costs == published
-    assert equal >= 5
+        if inst.map_name == "puzzle-06":  # dropped by the benchmark (infeasible for some agent counts)
+            continue
+        plan = exhaustive_optimal(inst.grid, inst.starts, inst.goals, max_steps=128, max_configurations=100_000)
+        assert plan.optimal, (inst.map_name, inst.seed, plan.status)
+        published = lacam[(inst.map_name, inst.seed)]["SoC"]
+        assert plan.sum_of_costs <= published
+        equal += plan.sum_of_costs == published
+    assert equal >= 10
 
 
 def test_corrupted_or_foreign_data_file_is_refused(tmp_path, monkeypatch):
