@@ -101,9 +101,14 @@ def suite_instances(cfg) -> tuple[str, list[BenchmarkInstance], int, str, bool]:
         pset = POGEMA_SETS[cfg.suite]
         instances = [i for i in pogema_benchmark(cfg.suite) if i.map_name not in pset.excluded_maps]
         return cfg.suite, instances, pset.max_steps, "pogema", True
-    if not Path(cfg.suite).is_file():
-        raise ValueError(f"suite={cfg.suite}: neither a POGEMA set ({', '.join(POGEMA_SETS)}) nor an instance file")
+    check_suite(cfg)
     return Path(cfg.suite).name, load_instances(cfg.suite), cfg.max_steps, cfg.collisions, False
+
+
+def check_suite(cfg) -> None:
+    """``suite`` names a POGEMA set or an existing file; a ``ValueError`` naming both kinds otherwise."""
+    if cfg.suite not in POGEMA_SETS and not Path(cfg.suite).is_file():
+        raise ValueError(f"suite={cfg.suite}: neither a POGEMA set ({', '.join(POGEMA_SETS)}) nor an instance file")
 
 
 def instance_hash(inst) -> str:
@@ -237,21 +242,27 @@ def load_run_policy(run_dir: str):
     return train_cfg, make
 
 
-def check_policy(cfg, agent_counts) -> None:
-    """Before anything runs: the policy names something that can play these agent counts."""
+def check_policy(cfg, agent_counts):
+    """Before anything runs: the policy names something that can play these agent counts.
+
+    Returns:
+        ``None`` for ``rule`` and the planners, else the run's :func:`load_run_policy`.
+    """
     if cfg.policy in ("rule", *PLANNERS):
-        return
+        return None
     if not Path(cfg.policy).is_dir():
         raise ValueError(f"policy={cfg.policy}: not rule, cbs, lacam nor a training run directory")
     from . import builders as B
 
-    train_cfg, _ = load_run_policy(cfg.policy)
+    run = load_run_policy(cfg.policy)
+    train_cfg = run[0]
     joint = B.get_algo(train_cfg).action_mode == "joint" or train_cfg.model.agent_id
     others = sorted(set(agent_counts) - {train_cfg.env.num_agents})
     if joint and others:
         raise ValueError(f"policy={cfg.policy} is a {train_cfg.algo.name} network for {train_cfg.env.num_agents} "
                          f"agents; it cannot play {', '.join(map(str, others))} agents "
                          f"(pass agents=[{train_cfg.env.num_agents}])")
+    return run
 
 
 def make_protocol_env(instances, cfg, max_steps: int, collisions: str, train_cfg=None) -> MAPFEnv:
@@ -424,8 +435,7 @@ def run_benchmark(cfg: DictConfig, out_dir: Path) -> dict:
     if missing:
         raise ValueError(f"suite={cfg.suite} has no {', '.join(map(str, missing))}-agent instances; "
                          f"its agent counts are {', '.join(map(str, counts))}")
-    check_policy(cfg, agents)
-    run = None if cfg.policy in ("rule", *PLANNERS) else load_run_policy(cfg.policy)
+    run = check_policy(cfg, agents)
     start = time.perf_counter()
     rows = []
     for n in agents:
@@ -461,10 +471,8 @@ def precheck(cfg: DictConfig) -> None:
         if OmegaConf.is_missing(cfg, key) or not str(cfg[key]).strip():
             raise ValueError(f"{key}=<…> is required: suite=<{'|'.join(POGEMA_SETS)}|file> "
                              "policy=<run dir|rule|cbs|lacam>")
-    if cfg.suite not in POGEMA_SETS and not Path(cfg.suite).is_file():
-        raise ValueError(f"suite={cfg.suite}: neither a POGEMA set ({', '.join(POGEMA_SETS)}) nor an instance file")
-    if cfg.policy not in ("rule", *PLANNERS):
-        check_policy(cfg, list(cfg.agents) if cfg.agents is not None else [])
+    check_suite(cfg)
+    check_policy(cfg, list(cfg.agents) if cfg.agents is not None else [])
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="benchmark")
