@@ -1,12 +1,9 @@
 # python -m mapf_torchrl.evaluate run_dir=<training run dir> [episodes=N] [env=<option>] [density=D] [seed=S]
 #   [loop_break=true [loop_escape=value|distance|handover]]
-# The observation and model groups are here only so that env options that carry a training
-# recipe (`override /model: cnn`, see conf/env/random_10x10.yaml) compose; evaluate ignores them.
+# Every key is typed and documented by EvaluateConfig in mapf_torchrl/evaluate.py.
 defaults:
   - evaluate_schema
   - _self_
-  - optional observation: null
-  - optional model: null
   - optional env: null
 
 hydra:

@@ -1,70 +1,31 @@
-"""Config → objects. The only module below ``train.py`` that reads the Hydra config.
+"""Config → the env, the collector and the logger: what a run is made of besides its algorithm.
 
-Each Hydra group maps one-to-one onto a registry: ``env.kind`` → :data:`ENV_KINDS`, ``algo.name`` → :data:`ALGOS`,
-``observation.name`` → ``OBSERVATIONS``, ``heuristic.name`` → ``HEURISTICS``, ``model.name`` → ``MODELS``,
-``exploration.name`` → ``EXPLORATIONS``, ``target_update.name`` →
-:data:`TARGET_UPDATERS`, ``replay.name`` → :data:`SAMPLERS`, ``logger.name`` →
-:data:`LOGGERS`, ``collector.name`` → :data:`COLLECTORS`.
+It owns the registries of three Hydra groups: ``env.kind`` → :data:`ENV_KINDS` (where instances
+come from), ``collector.name`` → :data:`COLLECTORS` and ``logger.name`` → :data:`LOGGERS`. The
+others live with what they build: ``algo.name`` → :data:`mapf_torchrl.algorithms.ALGOS` (actor,
+exploration, loss, target updater: :class:`~mapf_torchrl.algorithms.common.Algorithm`),
+``observation.name`` → ``envs.observations.OBSERVATIONS``, ``heuristic.name`` →
+``envs.rewards.HEURISTICS``, ``model.name`` → ``models.MODELS``, ``exploration.name`` →
+``exploration.EXPLORATIONS``, ``target_update.name`` → ``algorithms.TARGET_UPDATERS``,
+``replay.name`` → ``samplers.SAMPLERS``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from pathlib import Path
-from typing import Callable
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector, MultiSyncCollector
-from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
-from torchrl.envs import EnvBase
-from torchrl.modules import QValueActor
-from torchrl.modules.models.multiagent import QMixer, VDNMixer
-from torchrl.objectives import DQNLoss, HardUpdate, LossModule, SoftUpdate, ValueEstimators
-from torchrl.objectives.multiagent import QMixerLoss
-from torchrl.record.loggers import get_logger
+from torchrl.record.loggers import TensorboardLogger, get_logger
 
+from .algorithms import get_algo
 from .envs import MAPFEnv, RandomInstances, parse_ascii_map, seed_instance, validate_instance
 from .envs.instances import InstancePool, ScenarioInstances, movingai_pool
 from .envs.pogema import POGEMA_SETS, load_instances, pogema_benchmark
-from .exploration import EXPLORATIONS
-from .models import make_agent_qnet, make_qnet
-from .samplers import PrioritizedSampler
 
 DATA_DIR = Path(__file__).parent / "data" / "movingai"
 INSTANCES_DIR = Path(__file__).parent / "data" / "instances"
-
-#: Keys a transition keeps in the replay buffer: the seed's (state, action, reward, next_state, done).
-REPLAY_KEYS = (
-    "observation",
-    "action",
-    ("next", "observation"),
-    ("next", "reward"),
-    ("next", "done"),
-    ("next", "terminated"),
-)
-
-
-#: The per-agent transition of the factored algos; each adds the reward it learns from (and QMIX its state).
-AGENT_REPLAY_KEYS = (
-    ("agents", "observation"),
-    ("agents", "action"),
-    ("next", "agents", "observation"),
-    ("next", "done"),
-    ("next", "terminated"),
-)
-
-
-def replay_keys(cfg) -> tuple:
-    """What the algo's loss reads of a transition, plus the action masks (now and next) when the env masks actions."""
-    algo = get_algo(cfg)
-    if not cfg.env.action_mask:
-        return algo.replay_keys
-    mask = ("agents", "action_mask") if algo.action_mode == "factored" else ("action_mask",)
-    return algo.replay_keys + (mask, ("next", *mask))
-
 
 def resolve_device(name: str) -> torch.device:
     """``auto`` → CUDA when present, else CPU; ``ValueError`` for CUDA without a GPU."""
@@ -165,191 +126,6 @@ def set_curriculum(cfg, env: MAPFEnv, frames: int) -> None:
         env.source.density = c.curriculum_density + progress * (c.density - c.curriculum_density)
 
 
-def make_actor(cfg, env: EnvBase) -> QValueActor:
-    """The Q-network of ``cfg.model`` in a ``QValueActor``: over the joint actions, or per agent (factored env).
-
-    Per agent it reads ``("agents", "observation")`` and writes ``("agents", "action_value")``,
-    ``("agents", "action")`` and ``("agents", "chosen_action_value")``, one shared network for all agents.
-    """
-    c = cfg.model
-    if c.distance_prior and cfg.observation.name != "distance":
-        raise ValueError(f"model.distance_prior reads the BFS distance planes: add observation=distance "
-                         f"(got observation={cfg.observation.name})")
-    kwargs = dict(hidden=list(c.hidden), input=c.input, init_std=c.init_std, dueling=c.dueling,
-                  channels=list(c.channels), radius=c.radius, branching=c.branching, distance_prior=c.distance_prior)
-    lead = len(env.batch_size)
-    if not env.factored:
-        spec = env.action_spec_unbatched
-        net = make_qnet(c.name, env.observation_spec["observation"].shape[lead:], env.num_agents, spec.space.n,
-                        observation=cfg.observation.name, **kwargs)
-        mask = "action_mask" if env.action_mask else None
-        return QValueActor(net, in_keys=["observation"], spec=spec, action_mask_key=mask).to(env.device)
-    net = make_agent_qnet(c.name, env.observation_spec["agents", "observation"].shape[lead + 1:], env.num_agents,
-                          c.agent_id, **kwargs)
-    return QValueActor(
-        net, in_keys=[("agents", "observation")], spec=env.full_action_spec_unbatched, action_space="categorical",
-        action_key=("agents", "action"), action_value_key=("agents", "action_value"),
-        chosen_action_value_key=("agents", "chosen_action_value"),
-        action_mask_key=("agents", "action_mask") if env.action_mask else None,
-    ).to(env.device)
-
-
-def make_exploration(cfg, env: EnvBase):
-    c = cfg.exploration
-    if c.name not in EXPLORATIONS:
-        raise ValueError(f"unknown exploration {c.name!r}; choose one of {sorted(EXPLORATIONS)}")
-    if env.factored:  # each agent explores on its own: ε per agent
-        key, spec = ("agents", "action"), env.full_action_spec_unbatched
-        mask = ("agents", "action_mask") if env.action_mask else None
-    else:
-        key, spec, mask = "action", env.action_spec_unbatched, "action_mask" if env.action_mask else None
-    return EXPLORATIONS[c.name](spec, c, mask, key).to(env.device)
-
-
-def make_policy(actor, exploration) -> TensorDictSequential:
-    """Greedy actor followed by ε-greedy exploration (a no-op under ``ExplorationType.DETERMINISTIC``)."""
-    return TensorDictSequential(actor, exploration)
-
-
-def make_loss(cfg, actor, env: MAPFEnv | None = None) -> LossModule:
-    """The loss of ``cfg.algo`` around ``actor`` (QMIX also needs ``env``, for its state's shape)."""
-    loss = get_algo(cfg).make_loss(cfg, actor, env)
-    loss.make_value_estimator(ValueEstimators.TD0, gamma=cfg.gamma)
-    return loss
-
-
-class IndependentDQNLoss(DQNLoss):
-    """TorchRL's ``DQNLoss`` on the ``("agents", …)`` keys: every agent its own TD target on its own reward.
-
-    Independent Q-learning (Tan, 1993) with one shared network: agent ``i`` regresses
-    ``Q(o_i, a_i)`` on ``r_i + γ·max Q_target(o'_i, ·)`` (double DQN if set). Each agent learns
-    from its own ``("agents", "reward")`` rather than from the team reward: with the team reward
-    and no mixer, an agent's target would carry the other agents' rewards, noise it cannot
-    attribute. The shared ``done``/``terminated`` are broadcast over the agents, and the
-    replay priority of a transition is its largest per-agent squared TD error.
-    """
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        nxt = tensordict.get("next")
-        agents = nxt.get("agents")
-        for key in ("done", "terminated"):
-            agents.set(key, nxt.get(key).unsqueeze(-2).expand(*agents.batch_size, 1))
-        weight_key = self.tensor_keys.priority_weight
-        weights = tensordict.get(weight_key, None)
-        if weights is not None and weights.dim() == tensordict.batch_dims:  # (B,) → (B, n), as the loss
-            tensordict.set(weight_key, weights.unsqueeze(-1).expand(agents.batch_size))
-        out = super().forward(tensordict)
-        tensordict.set(self.tensor_keys.priority, tensordict.get(self.tensor_keys.priority).amax(-2))
-        return out
-
-
-def _dqn_loss(cfg, actor, env):
-    return DQNLoss(actor, loss_function=cfg.loss_function, delay_value=True, double_dqn=cfg.double_dqn)
-
-
-def _iql_loss(cfg, actor, env):
-    loss = IndependentDQNLoss(actor, loss_function=cfg.loss_function, delay_value=True, double_dqn=cfg.double_dqn,
-                              action_space="categorical")
-    loss.set_keys(action_value=("agents", "action_value"), action=("agents", "action"),
-                  value=("agents", "chosen_action_value"), reward=("agents", "reward"),
-                  done=("agents", "done"), terminated=("agents", "terminated"))
-    return loss
-
-
-def _mixer_loss(actor, mixer: TensorDictModule, cfg) -> QMixerLoss:
-    """TorchRL's ``QMixerLoss``: Q_tot of the agents' chosen values, one TD target on the team reward.
-
-    No double DQN here: QMixerLoss bootstraps with the target network's per-agent maxima.
-    """
-    return QMixerLoss(actor, mixer, loss_function=cfg.loss_function, delay_value=True, action_space="categorical")
-
-
-def _vdn_loss(cfg, actor, env):
-    n = actor.spec["agents", "action"].shape[-1]
-    mixer = VDNMixer(n_agents=n, device=None)
-    return _mixer_loss(actor, TensorDictModule(mixer, in_keys=[("agents", "chosen_action_value")],
-                                               out_keys=["chosen_action_value"]), cfg)
-
-
-def _qmix_loss(cfg, actor, env):
-    if env is None:
-        raise ValueError("algo=qmix needs the env to size its state: make_loss(cfg, actor, env)")
-    state_shape = env.observation_spec["state"].shape[len(env.batch_size):]
-    mixer = QMixer(state_shape=state_shape, mixing_embed_dim=cfg.algo.mixing_embed_dim, n_agents=env.num_agents,
-                   device=env.device)
-    # The global state is the env's compact "state" (positions, goals, distances to go), not the joint planes.
-    return _mixer_loss(actor, TensorDictModule(mixer, in_keys=[("agents", "chosen_action_value"), "state"],
-                                               out_keys=["chosen_action_value"]), cfg)
-
-
-@dataclasses.dataclass(frozen=True)
-class Algo:
-    """One ``algo`` option: the env's action mode, its loss ``(cfg, actor, env) -> LossModule``, its replay keys."""
-
-    action_mode: str
-    make_loss: Callable
-    replay_keys: tuple
-
-
-ALGOS = {
-    "dqn": Algo("joint", _dqn_loss, REPLAY_KEYS),
-    "iql": Algo("factored", _iql_loss, AGENT_REPLAY_KEYS + (("next", "agents", "reward"),)),
-    "vdn": Algo("factored", _vdn_loss, AGENT_REPLAY_KEYS + (("next", "reward"),)),
-    "qmix": Algo("factored", _qmix_loss, AGENT_REPLAY_KEYS + (("next", "reward"), "state", ("next", "state"))),
-}
-
-
-def get_algo(cfg) -> Algo:
-    """``ALGOS[cfg.algo.name]``, after checking that the rest of ``cfg`` suits it (``ValueError`` otherwise)."""
-    name = cfg.algo.name
-    if name not in ALGOS:
-        raise ValueError(f"unknown algo {name!r}; choose one of {sorted(ALGOS)}")
-    algo = ALGOS[name]
-    if algo.action_mode == "joint" and cfg.model.agent_id:
-        raise ValueError(f"model.agent_id=true is for the per-agent algos (iql, vdn, qmix), not algo={name}")
-    if algo.action_mode == "factored" and cfg.model.branching:
-        raise ValueError(f"model.branching=true splits joint actions, for algo=dqn; algo={name} already acts per agent")
-    if algo.action_mode == "factored" and cfg.observation.name == "seed":
-        raise ValueError(f"algo={name} reads agent-centric planes: use observation=distance or observation=channels, "
-                         "not observation=seed")
-    if name == "qmix" and cfg.algo.mixing_embed_dim < 1:
-        raise ValueError(f"algo.mixing_embed_dim must be >= 1, got {cfg.algo.mixing_embed_dim}")
-    return algo
-
-
-TARGET_UPDATERS = {
-    "hard": lambda loss, c: HardUpdate(loss, value_network_update_interval=c.interval),
-    "soft": lambda loss, c: SoftUpdate(loss, tau=c.tau),
-}
-
-
-def make_target_updater(cfg, loss):
-    c = cfg.target_update
-    if c.name not in TARGET_UPDATERS:
-        raise ValueError(f"unknown target_update {c.name!r}; choose one of {sorted(TARGET_UPDATERS)}")
-    return TARGET_UPDATERS[c.name](loss, c)
-
-
-SAMPLERS = {
-    "uniform": lambda c: RandomSampler(),
-    "prioritized": lambda c: PrioritizedSampler(c.memory_capacity, alpha=c.alpha, beta=c.beta),
-}
-
-
-def make_replay(cfg, device) -> TensorDictReplayBuffer:
-    c = cfg.replay
-    if c.name not in SAMPLERS:
-        raise ValueError(f"unknown replay {c.name!r}; choose one of {sorted(SAMPLERS)}")
-    if c.memory_capacity < c.batch_size:
-        raise ValueError(f"replay.memory_capacity={c.memory_capacity} is below replay.batch_size={c.batch_size}")
-    return TensorDictReplayBuffer(
-        storage=LazyTensorStorage(c.memory_capacity, device=device),
-        sampler=SAMPLERS[c.name](c),
-        batch_size=c.batch_size,
-        priority_key="td_error",
-    )
-
-
 # auto_register_policy_transforms=False: the policies here keep no recurrent state, so they need
 # no InitTracker (TorchRL 0.14 warns that it would add one from 0.15).
 
@@ -385,15 +161,37 @@ def make_collector(cfg, make_env_fn, policy, total_frames: int, device, done_fra
     return COLLECTORS[cfg.collector.name](make_env_fn, policy, total_frames, random_frames, cfg, device)
 
 
-LOGGERS = {"csv": "csv", "tensorboard": "tensorboard", "wandb": "wandb"}
+#: ``logger.name`` values: TorchRL's ``get_logger`` names.
+LOGGERS = ("csv", "tensorboard", "wandb")
 
 
-def make_logger(cfg, run_dir: str | os.PathLike):
-    """A TorchRL logger writing under ``run_dir/logs``."""
+def make_logger(cfg, run_dir: str | os.PathLike, resumed_at: int | None = None):
+    """A TorchRL logger writing under ``run_dir/logs``.
+
+    ``resumed_at``: the frames of the checkpoint a resumed run continues from. TensorBoard then hides
+    what the interrupted run logged after it (``SummaryWriter(purge_step=…)``), so no step shows
+    twice; the CSV logs are cut there by ``train.truncate_csv_logs``.
+    """
     c = cfg.logger
     if c.name not in LOGGERS:
         raise ValueError(f"unknown logger {c.name!r}; choose one of {sorted(LOGGERS)}")
+    logs = str(Path(run_dir) / "logs")
+    if c.name == "tensorboard" and resumed_at is not None:
+        return _ResumedTensorboardLogger("metrics", logs, purge_step=resumed_at + 1)
     kwargs = {}
     if c.name == "wandb":
         kwargs = {"project": c.project, "mode": c.mode, "save_dir": str(run_dir)}
-    return get_logger(LOGGERS[c.name], logger_name=str(Path(run_dir) / "logs"), experiment_name="metrics", **kwargs)
+    return get_logger(c.name, logger_name=logs, experiment_name="metrics", **kwargs)
+
+
+class _ResumedTensorboardLogger(TensorboardLogger):
+    """TorchRL's ``TensorboardLogger`` whose writer purges the steps from ``purge_step`` on."""
+
+    def __init__(self, exp_name: str, log_dir: str, purge_step: int):
+        self.purge_step = purge_step
+        super().__init__(exp_name=exp_name, log_dir=log_dir)
+
+    def _create_experiment(self):
+        from torch.utils.tensorboard import SummaryWriter
+
+        return SummaryWriter(log_dir=os.path.join(self.log_dir, self.exp_name), purge_step=self.purge_step)

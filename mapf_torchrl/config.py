@@ -5,7 +5,7 @@
 node: an unknown key or a wrong type is an error, not silently ignored.
 Each group's options name an entry of the matching Python registry
 (``env.kind`` → :data:`mapf_torchrl.builders.ENV_KINDS`, ``algo.name`` →
-:data:`~mapf_torchrl.builders.ALGOS`, ``heuristic.name``
+:data:`~mapf_torchrl.algorithms.ALGOS`, ``heuristic.name``
 → :data:`~mapf_torchrl.envs.rewards.HEURISTICS`, ``model.name`` →
 :data:`~mapf_torchrl.models.MODELS`, …).
 
@@ -25,6 +25,7 @@ Another schema reuses it as is: declare its fields with :func:`ranged` and call
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import importlib
 import math
 import typing
@@ -39,7 +40,7 @@ __all__ = [
     "each", "registry", "ranged", "cross_check", "validate", "checked_fields", "COUNT", "FRACTION", "PROBABILITY",
     "SEED", "DEVICE", "CELL", "EnvConfig", "ObservationConfig",
     "HeuristicConfig", "ModelConfig", "AlgoConfig", "ExplorationConfig", "TargetUpdateConfig", "ReplayConfig",
-    "LoggerConfig", "CollectorConfig", "TrainConfig", "register_configs",
+    "LoggerConfig", "CollectorConfig", "PlayConfig", "TrainConfig", "register_configs",
 ]
 
 
@@ -125,7 +126,7 @@ class OneOf(Check):
 
 
 def one_of(*choices, ignore_case: bool = False) -> OneOf:
-    """``one_of("a", "b")``, or ``one_of(registry("builders", "ALGOS"))`` for a lazily read registry."""
+    """``one_of("a", "b")``, or ``one_of(registry("algorithms", "ALGOS"))`` for a lazily read registry."""
     if len(choices) == 1 and callable(choices[0]):
         return OneOf(choices[0], ignore_case)
     return OneOf(tuple(choices), ignore_case)
@@ -276,7 +277,7 @@ class ModelConfig:
 class AlgoConfig:
     """What learns: ``dqn`` (one Q-network over joint actions) or a per-agent Q-network (``iql``, ``vdn``, ``qmix``)."""
 
-    name: str = ranged("dqn", one_of(registry("builders", "ALGOS")))
+    name: str = ranged("dqn", one_of(registry("algorithms", "ALGOS")))
     mixing_embed_dim: int = ranged(8, COUNT)  #: qmix: width of the QMixer hypernetworks' mixing layer
 
 
@@ -291,14 +292,14 @@ class ExplorationConfig:
 
 @dataclasses.dataclass
 class TargetUpdateConfig:
-    name: str = ranged("hard", one_of(registry("builders", "TARGET_UPDATERS")))
+    name: str = ranged("hard", one_of(registry("algorithms", "TARGET_UPDATERS")))
     interval: int = ranged(20, COUNT)  #: hard: optimizer steps between copies (seed §3.4 used 100)
     tau: float = ranged(0.005, between(0, 1, lo_open=True))  #: soft: Polyak rate (1: a copy every step)
 
 
 @dataclasses.dataclass
 class ReplayConfig:
-    name: str = ranged("uniform", one_of(registry("builders", "SAMPLERS")))
+    name: str = ranged("uniform", one_of(registry("samplers", "SAMPLERS")))
     memory_capacity: int = ranged(100_000, COUNT)  #: at least batch_size
     batch_size: int = ranged(512, COUNT)
     alpha: float = ranged(0.6, at_least(0))  #: prioritized only (0: uniform)
@@ -321,7 +322,30 @@ class CollectorConfig:
 
 
 @dataclasses.dataclass
-class TrainConfig:
+class PlayConfig:
+    """How a greedy policy is played and judged: what training's evaluations and ``evaluate`` share."""
+
+    device: str = ranged("auto", DEVICE)  #: auto picks CUDA when present
+    loop_break: bool = False  #: never step back into a visited joint configuration (LoopBreaker)
+    #: ... leaving a loop for the best-valued new successor (value), the nearest to the goals (distance),
+    #: or that from the first loop on (handover)
+    loop_escape: str = ranged("value", one_of(registry("evaluation", "LOOP_ESCAPES")))
+    cbs_time_limit: float = ranged(10.0, greater_than(0))  #: seconds per instance for CBS
+    #: pymapf solver ("lacam", 10 s) as the reference where CBS times out
+    reference_fallback: Optional[str] = ranged(
+        None, optional(one_of(registry("baselines", "suboptimal_solvers"), ignore_case=True), "for CBS only"))
+    gif: bool = True  #: write rollout.gif
+
+
+@dataclasses.dataclass
+class TrainConfig(PlayConfig):
+    """What ``train`` reads: the groups (one node each) and the values below (their defaults are the only ones).
+
+    The throughput defaults (README, "Throughput against learning speed"): 256 envs × 16 steps per
+    batch, 8 updates of 512 per batch (one replayed transition per frame), the target copied every
+    20 updates (``target_update/hard``) and ε annealed over 800k frames (``exploration/linear``).
+    """
+
     env: EnvConfig = field(default_factory=EnvConfig)
     algo: AlgoConfig = field(default_factory=AlgoConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
@@ -334,7 +358,6 @@ class TrainConfig:
     collector: CollectorConfig = field(default_factory=CollectorConfig)
 
     seed: int = ranged(0, SEED)
-    device: str = ranged("auto", DEVICE)  #: auto picks CUDA when present
     #: torch CPU threads (2 fill the 2-core reference machine; 1 per job when two run side by side)
     threads: int = ranged(2, COUNT)
     total_frames: int = ranged(2_000_000, COUNT)  #: rounded up to whole batches
@@ -353,10 +376,6 @@ class TrainConfig:
     #: frames between greedy evaluations (the final one is always run)
     eval_interval: Optional[int] = ranged(8192, optional(COUNT, "for no periodic evaluation"))
     eval_episodes: int = ranged(32, COUNT)
-    loop_break: bool = False  #: evaluations: never step back into a visited joint configuration (LoopBreaker)
-    #: ... leaving a loop for the best-valued new successor (value), the nearest to the goals (distance),
-    #: or that from the first loop on (handover)
-    loop_escape: str = ranged("value", one_of(registry("evaluation", "LOOP_ESCAPES")))
     stop_on_success: bool = True  #: stop once greedy evaluation succeeds (see below) at SOC ≤ stop_soc_ratio × optimal
     stop_soc_ratio: float = ranged(1.05, at_least(1))  #: no SOC is below the optimum: below 1 nothing could stop
     stop_success_rate: float = ranged(1.0, PROBABILITY)  #: ... and a greedy success rate of at least this
@@ -364,11 +383,6 @@ class TrainConfig:
     time_limit_s: Optional[float] = ranged(None, optional(greater_than(0), "for no time limit"))
     #: frames between periodic checkpoints (one is always written at the end, on a signal and on success)
     checkpoint_interval: Optional[int] = ranged(51_200, optional(COUNT, "for no periodic checkpoint"))
-    cbs_time_limit: float = ranged(10.0, greater_than(0))  #: seconds per instance for CBS
-    #: pymapf solver ("lacam", 10 s) as the reference where CBS times out
-    reference_fallback: Optional[str] = ranged(
-        None, optional(one_of(registry("baselines", "suboptimal_solvers"), ignore_case=True), "for CBS only"))
-    gif: bool = True
     progress: bool = True
     resume: Optional[str] = None  #: a previous run dir to continue from its checkpoint.pt
 
@@ -382,8 +396,7 @@ CROSS_CHECKS: dict[type, list[Callable]] = {}
 def cross_check(schema: type) -> Callable:
     """Register the decorated ``fn(cfg)`` to run after the field checks of ``schema``.
 
-    Only for that class, not its subclasses: :class:`~mapf_torchrl.evaluate.EvaluateConfig` extends
-    :class:`TrainConfig` but does not train, so the training constraints are not its own.
+    Only for that class, not its subclasses or bases.
     """
 
     def deco(fn: Callable) -> Callable:
@@ -432,6 +445,13 @@ def _get(cfg, name: str):
 
 def _check(cfg, schema: type, prefix: str) -> None:
     hints = typing.get_type_hints(schema)
+    if isinstance(cfg, (DictConfig, dict)):  # a key the schema lacks came in by ``+key=value`` (or a typo)
+        names = [f.name for f in dataclasses.fields(schema)]
+        unknown = sorted(set(cfg) - set(names))
+        if unknown:
+            near = difflib.get_close_matches(unknown[0], names, n=1)
+            hint = f"; did you mean {prefix}{near[0]}?" if near else ""
+            raise ValueError(f"{prefix}{unknown[0]}: not a key of this config (added by +{prefix}{unknown[0]}=…){hint}")
     for f in dataclasses.fields(schema):
         value = _get(cfg, f.name)
         if value is _ABSENT:  # a required value not given (``???``) is the caller's to report
@@ -458,7 +478,8 @@ def validate(cfg, schema: type = TrainConfig) -> None:
 
     Raises:
         ValueError: ``"<dotted.key>=<value>: must be <what is allowed>"`` for the first field out of
-            range (in declaration order), or the first failing cross check's message.
+            range (in declaration order), a key the schema does not have, or the first failing cross
+            check's message.
     """
     _check(cfg, schema, "")
     for check in CROSS_CHECKS.get(schema, ()):
@@ -481,15 +502,9 @@ def _replay_holds_a_batch(cfg) -> None:
 
 @cross_check(TrainConfig)
 def _algo_fits(cfg) -> None:
-    from .builders import get_algo
+    from .algorithms import get_algo
 
-    algo = get_algo(cfg)  # checks the model and the observation against the algo
-    if cfg.model.distance_prior and cfg.observation.name != "distance":  # as make_actor, before any build
-        raise ValueError(f"model.distance_prior reads the BFS distance planes: add observation=distance "
-                         f"(got observation={cfg.observation.name})")
-    if cfg.n_steps > 1 and algo.action_mode != "joint":
-        raise ValueError(f"n_steps={cfg.n_steps}: n-step returns are implemented for algo=dqn only, "
-                         f"not algo={cfg.algo.name}; use n_steps=1")
+    get_algo(cfg)  # the algorithm checks the rest of the config against itself (Algorithm.check)
 
 
 @cross_check(TrainConfig)

@@ -24,23 +24,21 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from . import builders as B
-from .checkpoint import CHECKPOINT, load_checkpoint
+from .checkpoint import CHECKPOINT
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
-from .config import COUNT, FRACTION, SEED, EnvConfig, TrainConfig, optional, ranged, validate
+from .config import COUNT, FRACTION, SEED, EnvConfig, PlayConfig, optional, ranged, validate
 from .evaluation import OptimumCache, breakdown, evaluate, reference_note, scalar_metrics
 from .plots import save_ratio_histogram
 from .render import render_rollout_gif
+from .runs import load_run
 from .utils import json_safe, write_text_atomic
 
 
 @dataclasses.dataclass
-class EvaluateConfig(TrainConfig):
-    """What ``evaluate`` reads: the keys below, plus ``device``, ``cbs_time_limit`` and ``gif``.
+class EvaluateConfig(PlayConfig):
+    """What ``evaluate`` reads: the keys below and those of :class:`~mapf_torchrl.config.PlayConfig`.
 
-    It extends :class:`TrainConfig` so that an ``env=`` option carrying its own training
-    recipe (other groups' choices, top-level values) composes here too; of all that,
-    only the ``env`` node is used. Observation and model come from the run itself. The
-    inherited fields keep their declared ranges (``validate(cfg, EvaluateConfig)`` checks them all).
+    The observation, model and reward come from the run itself.
     """
 
     run_dir: str = MISSING  #: a training run directory holding checkpoint.pt and config.yaml
@@ -64,37 +62,24 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
             missing or corrupt checkpoint, or an env the run's network cannot serve.
     """
     validate(cfg, EvaluateConfig)
-    ckpt = load_checkpoint(cfg.run_dir, key="run_dir")
-    train_cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), ckpt["config"])
-    if cfg.env is not None:
-        # A shared per-agent network without agent ids serves any number of agents; the joint one does not.
-        per_agent = B.get_algo(train_cfg).action_mode == "factored" and not train_cfg.model.agent_id
-        if cfg.env.num_agents != train_cfg.env.num_agents and not per_agent:
-            raise ValueError(
-                f"the run was trained with {train_cfg.env.num_agents} agents; env.num_agents={cfg.env.num_agents} "
-                f"needs another network (add env.num_agents={train_cfg.env.num_agents})"
-            )
-        train_cfg.env = cfg.env
+    run = load_run(cfg.run_dir, key="run_dir")
+    env_cfg = run.cfg.env if cfg.env is None else cfg.env
     if cfg.density is not None:
-        if train_cfg.env.kind != "random":
-            raise ValueError(f"density= applies to random instances, the env is {train_cfg.env.kind!r}")
-        train_cfg.env.density = cfg.density
-    device = B.resolve_device(cfg.device)
-    seed = train_cfg.env.eval_seed if cfg.seed is None else cfg.seed
-    env = B.make_env(train_cfg, num_envs=min(cfg.batch, cfg.episodes), seed=seed, device=device, split="eval")
-    actor = B.make_actor(train_cfg, env)
-    try:
-        actor.load_state_dict(ckpt["actor"])
-    except RuntimeError:
-        raise ValueError(f"{cfg.run_dir}: checkpoint does not match env {train_cfg.env.kind} (grid size)") from None
+        if env_cfg.kind != "random":
+            raise ValueError(f"density= applies to random instances, the env is {env_cfg.kind!r}")
+        env_cfg = OmegaConf.merge(env_cfg, {"density": cfg.density})
+    seed = run.cfg.env.eval_seed if cfg.seed is None else cfg.seed
+    env = run.make_env(num_envs=min(cfg.batch, cfg.episodes), seed=seed, device=B.resolve_device(cfg.device),
+                       env=env_cfg)
+    actor = run.make_actor(env)
     metrics, rollout = evaluate(actor, env, cfg.episodes, OptimumCache(cfg.cbs_time_limit, cfg.reference_fallback),
                                loop_break=cfg.loop_break, loop_escape=cfg.loop_escape)
     tables = breakdown(metrics["rows"])
-    result = {**scalar_metrics(metrics), "run_dir": str(cfg.run_dir), "algo": train_cfg.algo.name,
-              "env": OmegaConf.to_container(train_cfg.env),
-              "observation": train_cfg.observation.name, "model": train_cfg.model.name, "seed": seed,
+    result = {**scalar_metrics(metrics), "run_dir": str(cfg.run_dir), "algo": run.cfg.algo.name,
+              "env": OmegaConf.to_container(env_cfg),
+              "observation": run.cfg.observation.name, "model": run.cfg.model.name, "seed": seed,
               "loop_break": cfg.loop_break, "loop_escape": cfg.loop_escape if cfg.loop_break else None,
-              "frames": ckpt["counters"]["frames"], **tables}
+              "frames": run.checkpoint["counters"]["frames"], **tables}
     write_text_atomic(out_dir / "eval.json",
                       json.dumps(json_safe({**result, "soc_ratios": metrics["soc_ratios"]}), indent=2))
     write_text_atomic(out_dir / "breakdown.md", breakdown_markdown(tables))

@@ -51,11 +51,3 @@ def pogema_metrics(final: TensorDictBase) -> dict[str, torch.Tensor]:
         "makespan": cost.max(-1).values,
         "ep_length": length.squeeze(-1),
     }
-
-
-def finished_episodes(rollout: TensorDictBase) -> TensorDictBase:
-    """The ``("next", …)`` entries of every step where an episode ended, flattened to 1-D."""
-    nxt = rollout.get("next")
-    done = nxt.get("done").squeeze(-1)
-    return nxt[done]
-

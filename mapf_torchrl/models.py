@@ -19,6 +19,7 @@ the network does not depend on ``n`` (unless ``agent_id`` appends the agent's on
 
 from __future__ import annotations
 
+import inspect
 import math
 from typing import Callable, Sequence
 
@@ -247,7 +248,7 @@ def _no_branching(branching: bool) -> None:
 
 @register_model("seed")
 def seed_qnet(obs_shape, num_agents, num_actions, observation="seed", hidden=(20, 40), input="scale",
-              init_std=0.1, dueling=False, agent_ids=0, branching=False, **_):
+              init_std=0.1, dueling=False, agent_ids=0, branching=False):
     """Seed §3.1: H·W → 20 → 40 → 5ⁿ, ReLU, weights N(0, 0.1)."""
     _no_branching(branching)
     features = input_features(obs_shape, num_agents, observation, input)
@@ -256,7 +257,7 @@ def seed_qnet(obs_shape, num_agents, num_actions, observation="seed", hidden=(20
 
 @register_model("mlp")
 def mlp_qnet(obs_shape, num_agents, num_actions, observation="seed", hidden=(256, 256), input="onehot",
-             init_std=None, dueling=True, agent_ids=0, branching=False, **_):
+             init_std=None, dueling=True, agent_ids=0, branching=False):
     """A wider dueling MLP (the default on the seed instances: see the README's model comparison)."""
     _no_branching(branching)
     features = input_features(obs_shape, num_agents, observation, input)
@@ -265,7 +266,7 @@ def mlp_qnet(obs_shape, num_agents, num_actions, observation="seed", hidden=(256
 
 @register_model("cnn")
 def cnn_qnet(obs_shape, num_agents, num_actions, observation="distance", hidden=(256, 256), channels=(),
-             radius=2, init_std=None, dueling=True, agent_ids=0, branching=False, **_):
+             radius=2, init_std=None, dueling=True, agent_ids=0, branching=False):
     """3×3 convolutions over stacked planes read out around the agents' cells, then a dueling MLP head."""
     features = AgentConvFeatures(obs_shape, num_agents, channels, radius)
     branches = AgentBranches(num_agents, radius) if branching else None
@@ -314,6 +315,36 @@ class WithPrior(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.net(obs) + self.prior(obs)
+
+
+#: The ``model`` config fields a factory may read (the others are the algorithm's: agent_id, distance_prior).
+NETWORK_FIELDS = ("hidden", "input", "init_std", "dueling", "channels", "radius", "branching")
+
+
+def model_kwargs(model_cfg) -> dict:
+    """The ``model`` config's values that ``MODELS[model_cfg.name]`` reads, as keyword arguments.
+
+    Raises:
+        ValueError: an unknown model, or a value changed from its default that this model does not read
+            (``model=mlp model.channels=[8]`` would otherwise be silently ignored).
+    """
+    from .config import ModelConfig
+
+    name = model_cfg.name
+    if name not in MODELS:
+        raise ValueError(f"unknown model {name!r}; choose one of {sorted(MODELS)}")
+    reads = inspect.signature(MODELS[name]).parameters
+    default = ModelConfig()
+    kwargs = {}
+    for key in NETWORK_FIELDS:
+        value = model_cfg[key]
+        value = list(value) if isinstance(value, Sequence) and not isinstance(value, str) else value
+        if key in reads:
+            kwargs[key] = value
+        elif value != getattr(default, key):
+            readers = sorted(m for m, f in MODELS.items() if key in inspect.signature(f).parameters)
+            raise ValueError(f"model.{key}={value}: model={name} does not read it (model={'|'.join(readers)} does)")
+    return kwargs
 
 
 def make_qnet(name: str, obs_shape: Sequence[int], num_agents: int, num_actions: int, distance_prior: float = 0.0,

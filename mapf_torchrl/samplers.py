@@ -1,6 +1,6 @@
-"""TorchRL's ``PrioritizedSampler`` with a pure-torch fallback for its segment trees.
+"""The replay buffer (the ``replay`` Hydra group: :data:`SAMPLERS`, :func:`make_replay`) and its prioritized sampler.
 
-TorchRL keeps the priorities of ``PrioritizedSampler`` in C++ segment trees
+TorchRL's ``PrioritizedSampler`` gets a pure-torch fallback for its segment trees: TorchRL keeps the priorities of ``PrioritizedSampler`` in C++ segment trees
 (``torchrl._torchrl``). Where that compiled extension does not load — it is built
 against one torch release, and torchrl 0.14.1 beside torch 2.13 is such a case —
 :class:`PrioritizedSampler` below swaps in :class:`TensorTree`, a flat tensor with
@@ -12,6 +12,7 @@ O(log N), fine for the buffer sizes used here).
 from __future__ import annotations
 
 import torch
+from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 from torchrl.data import PrioritizedSampler as _TorchRLPrioritizedSampler
 from torchrl.data.replay_buffers.samplers import prioritized as _prioritized
 
@@ -51,3 +52,24 @@ class PrioritizedSampler(_TorchRLPrioritizedSampler):
         dtype = torch.float64 if self.dtype in (torch.double, torch.float64) else torch.float32
         self._sum_tree = TensorTree(self._max_capacity, "sum", dtype)
         self._min_tree = TensorTree(self._max_capacity, "min", dtype)
+
+
+#: ``replay.name`` → ``(replay config) -> Sampler``.
+SAMPLERS = {
+    "uniform": lambda c: RandomSampler(),
+    "prioritized": lambda c: PrioritizedSampler(c.memory_capacity, alpha=c.alpha, beta=c.beta),
+}
+
+
+def make_replay(c, device) -> TensorDictReplayBuffer:
+    """The replay buffer of the ``replay`` config ``c``: ``memory_capacity`` transitions on ``device``."""
+    if c.name not in SAMPLERS:
+        raise ValueError(f"unknown replay {c.name!r}; choose one of {sorted(SAMPLERS)}")
+    if c.memory_capacity < c.batch_size:
+        raise ValueError(f"replay.memory_capacity={c.memory_capacity} is below replay.batch_size={c.batch_size}")
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(c.memory_capacity, device=device),
+        sampler=SAMPLERS[c.name](c),
+        batch_size=c.batch_size,
+        priority_key="td_error",
+    )

@@ -7,7 +7,6 @@ step), log, ``update_policy_weights_()``, evaluate greedily now and then.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import random
 import signal
@@ -20,10 +19,10 @@ from hydra.core.hydra_config import HydraConfig
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
-from torchrl.data.postprocs import MultiStep
 from torchrl.envs import Compose, RewardScaling, RewardSum, TransformedEnv
 
 from . import builders as B
+from .algorithms import get_algo
 from .checkpoint import (REPLAY_DIR, episode_state, load_checkpoint, rng_state, save_checkpoint, set_episode_state,
                          set_rng_state)
 from .config import TrainConfig, validate
@@ -49,51 +48,6 @@ class StopFlag:
             signal.signal(s, h)
 
 
-@dataclasses.dataclass
-class Learner:
-    """What the loop trains: the greedy actor, ε-greedy exploration, the algo's loss, target updater, optimizer, buffer."""
-
-    actor: torch.nn.Module
-    explore: torch.nn.Module
-    loss: torch.nn.Module
-    target: object
-    optim: torch.optim.Optimizer
-    replay: object
-
-    @classmethod
-    def build(cls, cfg, env) -> "Learner":
-        actor = B.make_actor(cfg, env)
-        loss = B.make_loss(cfg, actor, env)
-        return cls(actor, B.make_exploration(cfg, env), loss, B.make_target_updater(cfg, loss),
-                   torch.optim.Adam(loss.parameters(), lr=cfg.lr), B.make_replay(cfg, env.device))
-
-    def update(self, cfg) -> float:
-        """One optimizer step on a replay sample, then one target-updater step; returns the loss."""
-        sample = self.replay.sample()
-        loss = self.loss(sample)["loss"]
-        self.optim.zero_grad(set_to_none=True)
-        loss.backward()
-        if cfg.max_grad_norm:
-            torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
-        self.optim.step()
-        self.target.step()
-        if cfg.replay.name == "prioritized":
-            self.replay.update_tensordict_priority(sample)
-        return loss.detach()
-
-    def state_dict(self) -> dict:
-        # HardUpdate counts updates since its last copy in a plain attribute, outside every state_dict.
-        return {"actor": self.actor.state_dict(), "loss": self.loss.state_dict(),
-                "optim": self.optim.state_dict(), "exploration": self.explore.state_dict(),
-                "target_counter": getattr(self.target, "counter", 0)}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.actor.load_state_dict(state["actor"]), self.loss.load_state_dict(state["loss"])
-        self.optim.load_state_dict(state["optim"]), self.explore.load_state_dict(state["exploration"])
-        if hasattr(self.target, "counter"):
-            self.target.counter = int(state.get("target_counter", 0))
-
-
 def train(cfg, run_dir: Path) -> dict:
     """Train, evaluate and write the run's files into ``run_dir``; returns the final metrics.
 
@@ -111,7 +65,7 @@ def train(cfg, run_dir: Path) -> dict:
     random.seed(cfg.seed), np.random.seed(cfg.seed), torch.manual_seed(cfg.seed)
     env = B.make_env(cfg, device=device)
     eval_env = B.make_env(cfg, num_envs=cfg.eval_episodes, seed=cfg.env.eval_seed, device=device, split="eval")
-    learner, optimum = Learner.build(cfg, env), OptimumCache(cfg.cbs_time_limit, cfg.reference_fallback)
+    learner, optimum = get_algo(cfg).build(env), OptimumCache(cfg.cbs_time_limit, cfg.reference_fallback)
     counters = {"frames": 0, "updates": 0, "train_episodes": 0, "wall_time_s": 0.0}
     curve: list[dict] = []
     if ckpt is not None:
@@ -123,7 +77,7 @@ def train(cfg, run_dir: Path) -> dict:
             truncate_csv_logs(run_dir, counters["frames"])
     else:
         write_text_atomic(run_dir / "config.yaml", OmegaConf.to_yaml(cfg))  # what resume= reads back
-    logger = B.make_logger(cfg, run_dir)
+    logger = B.make_logger(cfg, run_dir, resumed_at=counters["frames"] if ckpt is not None else None)
     B.set_curriculum(cfg, env, counters["frames"])  # before the collector's first reset draws instances
 
     def checkpoint(episodes):
@@ -148,13 +102,11 @@ def train(cfg, run_dir: Path) -> dict:
         env, Compose(RewardSum(), RewardScaling(0.0, cfg.reward_scale, in_keys=list(env.reward_keys))))
     # TorchRL reads a total <= 0 as "no end": a run with nothing left to collect builds no collector.
     remaining = total - counters["frames"]
-    collector = B.make_collector(cfg, train_env, B.make_policy(learner.actor, learner.explore), remaining,
+    collector = B.make_collector(cfg, train_env, learner.policy, remaining,
                                  device, done_frames=counters["frames"]) if remaining > 0 else ()
     if ckpt is not None:  # after the collector's first reset, which draws from the env's RNG
         set_rng_state(ckpt["rng"], env._rng)
         set_episode_state(ckpt.get("episodes"), collector, env)
-    multistep = MultiStep(cfg.gamma, cfg.n_steps) if cfg.n_steps > 1 else None
-    replay_keys = B.replay_keys(cfg) + (("steps_to_next_obs",) if multistep is not None else ())
     stop, bar = StopFlag(), progress_bar(cfg, total, counters["frames"])
     start, last_eval, last_ckpt = time.perf_counter() - counters["wall_time_s"], counters["frames"], counters["frames"]
     metrics = None
@@ -164,11 +116,11 @@ def train(cfg, run_dir: Path) -> dict:
             counters["frames"] += batch.numel()
             counters["train_episodes"] += int(ended.sum())
             log_batch(logger, batch, ended, counters["frames"])
-            learner.replay.extend((multistep(batch) if multistep else batch).select(*replay_keys).reshape(-1))
+            learner.extend(batch)
             learner.explore.step(batch.numel(), episodes=int(ended.sum()))
             B.set_curriculum(cfg, env, counters["frames"])
             if counters["frames"] >= cfg.init_random_frames and cfg.updates_per_batch:
-                losses = torch.stack([learner.update(cfg) for _ in range(cfg.updates_per_batch)])
+                losses = torch.stack([learner.update() for _ in range(cfg.updates_per_batch)])
                 counters["updates"] += cfg.updates_per_batch
                 logger.log_scalar("train/loss", float(losses.mean()), step=counters["frames"])
             collector.update_policy_weights_()

@@ -51,7 +51,7 @@ def tiny(*changes: str) -> list[str]:
 
 
 #: The tiny training run shared by several tests (and re-run by the determinism test).
-TRAINED_RUN_ARGS = ("env=random_10x10", "seed=0", *TINY, "gif=true")
+TRAINED_RUN_ARGS = ("experiment=random_10x10", "seed=0", *TINY, "gif=true")
 
 
 def cli_env() -> dict:

@@ -11,6 +11,8 @@ from omegaconf import OmegaConf
 import mapf_torchrl.cli as cli
 from conftest import compose_train
 from mapf_torchrl import builders as B
+from mapf_torchrl import algorithms, samplers
+from mapf_torchrl.algorithms import get_algo
 from mapf_torchrl.config import TrainConfig, validate
 from mapf_torchrl.envs.observations import OBSERVATIONS
 from mapf_torchrl.envs.rewards import HEURISTICS
@@ -22,13 +24,13 @@ CONF = Path(cli.CONFIG_DIR)
 #: Group → (the config key naming the registry entry, the registry).
 REGISTRIES = {
     "env": ("kind", B.ENV_KINDS),
-    "algo": ("name", B.ALGOS),
+    "algo": ("name", algorithms.ALGOS),
     "observation": ("name", OBSERVATIONS),
     "heuristic": ("name", HEURISTICS),
     "model": ("name", MODELS),
     "exploration": ("name", EXPLORATIONS),
-    "target_update": ("name", B.TARGET_UPDATERS),
-    "replay": ("name", B.SAMPLERS),
+    "target_update": ("name", algorithms.TARGET_UPDATERS),
+    "replay": ("name", samplers.SAMPLERS),
     "logger": ("name", B.LOGGERS),
     "collector": ("name", B.COLLECTORS),
 }
@@ -41,9 +43,13 @@ def options(group: str) -> list[str]:
 ALL_OPTIONS = [(g, o) for g in REGISTRIES for o in options(g)]
 
 
+#: Groups of whole recipes (several groups' choices and top-level values), not of one registry.
+RECIPES = ("experiment",)
+
+
 def test_every_group_has_options_and_a_registry():
     groups = sorted(p.name for p in CONF.iterdir() if p.is_dir() and p.name != "hydra")
-    assert groups == sorted(REGISTRIES)
+    assert groups == sorted([*REGISTRIES, *RECIPES])
     for group in groups:
         assert options(group), f"conf/{group}/ has no options"
 
@@ -64,6 +70,24 @@ def test_every_option_composes(group, option):
     validate(cfg)  # every shipped option is within the declared ranges
     key, registry = REGISTRIES[group]
     assert cfg[group][key] in registry, f"conf/{group}/{option}.yaml: {key}={cfg[group][key]!r} is not a registry key"
+
+
+@pytest.mark.parametrize("option", options("experiment"))
+def test_every_experiment_composes_and_validates(option):
+    cfg = compose_train(f"experiment={option}")
+    validate(cfg)
+    env_only = compose_train(f"env={option}")  # each experiment is named after the env option it trains on
+    instances = lambda c: {k: v for k, v in c.env.items() if k != "num_envs"}  # noqa: E731  (a batch setting)
+    assert instances(cfg) == instances(env_only)
+
+
+def test_env_options_describe_instances_only():
+    """An env option sets env.* and nothing else: the recipes are experiments."""
+    base = OmegaConf.to_container(compose_train(), resolve=True)
+    for option in options("env"):
+        cfg = OmegaConf.to_container(compose_train(f"env={option}"), resolve=True)
+        changed = sorted(k for k in cfg if cfg[k] != base[k])
+        assert changed in ([], ["env"]), f"conf/env/{option}.yaml changes {changed}"
 
 
 @pytest.mark.parametrize("group", sorted(REGISTRIES))
@@ -90,16 +114,12 @@ def test_every_option_builds(group, option):
     cfg = compose_train(f"{group}={option}", "replay.memory_capacity=256", "replay.batch_size=32", *needs)
     env = B.make_env(cfg, num_envs=2, device=torch.device("cpu"))
     td = env.reset()
-    actor = B.make_actor(cfg, env)
-    policy = B.make_policy(actor, B.make_exploration(cfg, env))
-    td = env.step(policy(td))
+    learner = get_algo(cfg).build(env)
+    td = env.step(learner.policy(td))
     action_key = env.action_keys[0]
     assert td[action_key].shape == env.full_action_spec[action_key].shape
-    loss = B.make_loss(cfg, actor, env)
-    B.make_target_updater(cfg, loss)
-    replay = B.make_replay(cfg, torch.device("cpu"))
-    replay.extend(td.select(*B.replay_keys(cfg)).reshape(-1))
-    assert len(replay) == 2
+    learner.extend(td)
+    assert len(learner.replay) == 2
 
 
 #: What conf/replay_ratio_4.yaml sets, against the defaults (config.yaml and the group defaults).
@@ -113,8 +133,8 @@ def test_defaults_draw_one_replayed_transition_per_frame():
     assert all(OmegaConf.select(cfg, k) != v for k, v in RATIO_4.items())
 
 
-@pytest.mark.parametrize("choice", ["env=seed_4", "env=random_10x10", "env=movingai", "algo=qmix",
-                                    "env=random_10x10 algo=vdn"])
+@pytest.mark.parametrize("choice", ["experiment=seed_4", "experiment=random_10x10", "experiment=movingai",
+                                    "algo=qmix", "experiment=random_10x10 algo=vdn"])
 def test_options_measured_with_replay_ratio_4_carry_it_and_the_command_line_still_wins(choice):
     cfg = compose_train(*choice.split())
     assert {k: OmegaConf.select(cfg, k) for k in RATIO_4} == RATIO_4
@@ -136,12 +156,12 @@ def test_loggers_build(option, tmp_path):
     [
         ("env", lambda cfg: B.make_source(cfg.env)),
         ("algo", lambda cfg: B.make_env(cfg, num_envs=1)),
-        ("exploration", lambda cfg: B.make_exploration(cfg, B.make_env(cfg, num_envs=1))),
-        ("target_update", lambda cfg: B.make_target_updater(cfg, None)),
-        ("replay", lambda cfg: B.make_replay(cfg, torch.device("cpu"))),
+        ("exploration", lambda cfg: get_algo(cfg).make_exploration(B.make_env(cfg, num_envs=1))),
+        ("target_update", lambda cfg: algorithms.make_target_updater(cfg, None)),
+        ("replay", lambda cfg: samplers.make_replay(cfg.replay, torch.device("cpu"))),
         ("logger", lambda cfg: B.make_logger(cfg, "/nonexistent")),
         ("collector", lambda cfg: B.make_collector(cfg, None, None, 1, torch.device("cpu"))),
-        ("model", lambda cfg: B.make_actor(cfg, B.make_env(cfg, num_envs=1))),
+        ("model", lambda cfg: get_algo(cfg).make_actor(B.make_env(cfg, num_envs=1))),
         ("heuristic", lambda cfg: B.make_env(cfg, num_envs=1)),
     ],
 )

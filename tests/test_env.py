@@ -624,17 +624,3 @@ def test_reset_does_not_rewrite_goals_of_earlier_outputs():
     kept = td["goals"].clone()
     env.reset()
     assert torch.equal(td["goals"], kept)
-
-
-def test_finished_episodes_picks_the_final_state_of_each_episode():
-    from mapf_torchrl.metrics import episode_metrics, finished_episodes
-
-    env = MAPFEnv([[0, 0, 0]], [(0, 0)], [(0, 2)], batch_size=(2,), max_steps=5)
-    def stay(td):
-        td["action"] = torch.full((2,), STAY)
-        return td
-
-    rollout = env.rollout(12, stay, break_when_any_done=False)  # stays put: truncated every 5 steps
-    final = finished_episodes(rollout)
-    assert final.batch_size == (4,) and bool(final["truncated"].all())
-    assert episode_metrics(final)["episode_length"].tolist() == [5, 5, 5, 5]

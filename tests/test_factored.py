@@ -12,6 +12,7 @@ from torchrl.modules.models.multiagent import QMixer, VDNMixer
 
 from conftest import compose_train, run_cli, tiny
 from mapf_torchrl import builders as B
+from mapf_torchrl.algorithms import get_algo, make_target_updater
 from mapf_torchrl.envs import MAPFEnv, encode_joint_action, seed_instance
 
 FACTORED_ALGOS = ("iql", "vdn", "qmix")
@@ -138,10 +139,9 @@ def test_mixers_shapes_and_gradients(n):
 
 
 def _tiny_batch(cfg, env, steps=6):
-    actor = B.make_actor(cfg, env)
-    policy = B.make_policy(actor, B.make_exploration(cfg, env))
-    td = env.rollout(steps, policy, break_when_any_done=False)
-    return actor, td.select(*B.replay_keys(cfg)).reshape(-1)
+    learner = get_algo(cfg).build(env)
+    td = env.rollout(steps, learner.policy, break_when_any_done=False)
+    return learner.actor, td.select(*learner.replay_keys).reshape(-1)
 
 
 @pytest.mark.parametrize("algo", FACTORED_ALGOS)
@@ -149,7 +149,7 @@ def test_per_agent_losses_reach_every_parameter(algo):
     cfg = compose_train(f"algo={algo}", "env=seed_3")
     env = B.make_env(cfg, num_envs=2, device=torch.device("cpu"))
     actor, batch = _tiny_batch(cfg, env)
-    loss = B.make_loss(cfg, actor, env)
+    loss = get_algo(cfg).make_loss(actor, env)
     value = loss(batch)["loss"]
     assert value.shape == () and torch.isfinite(value)
     assert batch["td_error"].shape == (len(batch), 1), "one replay priority per transition"
@@ -160,14 +160,14 @@ def test_per_agent_losses_reach_every_parameter(algo):
     assert bool(mixer_params) == (algo == "qmix"), mixer_params
     targets = [k for k, _ in loss.named_buffers() if k.startswith("target_")]
     assert targets, "a target network for the target updater"
-    B.make_target_updater(cfg, loss).step()
+    make_target_updater(cfg, loss).step()
 
 
 def test_iql_learns_from_each_agents_own_reward():
     cfg = compose_train("algo=iql", "env=seed_2", "double_dqn=false", "gamma=0.0")
     env = B.make_env(cfg, num_envs=2, device=torch.device("cpu"))
     actor, batch = _tiny_batch(cfg, env)
-    loss = B.make_loss(cfg, actor, env)
+    loss = get_algo(cfg).make_loss(actor, env)
     loss(batch)
     with torch.no_grad():
         chosen = actor(batch.clone())["agents", "action_value"].gather(-1, batch["agents", "action"].unsqueeze(-1))
@@ -184,21 +184,21 @@ def test_shared_network_serves_any_number_of_agents():
     for n in (2, 4):
         cfg = compose_train("algo=vdn", f"env=seed_{n}")
         env = B.make_env(cfg, num_envs=3, device=torch.device("cpu"))
-        nets[n] = B.make_actor(cfg, env)
+        nets[n] = get_algo(cfg).make_actor(env)
         td = nets[n](env.reset())
         assert td["agents", "action_value"].shape == (3, n, 5) and td["agents", "action"].shape == (3, n)
     assert [p.shape for p in nets[2].parameters()] == [p.shape for p in nets[4].parameters()]
     nets[2].load_state_dict(nets[4].state_dict())
     cfg = compose_train("algo=vdn", "env=seed_4", "model.agent_id=true")
-    with_ids = B.make_actor(cfg, B.make_env(cfg, num_envs=1, device=torch.device("cpu")))
+    with_ids = get_algo(cfg).make_actor(B.make_env(cfg, num_envs=1, device=torch.device("cpu")))
     assert sum(p.numel() for p in with_ids.parameters()) == sum(p.numel() for p in nets[4].parameters()) + 4 * 256
 
 
 def test_exploration_is_per_agent():
     cfg = compose_train("algo=vdn", "env=seed_4", "exploration.eps_init=1.0", "env.action_mask=true")
     env = B.make_env(cfg, num_envs=64, device=torch.device("cpu"))
-    actor = B.make_actor(cfg, env)
-    explore = B.make_exploration(cfg, env)
+    actor = get_algo(cfg).make_actor(env)
+    explore = get_algo(cfg).make_exploration(env)
     torch.manual_seed(0)
     td = explore(actor(env.reset()))
     actions, valid = td["agents", "action"], td["agents", "action_mask"]

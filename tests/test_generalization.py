@@ -11,6 +11,7 @@ from torchrl.envs.utils import check_env_specs
 
 from conftest import compose_train, run_cli, tiny
 from mapf_torchrl import builders as B
+from mapf_torchrl.algorithms import get_algo
 from mapf_torchrl.envs import MAPFEnv
 from mapf_torchrl.envs.dynamics import (decode_joint_action, framed_cells, framed_free_cells, joint_successors,
                                         resolve_moves, solo_successors)
@@ -46,7 +47,7 @@ def test_training_and_held_out_streams_never_share_an_instance(kind):
 
 
 def test_the_envs_of_a_training_run_draw_disjoint_instances():
-    cfg = compose_train("env=random_10x10", "env.height=5", "env.width=5", "env.num_agents=1", "env.density=0.1")
+    cfg = compose_train("experiment=random_10x10", "env.height=5", "env.width=5", "env.num_agents=1", "env.density=0.1")
     train = B.make_env(cfg, num_envs=2000, seed=0)
     held_out = B.make_env(cfg, num_envs=2000, seed=cfg.env.eval_seed, split="eval")
 
@@ -137,10 +138,10 @@ def test_action_mask_is_exactly_the_joint_actions_that_hit_no_block():
 
 
 def test_masked_exploration_and_greedy_choice_never_pick_a_masked_action():
-    cfg = compose_train("env=random_10x10", "env.action_mask=true", "env.density=0.3")
+    cfg = compose_train("experiment=random_10x10", "env.action_mask=true", "env.density=0.3")
     env = B.make_env(cfg, num_envs=256, seed=0)
-    actor = B.make_actor(cfg, env)
-    explore = B.make_exploration(cfg, env)  # eps starts at 1: every action random
+    actor = get_algo(cfg).make_actor(env)
+    explore = get_algo(cfg).make_exploration(env)  # eps starts at 1: every action random
     td = env.reset()
     with torch.no_grad():
         random_td = explore(actor(td.clone()))
@@ -155,7 +156,7 @@ def test_masked_exploration_and_greedy_choice_never_pick_a_masked_action():
 
 
 def test_curriculum_raises_the_density_linearly():
-    cfg = compose_train("env=random_10x10", "env.curriculum_frames=1000", "env.curriculum_density=0.05")
+    cfg = compose_train("experiment=random_10x10", "env.curriculum_frames=1000", "env.curriculum_density=0.05")
     env = B.make_env(cfg, num_envs=2, seed=0)
     seen = []
     for frames in (0, 500, 1000, 5000):
@@ -240,12 +241,12 @@ def test_plane_models_reject_the_seed_encoding():
 @pytest.mark.parametrize(
     "args",
     [
-        ("env=random_10x10", "observation=channels", "model=mlp"),
-        ("env=random_10x10", "env.action_mask=true", "model.channels=[8]"),
-        ("env=random_10x10", "env.curriculum_frames=1024", "env.curriculum_density=0.0"),
-        ("env=movingai", "env.num_agents=3"),
-        ("env=random_10x10", "model.branching=true"),
-        ("env=random_10x10", "algo=iql", "model.distance_prior=0.2"),
+        ("experiment=random_10x10", "observation=channels", "model=mlp"),
+        ("experiment=random_10x10", "env.action_mask=true", "model.channels=[8]"),
+        ("experiment=random_10x10", "env.curriculum_frames=1024", "env.curriculum_density=0.0"),
+        ("experiment=movingai", "env.num_agents=3"),
+        ("experiment=random_10x10", "model.branching=true"),
+        ("experiment=random_10x10", "algo=iql", "model.distance_prior=0.2"),
     ],
     ids=["channels_mlp", "action_mask_conv", "curriculum", "movingai_random_agents", "branching", "distance_prior"],
 )

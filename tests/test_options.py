@@ -10,12 +10,14 @@ from pathlib import Path
 import pytest
 import torch
 from omegaconf import OmegaConf
+from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import Compose, RewardScaling, RewardSum, TransformedEnv
 
 from conftest import compose_train, tiny
 from mapf_torchrl import builders as B
 from mapf_torchrl.cli import CONFIG_DIR
-from mapf_torchrl.train import Learner, train
+from mapf_torchrl.algorithms import get_algo
+from mapf_torchrl.train import train
 
 CPU = torch.device("cpu")
 #: One batch of 4 envs x 8 steps and one update of 16 transitions.
@@ -30,20 +32,20 @@ NEEDS = {("model", "cnn"): ("observation=distance",)}
 def one_update(cfg, run_dir: Path) -> None:
     """What one iteration of the training loop does: collect a batch, extend the buffer, one update, log."""
     env = B.make_env(cfg, device=CPU)
-    learner = Learner.build(cfg, env)
+    learner = get_algo(cfg).build(env)
     make_env = lambda: TransformedEnv(  # noqa: E731
         env, Compose(RewardSum(), RewardScaling(0.0, cfg.reward_scale, in_keys=list(env.reward_keys))))
-    collector = B.make_collector(cfg, make_env, B.make_policy(learner.actor, learner.explore), cfg.frames_per_batch,
+    collector = B.make_collector(cfg, make_env, learner.policy, cfg.frames_per_batch,
                                  CPU)
     try:
         batch = next(iter(collector))
     finally:
         collector.shutdown()
     assert batch.numel() == cfg.frames_per_batch
-    learner.replay.extend(batch.select(*B.replay_keys(cfg)).reshape(-1))
+    learner.extend(batch)
     learner.explore.step(batch.numel(), episodes=int(batch["next", "done"].sum()))
     before = [p.detach().clone() for p in learner.actor.parameters()]
-    loss = learner.update(cfg)
+    loss = learner.update()
     assert torch.isfinite(loss)
     assert any(not torch.equal(a, b) for a, b in zip(before, learner.actor.parameters())), "the update moved the actor"
     logger = B.make_logger(cfg, run_dir)
@@ -78,8 +80,8 @@ def test_training_options_run_their_updates(tmp_path, overrides):
 def test_n_steps_stores_n_step_returns(tmp_path, monkeypatch):
     """With ``n_steps=3`` the buffer holds MultiStep's discounted 3-step rewards and bootstraps 3 steps ahead."""
     stored = []
-    extend = B.TensorDictReplayBuffer.extend
-    monkeypatch.setattr(B.TensorDictReplayBuffer, "extend", lambda self, td: stored.append(td.clone()) or extend(self, td))
+    extend = TensorDictReplayBuffer.extend
+    monkeypatch.setattr(TensorDictReplayBuffer, "extend", lambda self, td: stored.append(td.clone()) or extend(self, td))
     short_train(tmp_path, "n_steps=3", "total_frames=512", "updates_per_batch=0")
     (td,) = stored
     steps = td["steps_to_next_obs"].squeeze(-1)
@@ -89,12 +91,12 @@ def test_n_steps_stores_n_step_returns(tmp_path, monkeypatch):
 def test_prioritized_replay_updates_the_priorities_it_samples_by(tmp_path):
     cfg = compose_train("env=tiny_4x4", "replay=prioritized", *SMALL, "replay.memory_capacity=64")
     env = B.make_env(cfg, device=CPU)
-    learner = Learner.build(cfg, env)
-    td = env.rollout(16, B.make_policy(learner.actor, learner.explore)).reshape(-1)
-    learner.replay.extend(td.select(*B.replay_keys(cfg)))
+    learner = get_algo(cfg).build(env)
+    td = env.rollout(16, learner.policy).reshape(-1)
+    learner.extend(td)
     sampler = learner.replay.sampler
     before = torch.tensor([sampler._sum_tree[i] for i in range(len(learner.replay))])
-    learner.update(cfg)
+    learner.update()
     after = torch.tensor([sampler._sum_tree[i] for i in range(len(learner.replay))])
     assert (after != before).any(), "the sampled transitions got their TD errors as priorities"
 

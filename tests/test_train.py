@@ -16,6 +16,7 @@ import torch
 import yaml
 
 from conftest import TRAINED_RUN_ARGS, compose_train, popen_cli, run_cli, tiny
+from mapf_torchrl import builders as B
 from mapf_torchrl.config import TrainConfig
 from mapf_torchrl.train import train
 
@@ -218,13 +219,13 @@ BAD_TRAIN = {
     "resume_nowhere": (["resume={tmp}/nowhere"], ("resume=", "nowhere")),
     "resume_corrupt": (["resume={corrupt}"], ("garbled", "corrupt")),
     "unknown_reference_fallback": (["reference_fallback=nope"], ("reference_fallback", "nope")),
-    "loop_break_too_many_agents": (["loop_break=true", "algo=vdn", "env=random_10x10", "env.num_agents=6"],
+    "loop_break_too_many_agents": (["loop_break=true", "algo=vdn", "experiment=random_10x10", "env.num_agents=6"],
                                    ("loop_break", "num_agents=6")),
     "unknown_loop_escape": (["loop_escape=nearest"], ("loop_escape", "nearest")),
     "distance_prior_without_distance_planes": (["model.distance_prior=0.2"], ("distance_prior", "observation=distance")),
     # Declared ranges (mapf_torchrl.config.validate), checked before Hydra creates the run dir.
     "gamma_above_one": (["gamma=1.5"], ("gamma=1.5: must be in (0, 1]",)),
-    "no_envs": (["env=random_10x10", "env.num_envs=-4"], ("env.num_envs=-4: must be >= 1",)),
+    "no_envs": (["experiment=random_10x10", "env.num_envs=-4"], ("env.num_envs=-4: must be >= 1",)),
     "no_threads": (["threads=0"], ("threads=0: must be >= 1",)),
     "multisync_without_workers": (["collector=multisync", "collector.num_workers=0"], ("collector.num_workers=0",)),
     "nan_heuristic_weight": (["heuristic.weight=nan"], ("heuristic.weight=nan", "finite")),
@@ -440,3 +441,24 @@ def test_resume_at_half_equals_an_uninterrupted_run(tmp_path, extra):
         assert torch.equal(wa["actor"][k], wb["actor"][k]), f"actor weight {k} differs after resume"
     ra, rb = (json.loads((d / "eval.json").read_text()) for d in (full, half))
     assert json.dumps(without_wall_time(ra), sort_keys=True) == json.dumps(without_wall_time(rb), sort_keys=True)
+
+
+def test_tensorboard_resume_shows_each_step_once(tmp_path):
+    """What the interrupted run logged after its checkpoint is purged, so the resumed curve has no step twice."""
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    args = tiny("gif=false", "logger=tensorboard", "eval_interval=null")
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    train(compose_train(*args, "total_frames=1024"), run_dir)
+    stray = B.make_logger(compose_train(*args), run_dir)  # logged after the checkpoint, then a crash
+    stray.log_scalar("time/wall_s", 99.0, step=1536)
+    stray.experiment.close()
+    train(compose_train(*args, "total_frames=2048", f"resume={run_dir}"), run_dir)
+    (events,) = {p.parent for p in (run_dir / "logs").rglob("events.out.tfevents.*")}
+    acc = EventAccumulator(str(events))
+    acc.Reload()
+    steps = [e.step for e in acc.Scalars("time/wall_s")]
+    assert steps == sorted(set(steps)) == [512, 1024, 1536, 2048]
+    assert 99.0 not in [e.value for e in acc.Scalars("time/wall_s")]

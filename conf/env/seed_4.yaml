@@ -1,9 +1,3 @@
-# @package _global_
-# Seed map, 4 agents (625 joint actions). The 625-action joint head needs more updates per frame
-# than the throughput defaults give (no greedy success in 14 minutes with them, README), so this
-# option keeps the settings it was solved with.
-defaults:
-  - /replay_ratio_4
-env:
-  kind: seed
-  num_agents: 4
+# Seed map, 4 agents (625 joint actions). Its training recipe: experiment=seed_4.
+kind: seed
+num_agents: 4

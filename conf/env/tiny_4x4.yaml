@@ -10,6 +10,4 @@ rows:
 starts: [[1, 1], [4, 4]]
 goals: [[4, 4], [1, 1]]
 num_agents: 2
-height: 6
-width: 6
 max_steps: 32

@@ -175,7 +175,7 @@ class MAPFEnv(EnvBase):
             self._device = torch.device("cpu")
         self.source, self.num_agents = source, n
         self.height, self.width = source.height, source.width
-        self.max_steps, self.heuristic_name = int(max_steps), heuristic
+        self.max_steps = int(max_steps)
         self.heuristic_weight, self.gamma, self.rewards = float(heuristic_weight), float(gamma), rewards
         self.observation, self.action_mask, self.action_mode = observation, bool(action_mask), action_mode
         self._obs_shape = self._obs_kind.shape(n, self.height, self.width)

@@ -1,0 +1,95 @@
+"""One way to load a training run: :func:`load_run` gives its config, an env factory on its settings, and its actor.
+
+``evaluate``, ``benchmark``, the benchmark scripts and the notebooks read runs through it, so a
+checkpoint is interpreted in one place (after ``cleanrl_utils/evals``)::
+
+    cfg, make_env, actor = load_run("outputs/2026-12-16/10-00-00")
+    env = make_env(num_envs=64)            # the held-out evaluation instances of the run's env option
+    metrics, _ = evaluate(actor, env, 64)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from . import builders as B
+from .algorithms import Algorithm, get_algo
+from .checkpoint import load_checkpoint
+from .config import TrainConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """A trained run: ``cfg`` (its composed config), ``checkpoint`` (its ``checkpoint.pt``), and what they build.
+
+    Unpacks as ``cfg, make_env, actor = run``.
+    """
+
+    run_dir: Path
+    cfg: DictConfig
+    checkpoint: dict
+    key: str = "run_dir"  #: the option the directory came from, for the error messages
+
+    @property
+    def algo(self) -> Algorithm:
+        return get_algo(self.cfg)
+
+    def make_env(self, num_envs: int = 1, seed: int | None = None, device=None, split: str = "eval", env=None):
+        """A :class:`~mapf_torchrl.envs.MAPFEnv` with the run's observation, reward and action layout.
+
+        Args:
+            num_envs: batch size.
+            seed: instance stream seed (default: the run's ``env.eval_seed``).
+            device: torch device (default: CPU).
+            split: ``"eval"`` (the held-out part of random sources) or ``"train"``.
+            env: another env option (an :class:`~mapf_torchrl.config.EnvConfig` node) than the run's.
+
+        Raises:
+            ValueError: ``env`` has an agent count the run's network cannot play.
+        """
+        cfg = self.cfg
+        if env is not None:
+            if not self.algo.serves(env.num_agents):
+                raise ValueError(f"the run was trained with {cfg.env.num_agents} agents; env.num_agents="
+                                 f"{env.num_agents} needs another network (add env.num_agents={cfg.env.num_agents})")
+            cfg = cfg.copy()
+            cfg.env = env
+        return B.make_env(cfg, num_envs=num_envs, seed=cfg.env.eval_seed if seed is None else seed, device=device,
+                          split=split)
+
+    def make_actor(self, env):
+        """The run's trained actor, built for ``env`` (its specs) and on its device.
+
+        Raises:
+            ValueError: the checkpoint's network does not fit ``env`` (a joint network is tied to its map size).
+        """
+        actor = self.algo.make_actor(env)
+        try:
+            actor.load_state_dict(self.checkpoint["actor"])
+        except RuntimeError:
+            raise ValueError(f"{self.key}={self.run_dir}: its network does not fit {env.height}x{env.width} maps "
+                             f"with {env.num_agents} agents (a joint network is tied to its map size)") from None
+        return actor.to(env.device)
+
+    @functools.cached_property
+    def actor(self):
+        """The actor on the run's own evaluation env (CPU)."""
+        return self.make_actor(self.make_env())
+
+    def __iter__(self):
+        return iter((self.cfg, self.make_env, self.actor))
+
+
+def load_run(run_dir: str | Path, key: str = "run_dir") -> Run:
+    """The training run in ``run_dir`` (its ``checkpoint.pt``, read with ``weights_only=True``).
+
+    Raises:
+        ValueError: no such directory, no checkpoint, or a corrupt one (``key`` names the option in the message).
+    """
+    ckpt = load_checkpoint(run_dir, key=key)
+    cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), ckpt["config"])
+    return Run(Path(run_dir), cfg, ckpt, key)
