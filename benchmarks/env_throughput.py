@@ -29,22 +29,20 @@ added when a GPU is available.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
 import platform
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from mapf_torchrl.envs import MAPFEnv, seed_instance
+from mapf_torchrl.utils import provenance, write_json_atomic
 
-from mapf_torchrl.envs import MAPFEnv, seed_instance  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 POGEMA_VENV = ROOT / "benchmarks" / ".pogema-venv"
 POGEMA_SCRIPT = ROOT / "benchmarks" / "pogema_throughput.py"
@@ -120,19 +118,6 @@ def machine_note() -> str:
     return note
 
 
-def write_json_atomically(path: str, data: dict) -> None:
-    target = Path(path).resolve()
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, target)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def int_list(text: str) -> list[int]:
     return [int(v) for v in text.split(",") if v]
 
@@ -162,10 +147,10 @@ def main() -> None:
 
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     info = {
-        "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+        **provenance(),
+        "machine": machine_note(),
         "torch": torch.__version__,
         "torch_threads": torch.get_num_threads(),
-        "machine": machine_note(),
         "devices": devices,
         "steps": args.steps,
         "warmup": args.warmup,
@@ -227,7 +212,7 @@ def main() -> None:
                 print(f"{device} B={batch} n={n}: {rule} / {args.collisions[0]} = "
                       f"{r['mapf_torchrl_agent_steps_per_s'] / base:.3f}")
     if args.json:
-        write_json_atomically(args.json, {**info, "pogema": pogema, "results": rows})
+        write_json_atomic(args.json, {**info, "pogema": pogema, "results": rows})
 
 
 if __name__ == "__main__":

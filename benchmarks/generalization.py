@@ -38,6 +38,9 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from mapf_torchrl.metrics import format_mean_std as mean_std
+from mapf_torchrl.utils import provenance, write_json_atomic
+
 #: (success, SOC / optimal) targets of the generalization issue, per env option and agent count.
 TARGETS = {("random_10x10", 2): (0.98, 1.05), ("random_10x10", 3): (0.95, 1.10)}
 
@@ -87,13 +90,6 @@ def job(args, n: int, seed: int) -> dict:
                      *args.eval_extra)
         row["by_density"][d] = {"success_rate": e["success_rate"], "soc_ratio": e["soc_ratio"]}
     return row
-
-
-def mean_std(xs) -> str:
-    xs = [x for x in xs if x is not None and x == x]
-    if not xs:
-        return "–"
-    return f"{statistics.mean(xs):.3f} ± {statistics.stdev(xs):.3f}" if len(xs) > 1 else f"{xs[0]:.3f}"
 
 
 def report(args, rows: list[dict]) -> None:
@@ -157,7 +153,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     suffix = f"_{eval_tag(args.eval_extra)}" if args.eval_extra else ""
     summary = args.out / f"summary_{args.env}_{args.tag}{suffix}.json"
-    summary.write_text(json.dumps(rows, indent=2))
+    write_json_atomic(summary, {**provenance(), "rows": rows})
 
 
 if __name__ == "__main__":

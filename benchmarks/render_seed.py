@@ -9,15 +9,12 @@ Writes ``seed_instance_{n}.png`` and ``random_rollout_seed2.gif`` to ``--out``
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
-
-from mapf_torchrl.envs import MAPFEnv, seed_instance  # noqa: E402
-from mapf_torchrl.render import render_rollout_gif, render_state, save_png  # noqa: E402
+from mapf_torchrl.envs import MAPFEnv, seed_instance
+from mapf_torchrl.render import render_rollout_gif, render_state, save_png
 
 FIGURES = Path(__file__).resolve().parent / "figures"
 

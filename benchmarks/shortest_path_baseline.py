@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import sys
 import time
 from pathlib import Path
@@ -62,7 +61,7 @@ def run() -> None:
     from mapf_torchrl.cli import CONFIG_DIR
     from mapf_torchrl.config import TrainConfig
     from mapf_torchrl.evaluation import JOINT_VALUE_KEY, OptimumCache, ShortestPathPolicy, evaluate
-    from mapf_torchrl.utils import write_text_atomic
+    from mapf_torchrl.utils import provenance, write_json_atomic
 
     torch.set_num_threads(1)
     rows, optimum = [], OptimumCache()
@@ -121,9 +120,7 @@ def run() -> None:
         print(f"| {r['agents']} | {r['policy']} | {r['success_rate']:.3f} | {r['soc_ratio']:.3f} | {r['makespan']:.2f} "
               f"| {r['collisions_per_episode']:.2f} | {r['optimal_solved']:.0%} |")
     out = args.out or Path(__file__).parent / "results" / f"shortest_path_baseline_{args.env}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out, json.dumps({"date": str(datetime.date.today()), "args": vars(args) | {"out": str(out)},
-                                       "rows": rows}, indent=2, default=str))
+    write_json_atomic(out, {**provenance(), "args": vars(args) | {"out": str(out)}, "rows": rows})
 
 
 if __name__ == "__main__":

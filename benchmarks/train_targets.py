@@ -17,10 +17,12 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import statistics
 import subprocess
 import sys
 from pathlib import Path
+
+from mapf_torchrl.metrics import first_reaching, median
+from mapf_torchrl.utils import provenance, write_json_atomic
 
 TARGETS = {"seed_2": 1.05, "seed_3": 1.10, "seed_4": 1.10}
 
@@ -33,7 +35,7 @@ def run(env: str, seed: int, out: Path, extra: list[str]) -> dict:
     print("$", " ".join(cmd[1:]), flush=True)
     subprocess.run(cmd, check=True)
     result = json.loads((run_dir / "eval.json").read_text())
-    hit = next((p for p in result["curve"] if p["success_rate"] >= 1.0 and p["soc_ratio"] <= ratio), None)
+    hit = first_reaching(result["curve"], success=1.0, max_soc_ratio=ratio)
     return {
         "env": env, "seed": seed, "target_soc_ratio": ratio,
         "reached": hit is not None,
@@ -43,11 +45,6 @@ def run(env: str, seed: int, out: Path, extra: list[str]) -> dict:
         "frames": result["frames"], "wall_time_s": result["wall_time_s"],
         "frames_per_s": result["frames"] / result["wall_time_s"],
     }
-
-
-def median(xs):
-    xs = [x for x in xs if x is not None]
-    return statistics.median(xs) if xs else float("nan")
 
 
 def main() -> None:
@@ -68,8 +65,7 @@ def main() -> None:
               f"| {median([r['wall_s_to_target'] for r in rs]):.1f} | {median([r['frames_to_target'] for r in rs]):,.0f} "
               f"| {median([r['final_success'] for r in rs]):.2f} | {median([r['final_soc_ratio'] for r in rs]):.3f} "
               f"| {median([r['frames_per_s'] for r in rs]):,.0f} |")
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "summary.json").write_text(json.dumps(rows, indent=2))
+    write_json_atomic(args.out / "summary.json", {**provenance(), "rows": rows})
 
 
 if __name__ == "__main__":

@@ -7,8 +7,10 @@ Each ``(algo, n)`` runs in its own process so that its peak resident memory is i
 
     python benchmarks/update_cost.py                      # dqn n=2..6, vdn n=2..16
     python benchmarks/update_cost.py --algos dqn qmix --agents 2 3 4
+    python benchmarks/update_cost.py --json benchmarks/results/update_cost.json   # the README's table
 
-Prints a markdown table: parameters, Q-values per transition, ms per update, peak RSS.
+Prints a markdown table: parameters, Q-values per transition, ms per update, peak RSS; ``--json``
+also writes the rows with the command, commit, date and machine (``benchmarks/tables.py`` reads it).
 The joint network's output layer has 5ⁿ units, so its parameters, its Q-value tensor and its
 update time grow as 5ⁿ; the shared per-agent network's do not depend on n beyond the inputs.
 """
@@ -18,10 +20,13 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import os
 import resource
 import subprocess
 import sys
 import time
+
+from mapf_torchrl.utils import provenance, write_json_atomic
 
 DEFAULT_AGENTS = {"dqn": [2, 3, 4, 5, 6], "iql": [2, 4, 8, 16], "vdn": [2, 3, 4, 5, 6, 8, 16], "qmix": [2, 4, 8, 16]}
 
@@ -69,11 +74,13 @@ def main() -> None:
     parser.add_argument("--agents", nargs="+", type=int, help="default: per algo, see DEFAULT_AGENTS")
     parser.add_argument("--updates", type=int, default=50)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--json", metavar="OUT", help="also write the rows to this JSON file (atomically)")
     parser.add_argument("--one", nargs=2, metavar=("ALGO", "N"), help=argparse.SUPPRESS)  # the child process
     args = parser.parse_args()
     if args.one:
         print(json.dumps(measure(args.one[0], int(args.one[1]), args.updates, args.threads)))
         return
+    load = os.getloadavg()  # other jobs on the cores slow the updates: the table says how loaded they were
     rows = []
     for algo in args.algos:
         for n in args.agents or DEFAULT_AGENTS[algo]:
@@ -92,6 +99,9 @@ def main() -> None:
     for r in rows:
         print(f"| {r['algo']} | {r['agents']} | {r['parameters']:,} | {r['q_values_per_transition']:,} "
               f"| {r['ms_per_update']:.1f} | {r['peak_rss_mib']:.0f} |")
+    if args.json:
+        write_json_atomic(args.json, {**provenance(), "load_average_at_start": load, "threads": args.threads,
+                                      "updates": args.updates, "rows": rows})
 
 
 if __name__ == "__main__":

@@ -14,6 +14,9 @@ All functions read the env's own keys at the end of an episode, i.e. the
 
 from __future__ import annotations
 
+import math
+import statistics
+
 import torch
 from tensordict import TensorDictBase
 
@@ -59,3 +62,43 @@ def finished_episodes(rollout: TensorDictBase) -> TensorDictBase:
     done = nxt.get("done").squeeze(-1)
     return nxt[done]
 
+
+
+# Summaries over runs or seeds (the benchmarks' tables): None and NaN (no solved episode; JSON null) are skipped.
+
+
+def finite(values) -> list[float]:
+    """The values that are numbers, as floats: ``None`` and NaN dropped."""
+    return [float(v) for v in values if v is not None and not math.isnan(v)]
+
+
+def mean_std(values) -> tuple[float, float, int]:
+    """Mean, sample standard deviation (0 for a single value) and count of the finite ``values``; NaNs and 0 if none."""
+    xs = finite(values)
+    if not xs:
+        return math.nan, math.nan, 0
+    return statistics.mean(xs), statistics.stdev(xs) if len(xs) > 1 else 0.0, len(xs)
+
+
+def format_mean_std(values, digits: int = 3) -> str:
+    """``"m ± s"`` over the finite ``values`` (``"m"`` for one, ``"–"`` for none)."""
+    mean, std, n = mean_std(values)
+    if n == 0:
+        return "–"
+    return f"{mean:.{digits}f} ± {std:.{digits}f}" if n > 1 else f"{mean:.{digits}f}"
+
+
+def median(values) -> float:
+    """Median of the finite ``values`` (NaN if none)."""
+    xs = finite(values)
+    return statistics.median(xs) if xs else math.nan
+
+
+def first_reaching(curve: list[dict], success: float = 1.0, max_soc_ratio: float = math.inf) -> dict | None:
+    """The first point of a learning curve (``eval.json``'s ``curve``) with greedy success ≥ ``success`` and
+    SOC / optimal ≤ ``max_soc_ratio``; ``None`` if the run never got there."""
+    for p in curve:
+        soc = p.get("soc_ratio")
+        if p["success_rate"] >= success and (max_soc_ratio == math.inf or (soc is not None and soc <= max_soc_ratio)):
+            return p
+    return None

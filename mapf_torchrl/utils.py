@@ -70,3 +70,10 @@ def json_safe(value):
     if isinstance(value, (list, tuple)):
         return [json_safe(v) for v in value]
     return value
+
+
+def write_json_atomic(path: str | os.PathLike, data) -> None:
+    """Write ``data`` to ``path`` atomically as indented strict JSON (NaN as null, other objects as ``str``)."""
+    import json
+
+    write_text_atomic(path, json.dumps(json_safe(data), indent=2, default=str) + "\n")

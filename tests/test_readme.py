@@ -25,11 +25,36 @@ def test_readme_shows_the_ci_commands_verbatim():
     assert not missing, f"README.md lacks these .ci/run command lines (verbatim): {missing}"
 
 
-def test_pogema_tables_match_the_committed_results():
-    """README.md's and RESULTS.md's POGEMA tables are what benchmarks/pogema_tables.py makes of benchmarks/results."""
+def test_tables_match_the_committed_results():
+    """README.md's and RESULTS.md's generated tables are what benchmarks/tables.py makes of benchmarks/results."""
     import subprocess
     import sys
 
-    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "pogema_tables.py"), "--check"],
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "tables.py"), "--check"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_every_table_marker_has_a_renderer_and_its_results_file_is_committed():
+    """Each <!-- name --> … <!-- /name --> block in README.md / RESULTS.md is one of benchmarks/tables.py's
+    TABLES, and every results file it reads is tracked by git (not ignored scratch output)."""
+    import importlib.util
+    import re
+    import subprocess
+
+    spec = importlib.util.spec_from_file_location("tables", ROOT / "benchmarks" / "tables.py")
+    tables = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tables)
+    for path in (ROOT / "README.md", ROOT / "benchmarks" / "RESULTS.md"):
+        names = re.findall(r"<!-- /([\w:-]+) -->", path.read_text())
+        assert names, path
+        for name in names:
+            assert name in tables.TABLES and tables.TABLES[name][0] == path, f"{path.name}: {name} has no renderer"
+    for _, render in tables.TABLES.values():
+        render()
+    listed = subprocess.run(["git", "ls-files", "benchmarks/results"], cwd=ROOT, capture_output=True, text=True)
+    if listed.returncode:  # not a git checkout (an sdist): nothing to check
+        return
+    tracked = set(listed.stdout.split())
+    untracked = [p.relative_to(ROOT).as_posix() for p in tables.READ if p.relative_to(ROOT).as_posix() not in tracked]
+    assert tables.READ and not untracked, f"results files the tables read are not committed: {untracked}"

@@ -1,0 +1,250 @@
+"""Write the results tables of README.md and benchmarks/RESULTS.md from the committed results files.
+
+Every generated table sits between ``<!-- NAME -->`` and ``<!-- /NAME -->`` markers; :data:`TABLES` maps each
+NAME to its file and its renderer, which reads the table's results under ``benchmarks/results/`` (JSON written
+by the benchmark that measured it, with its command, commit, date and machine)::
+
+    python benchmarks/tables.py           # rewrite README.md and benchmarks/RESULTS.md
+    python benchmarks/tables.py --check   # exit 1 if either differs from what the results give
+
+Tables from long training runs whose result files are gone are not generated: the README labels them
+"not regenerable" and names the commit that introduced their numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+from pathlib import Path
+
+from mapf_torchrl.utils import write_text_atomic
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS_DIR = ROOT / "benchmarks" / "results"
+POGEMA_RESULTS = RESULTS_DIR / "pogema"
+README = ROOT / "README.md"
+RESULTS_MD = ROOT / "benchmarks" / "RESULTS.md"
+#: Published rows shown in the README's compact table (RESULTS.md shows them all).
+README_PUBLISHED = ("LaCAM", "SCRIMP", "DCC", "MAPF-GPT-DDG-2M", "MAPF-GPT-2M", "QPLEX", "IQL")
+
+
+#: The results files the renderers have read (tests/test_readme.py checks that each is committed).
+READ: set[Path] = set()
+
+
+def read_result(name: str) -> dict:
+    """``benchmarks/results/<name>``, or a one-line error naming the command that makes it."""
+    path = RESULTS_DIR / name
+    READ.add(path)
+    if not path.is_file():
+        raise SystemExit(f"error: {path.relative_to(ROOT)} is missing; the table's caption says which benchmark "
+                         "writes it")
+    return json.loads(path.read_text())
+
+
+def measured(data: dict) -> str:
+    """``command`` (date, commit, machine): where a results file came from (``mapf_torchrl.utils.provenance``)."""
+    commit = f", commit {data['commit']}" if data.get("commit") else ""
+    return f"`python benchmarks/{data['command']}` ({data['date'][:10]}{commit}; {data['machine']})"
+
+
+def rate(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:,.0f}"
+
+
+def load_runs() -> dict[str, list[dict]]:
+    """``{suite: [benchmark.json, …]}``, in a fixed order (by directory name)."""
+    runs: dict[str, list[dict]] = {}
+    for path in sorted(POGEMA_RESULTS.glob("*/benchmark.json")):
+        result = json.loads(path.read_text())
+        result["dir"] = path.parent.relative_to(ROOT).as_posix()
+        runs.setdefault(result["suite"], []).append(result)
+    return runs
+
+
+def command(result: dict) -> str:
+    cfg = result["config"]
+    args = [f"suite={cfg['suite']}", f"policy={cfg['policy']}"]
+    args += ["loop_break=true"] if cfg["loop_break"] else []
+    return "python -m mapf_torchrl.benchmark " + " ".join(args)
+
+
+def cell(entry: dict | None, ratio: bool = True) -> str:
+    if entry is None or entry.get("CSR") is None:
+        return "–"
+    text = f"{entry['CSR']:.3f}"
+    r = entry.get("SoC_over_ref")
+    if ratio and r is not None and not (isinstance(r, float) and math.isnan(r)):
+        text += f" ({r:.2f})"
+    return text
+
+
+def compact_table(suite: str, results: list[dict], published_names=README_PUBLISHED) -> list[str]:
+    """Rows: our runs, then published algorithms; columns: agent counts; cell: CSR (SoC over the reference)."""
+    counts = sorted({s["num_agents"] for r in results for s in r["summary"]})
+    lines = [f"| `{suite}` | " + " | ".join(f"{n} agents" for n in counts) + " |",
+             "|---|" + "---|" * len(counts)]
+    for r in results:
+        by_n = {s["num_agents"]: s for s in r["summary"]}
+        lines.append(f"| **{r['label']}** | " + " | ".join(cell(by_n.get(n)) for n in counts) + " |")
+    published = results[0]["published"]
+    for name in published_names or sorted(published):
+        if name in published:
+            by_n = {s["num_agents"]: s for s in published[name]}
+            lines.append(f"| {name} (published) | " + " | ".join(cell(by_n.get(n)) for n in counts) + " |")
+    return lines
+
+
+def pogema_readme(runs) -> str:
+    lines = []
+    for suite in ("puzzles", "random", "mazes"):
+        if suite in runs:
+            lines += compact_table(suite, runs[suite]) + [""]
+    return "\n".join(lines)
+
+
+def pogema_results(runs) -> str:
+    lines = []
+    for suite, results in runs.items():
+        lines += [f"### `{suite}`", ""]
+        lines += compact_table(suite, results, published_names=None) + [""]
+        lines += ["| run | command | instances | wall s | results |", "|---|---|---|---|---|"]
+        for r in results:
+            lines.append(f"| {r['label']} | `{command(r)}` | {len(r['rows'])} | {r['wall_s']:.0f} | `{r['dir']}` |")
+        lines.append("")
+    speed = POGEMA_RESULTS / "throughput_collisions.json"
+    if speed.is_file():
+        data = json.loads(speed.read_text())
+        rows = {(r["batch_size"], r["num_agents"], r["collisions"]): r["mapf_torchrl_agent_steps_per_s"]
+                for r in data["results"] if r["device"] == "cpu"}
+        lines += ["### The collision rules' cost", "",
+                  f"`python benchmarks/env_throughput.py --skip-pogema --batch-sizes 1024 8192 --agents 2 4 "
+                  f"--repeats 5 --collisions classic pogema` ({data['date'][:10]}, {data['machine']}):", "",
+                  "| B | n | classic agent-steps/s | pogema agent-steps/s | pogema / classic |", "|---|---|---|---|---|"]
+        for (b, n, rule), rate in rows.items():
+            if rule == "classic" and (b, n, "pogema") in rows:
+                other = rows[(b, n, "pogema")]
+                lines.append(f"| {b} | {n} | {rate:,.0f} | {other:,.0f} | {other / rate:.3f} |")
+        lines.append("")
+    check = POGEMA_RESULTS / "check.json"
+    if check.is_file():
+        data = json.loads(check.read_text())
+        lines += ["### Are these the benchmark's instances?", "", f"`{data['command']}` ({data['date']}):", "",
+                  "| set | agents | instances | proven optimum (exhaustive / CBS) | = LaCAM | < LaCAM | > LaCAM | "
+                  "proven infeasible |", "|---|---|---|---|---|---|---|---|"]
+        for e in data["results"]:
+            lines.append(f"| {e['set']} | {e['num_agents']} | {e['instances']} | {e['proven_optimal']} "
+                         f"({e['by']['exhaustive']} / {e['by']['cbs']}) | {e['equal_to_lacam']} | "
+                         f"{e['below_lacam']} | {e['above_lacam']} | {e['proven_infeasible']} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def throughput_table() -> str:
+    """README: MAPFEnv against POGEMA, agent-steps/s (``env_throughput.py --json``)."""
+    data = read_result("env_throughput.json")
+    devices = sorted({r["device"] for r in data["results"]})
+    lines = [f"{measured(data)}, best of {data['repeats']} runs of {data['steps']} calls after {data['warmup']} "
+             f"warm-up calls, {data['torch_threads']} torch thread(s):", ""]
+    dev_head, dev_rule = ("device | ", "---|") if len(devices) > 1 else ("", "")
+    lines += [f"| {dev_head}B | n | mapf_torchrl agent-steps/s | POGEMA agent-steps/s | ratio |",
+              f"|{dev_rule}---:|---:|---:|---:|---:|"]
+    for r in data["results"]:
+        ratio = "n/a" if r["ratio"] is None else f"{r['ratio']:.1f}×"
+        dev = f"{r['device']} | " if dev_head else ""
+        lines.append(f"| {dev}{r['batch_size']} | {r['num_agents']} | {rate(r['mapf_torchrl_agent_steps_per_s'])} "
+                     f"| {rate(r['pogema_agent_steps_per_s'])} | {ratio} |")
+    return "\n".join(lines) + "\n"
+
+
+#: The shortest-path table's columns: (heading, the ``policy`` labels of shortest_path_baseline.py joined by "; ").
+SHORTEST_PATH_COLUMNS = (("`independent`", ("independent",)),
+                         ("`independent`, `loop_break` (value; handover)",
+                          ("independent, loop_break", "independent, loop_break, escape handover")),
+                         ("`joint`", ("joint",)), ("`joint`, `loop_break`", ("joint, loop_break",)))
+SHORTEST_PATH_ENVS = (("random_10x10", "random 10×10"), ("movingai", "MovingAI empty-8-8"))
+
+
+def shortest_path_table() -> str:
+    """README: the shortest-path policies' success / SOC over the optimum (``shortest_path_baseline.py``)."""
+    results = [(label, read_result(f"shortest_path_baseline_{env}.json")) for env, label in SHORTEST_PATH_ENVS]
+    lines = [", ".join(measured(data) for _, data in results) + ", success / SOC / optimal:", "",
+             "| env | agents | " + " | ".join(h for h, _ in SHORTEST_PATH_COLUMNS) + " |",
+             "|---|---|" + "---|" * len(SHORTEST_PATH_COLUMNS)]
+
+    def pair(row: dict | None) -> str:
+        if row is None:
+            return "–"
+        soc = "–" if row["soc_ratio"] is None else f"{row['soc_ratio']:.3f}"
+        return f"{row['success_rate']:.3f} / {soc}"
+
+    for label, data in results:
+        rows = {(r["agents"], r["policy"]): r for r in data["rows"]}
+        for n in sorted({r["agents"] for r in data["rows"]}):
+            cells = ["; ".join(pair(rows.get((n, p))) for p in policies) for _, policies in SHORTEST_PATH_COLUMNS]
+            lines.append(f"| {label} | {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def update_cost_table() -> str:
+    """README: parameters and ms per update of the joint ``dqn`` against the per-agent ``vdn`` (``update_cost.py``)."""
+    data = read_result("update_cost.json")
+    rows = {(r["algo"], r["agents"]): r for r in data["rows"]}
+    batch = data["rows"][0]["batch_size"]
+    load = ", ".join(f"{x:.2f}" for x in data["load_average_at_start"])
+    lines = [f"{measured(data)}: batch {batch}, {data['threads']} thread(s), mean of {data['updates']} updates; "
+             f"load average {load} at the start (other jobs shared the 2 cores, so the times are pessimistic):", "",
+             "| agents | `dqn` parameters | `dqn` Q-values / transition | `dqn` ms / update | `dqn` peak RSS MiB "
+             "| `vdn` parameters | `vdn` ms / update | `vdn` peak RSS MiB |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for n in sorted({n for _, n in rows}):
+        dqn, vdn = rows.get(("dqn", n)), rows.get(("vdn", n))
+        left = (f"{dqn['parameters']:,} | {dqn['q_values_per_transition']:,} | {dqn['ms_per_update']:.1f} "
+                f"| {dqn['peak_rss_mib']:.0f}" if dqn else f"— ({5 ** n:,} joint actions) | | |")
+        right = f"{vdn['parameters']:,} | {vdn['ms_per_update']:.1f} | {vdn['peak_rss_mib']:.0f}" if vdn else "— | |"
+        lines.append(f"| {n} | {left} | {right} |")
+    return "\n".join(lines) + "\n"
+
+
+#: Marker name: (the file it is in, its renderer).
+TABLES = {
+    "pogema:table": (README, lambda: pogema_readme(load_runs())),
+    "pogema:results": (RESULTS_MD, lambda: pogema_results(load_runs())),
+    "throughput:table": (README, throughput_table),
+    "shortest-path:table": (README, shortest_path_table),
+    "update-cost:table": (README, update_cost_table),
+}
+
+
+def replace_block(text: str, name: str, block: str) -> str:
+    pattern = re.compile(rf"(<!-- {name} -->\n)(.*?)(<!-- /{name} -->)", re.S)
+    if not pattern.search(text):
+        raise SystemExit(f"error: no <!-- {name} --> … <!-- /{name} --> markers")
+    return pattern.sub(lambda m: m.group(1) + block + m.group(3), text)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="only compare; exit 1 on a difference")
+    args = parser.parse_args()
+    texts = {path: path.read_text() for path, _ in TABLES.values()}
+    new = dict(texts)
+    for name, (path, render) in TABLES.items():
+        new[path] = replace_block(new[path], name, render())
+    stale = [path for path in texts if new[path] != texts[path]]
+    if args.check:
+        if stale:
+            print(f"error: {', '.join(p.relative_to(ROOT).as_posix() for p in stale)} differ from benchmarks/results; "
+                  "run python benchmarks/tables.py", file=sys.stderr)
+            sys.exit(1)
+        return
+    for path in stale:
+        write_text_atomic(path, new[path])
+        print(f"rewrote {path.relative_to(ROOT)}")
+
+
+if __name__ == "__main__":
+    main()
