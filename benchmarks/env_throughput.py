@@ -17,7 +17,7 @@ Usage::
 
     python benchmarks/env_throughput.py                      # full table
     python benchmarks/env_throughput.py --skip-pogema --batch-sizes 1024 8192 --agents 2
-    python benchmarks/env_throughput.py --json results.json
+    python benchmarks/env_throughput.py --json benchmarks/results/env_throughput.json   # the README's table
     python benchmarks/env_throughput.py --skip-pogema --agents 2 4 --collisions classic pogema   # both rules
 
 Each number is the best of ``--repeats`` timed runs of ``--steps`` calls after

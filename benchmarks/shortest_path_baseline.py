@@ -14,7 +14,8 @@ seeded draws of random ties: what the learnt values add::
     python benchmarks/shortest_path_baseline.py --agents --tie-break benchmarks/results/generalization/random_10x10_iql_n3_seed0
 
 Prints a markdown table (success, SOC / optimal, makespan, collisions per episode) and writes
-``--out`` (default ``benchmarks/results/shortest_path_baseline_<env>.json``).
+``--out`` (default ``benchmarks/results/shortest_path_baseline_<env>.json``, which ``benchmarks/tables.py``
+turns into the README's table; ``…_<env>_tie_break.json`` with ``--tie-break``).
 """
 
 from __future__ import annotations
@@ -119,7 +120,9 @@ def run() -> None:
     for r in rows:
         print(f"| {r['agents']} | {r['policy']} | {r['success_rate']:.3f} | {r['soc_ratio']:.3f} | {r['makespan']:.2f} "
               f"| {r['collisions_per_episode']:.2f} | {r['optimal_solved']:.0%} |")
-    out = args.out or Path(__file__).parent / "results" / f"shortest_path_baseline_{args.env}.json"
+    # the README's table reads shortest_path_baseline_<env>.json: a --tie-break run does not overwrite it
+    name = f"shortest_path_baseline_{args.env}{'_tie_break' if args.tie_break else ''}.json"
+    out = args.out or Path(__file__).parent / "results" / name
     write_json_atomic(out, {**provenance(), "args": vars(args) | {"out": str(out)}, "rows": rows})
 
 

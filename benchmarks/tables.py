@@ -237,8 +237,8 @@ def main() -> None:
     stale = [path for path in texts if new[path] != texts[path]]
     if args.check:
         if stale:
-            print(f"error: {', '.join(p.relative_to(ROOT).as_posix() for p in stale)} differ from benchmarks/results; "
-                  "run python benchmarks/tables.py", file=sys.stderr)
+            print(f"error: {', '.join(p.relative_to(ROOT).as_posix() for p in stale)}: not what benchmarks/results "
+                  "gives; run python benchmarks/tables.py", file=sys.stderr)
             sys.exit(1)
         return
     for path in stale:
