@@ -16,15 +16,13 @@ optimum exceeds the published SoC.
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import sys
 
 from omegaconf import OmegaConf
 
 from mapf_torchrl.benchmark import BenchmarkConfig, reference_plans
 from mapf_torchrl.envs.pogema import POGEMA_SETS, pogema_benchmark, published_results
-from mapf_torchrl.utils import write_text_atomic
+from mapf_torchrl.utils import provenance, write_json_atomic
 
 
 def main() -> None:
@@ -65,8 +63,7 @@ def main() -> None:
                   f"LaCAM's published SoC, {entry['below_lacam']} below, {above} above; "
                   f"{infeasible} proven infeasible", flush=True)
     if args.json:
-        write_text_atomic(args.json, json.dumps({
-            "command": " ".join(sys.argv), "date": datetime.date.today().isoformat(), "results": report}, indent=1))
+        write_json_atomic(args.json, {**provenance(), "results": report})
     sys.exit(1 if bad else 0)
 
 

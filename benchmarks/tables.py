@@ -45,10 +45,17 @@ def read_result(name: str) -> dict:
     return json.loads(path.read_text())
 
 
+def command_line(data: dict) -> str:
+    """The results file's command as run from the checkout (``provenance()`` records the script's bare name)."""
+    command = data["command"]
+    return f"python {command}" if command.startswith("benchmarks/") else f"python benchmarks/{command}"
+
+
 def measured(data: dict) -> str:
     """``command`` (date, commit, machine): where a results file came from (``mapf_torchrl.utils.provenance``)."""
     commit = f", commit {data['commit']}" if data.get("commit") else ""
-    return f"`python benchmarks/{data['command']}` ({data['date'][:10]}{commit}; {data['machine']})"
+    machine = f"; {data['machine']}" if data.get("machine") else ""
+    return f"`{command_line(data)}` ({data['date'][:10]}{commit}{machine})"
 
 
 def rate(value: float | None) -> str:
@@ -132,7 +139,7 @@ def pogema_results(runs) -> str:
     check = POGEMA_RESULTS / "check.json"
     if check.is_file():
         data = json.loads(check.read_text())
-        lines += ["### Are these the benchmark's instances?", "", f"`{data['command']}` ({data['date']}):", "",
+        lines += ["### Are these the benchmark's instances?", "", f"{measured(data)}:", "",
                   "| set | agents | instances | proven optimum (exhaustive / CBS) | = LaCAM | < LaCAM | > LaCAM | "
                   "proven infeasible |", "|---|---|---|---|---|---|---|---|"]
         for e in data["results"]:
