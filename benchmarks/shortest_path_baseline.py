@@ -14,14 +14,14 @@ seeded draws of random ties: what the learnt values add::
     python benchmarks/shortest_path_baseline.py --agents --tie-break benchmarks/results/generalization/random_10x10_iql_n3_seed0
 
 Prints a markdown table (success, SOC / optimal, makespan, collisions per episode) and writes
-``--out`` (default ``benchmarks/results/shortest_path_baseline_<env>.json``).
+``--out`` (default ``benchmarks/results/shortest_path_baseline_<env>.json``, which ``benchmarks/tables.py``
+turns into the README's table; ``…_<env>_tie_break.json`` with ``--tie-break``).
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import sys
 import time
 from pathlib import Path
@@ -62,7 +62,7 @@ def run() -> None:
     from mapf_torchrl.cli import CONFIG_DIR
     from mapf_torchrl.config import TrainConfig
     from mapf_torchrl.evaluation import JOINT_VALUE_KEY, OptimumCache, ShortestPathPolicy, evaluate
-    from mapf_torchrl.utils import write_text_atomic
+    from mapf_torchrl.utils import provenance, write_json_atomic
 
     torch.set_num_threads(1)
     rows, optimum = [], OptimumCache()
@@ -120,10 +120,10 @@ def run() -> None:
     for r in rows:
         print(f"| {r['agents']} | {r['policy']} | {r['success_rate']:.3f} | {r['soc_ratio']:.3f} | {r['makespan']:.2f} "
               f"| {r['collisions_per_episode']:.2f} | {r['optimal_solved']:.0%} |")
-    out = args.out or Path(__file__).parent / "results" / f"shortest_path_baseline_{args.env}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out, json.dumps({"date": str(datetime.date.today()), "args": vars(args) | {"out": str(out)},
-                                       "rows": rows}, indent=2, default=str))
+    # the README's table reads shortest_path_baseline_<env>.json: a --tie-break run does not overwrite it
+    name = f"shortest_path_baseline_{args.env}{'_tie_break' if args.tie_break else ''}.json"
+    out = args.out or Path(__file__).parent / "results" / name
+    write_json_atomic(out, {**provenance(), "args": vars(args) | {"out": str(out)}, "rows": rows})
 
 
 if __name__ == "__main__":
