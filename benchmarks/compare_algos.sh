@@ -7,8 +7,10 @@
 # time, one torch thread each.
 set -euo pipefail
 env=${1:-seed_2}; shift || true
+# an env option with a recipe trains with it (conf/experiment/<env>.yaml)
+opt=$(python -c "from mapf_torchrl.cli import training_option; print(training_option('$env'))")
 tag=$(printf '%s' "$*" | tr -c 'A-Za-z0-9._-' '_')
 out=benchmarks/results/algos_${env}${tag:+_$tag}
-python -m mapf_torchrl.train --multirun env="$env" seed="${SEEDS:-0,1,2}" algo=dqn,iql,vdn,qmix \
+python -m mapf_torchrl.train --multirun "$opt" seed="${SEEDS:-0,1,2}" algo=dqn,iql,vdn,qmix \
   progress=false gif=false hydra.sweep.dir="$out" "$@"
 python -m mapf_torchrl.compare "$out"

@@ -39,6 +39,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from mapf_torchrl.metrics import format_mean_std as mean_std
+from mapf_torchrl.cli import training_option
 from mapf_torchrl.utils import provenance, write_json_atomic
 
 #: (success, SOC / optimal) targets of the generalization issue, per env option and agent count.
@@ -47,7 +48,7 @@ TARGETS = {("random_10x10", 2): (0.98, 1.05), ("random_10x10", 3): (0.95, 1.10)}
 
 def train(env: str, n: int, seed: int, run_dir: Path, extra: list[str], retrain: bool) -> dict:
     if retrain or not (run_dir / "eval.json").exists():
-        cmd = [sys.executable, "-m", "mapf_torchrl.train", f"env={env}", f"env.num_agents={n}", f"seed={seed}",
+        cmd = [sys.executable, "-m", "mapf_torchrl.train", training_option(env), f"env.num_agents={n}", f"seed={seed}",
                "threads=1", "progress=false", f"hydra.run.dir={run_dir}", *extra]
         print("$", " ".join(cmd[1:]), flush=True)
         with open(run_dir.with_suffix(".log"), "w") as log:

@@ -24,9 +24,8 @@ import time
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 
-from mapf_torchrl.cli import CONFIG_DIR
+from mapf_torchrl.cli import compose_config
 from mapf_torchrl.envs.dynamics import decode_joint_action, framed_cells, framed_free_cells, resolve_framed_moves
 from mapf_torchrl.envs.grid import sample_random_instances
 from mapf_torchrl.envs.instances import RandomInstances
@@ -89,14 +88,13 @@ def check_env(device: torch.device, batch: int, steps: int) -> dict:
 
 def check_training(device: torch.device) -> dict:
     """One batch of training (one update) and the final greedy evaluation, with and without loop_break, on ``device``."""
-    overrides = ["env=random_10x10", f"device={device.type}", "total_frames=512", "frames_per_batch=512",
+    overrides = ["experiment=random_10x10", f"device={device.type}", "total_frames=512", "frames_per_batch=512",
                  "env.num_envs=64", "env.max_steps=16", "updates_per_batch=1", "replay.memory_capacity=1024",
                  "replay.batch_size=64", "eval_episodes=8", "eval_interval=512", "checkpoint_interval=1000000",
                  "stop_on_success=false", "progress=false", "gif=false", "time_limit_s=null"]
     out = {}
     for loop_break in (False, True):
-        with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-            cfg = compose("config", overrides=overrides + [f"loop_break={str(loop_break).lower()}"])
+        cfg = compose_config(*overrides, f"loop_break={str(loop_break).lower()}")
         with tempfile.TemporaryDirectory() as run_dir:
             result = train(cfg, Path(run_dir))
         out["loop_break" if loop_break else "greedy"] = {

@@ -54,13 +54,10 @@ def run() -> None:
     args = parser.parse_args()
 
     import torch
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
 
     from mapf_torchrl import builders as B
-    from mapf_torchrl.checkpoint import load_checkpoint
-    from mapf_torchrl.cli import CONFIG_DIR
-    from mapf_torchrl.config import TrainConfig
+    from mapf_torchrl.cli import compose_config
+    from mapf_torchrl.runs import load_run
     from mapf_torchrl.evaluation import JOINT_VALUE_KEY, OptimumCache, ShortestPathPolicy, evaluate
     from mapf_torchrl.utils import provenance, write_json_atomic
 
@@ -82,9 +79,7 @@ def run() -> None:
             if (loop_break or algo == "dqn") and n > 5:
                 continue
             if algo not in envs:
-                with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-                    cfg = compose("config", overrides=[f"env={args.env}", f"env.num_agents={n}", f"algo={algo}",
-                                                       *args.extra])
+                cfg = compose_config(f"env={args.env}", f"env.num_agents={n}", f"algo={algo}", *args.extra)
                 envs[algo] = B.make_env(cfg, num_envs=min(250, args.episodes), seed=args.seed, split="eval")
             measure(n, label, ShortestPathPolicy(envs[algo]), envs[algo], loop_break, escape)
 
@@ -101,11 +96,10 @@ def run() -> None:
 
     controls = set()
     for run in args.tie_break:
-        ckpt = load_checkpoint(run, key="--tie-break")
-        cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), ckpt["config"])
-        env = B.make_env(cfg, num_envs=min(250, args.episodes), seed=args.seed, split="eval")
-        actor = B.make_actor(cfg, env)
-        actor.load_state_dict(ckpt["actor"])
+        trained = load_run(run, key="--tie-break")
+        cfg = trained.cfg
+        env = trained.make_env(num_envs=min(250, args.episodes), seed=args.seed)
+        actor = trained.make_actor(env)
         n = cfg.env.num_agents
         tied = [(f"{cfg.algo.name} Q ties ({run.name})", ShortestPathPolicy(env, tie_break=actor))]
         if (cfg.env.kind, n) not in controls:

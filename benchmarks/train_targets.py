@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 
 from mapf_torchrl.metrics import first_reaching, median
+from mapf_torchrl.cli import training_option
 from mapf_torchrl.utils import provenance, write_json_atomic
 
 TARGETS = {"seed_2": 1.05, "seed_3": 1.10, "seed_4": 1.10}
@@ -30,7 +31,7 @@ TARGETS = {"seed_2": 1.05, "seed_3": 1.10, "seed_4": 1.10}
 def run(env: str, seed: int, out: Path, extra: list[str]) -> dict:
     run_dir = out / f"{env}_seed{seed}"
     ratio = TARGETS.get(env, 1.10)
-    cmd = [sys.executable, "-m", "mapf_torchrl.train", f"env={env}", f"seed={seed}", f"stop_soc_ratio={ratio}",
+    cmd = [sys.executable, "-m", "mapf_torchrl.train", training_option(env), f"seed={seed}", f"stop_soc_ratio={ratio}",
            "progress=false", f"hydra.run.dir={run_dir}", *extra]
     print("$", " ".join(cmd[1:]), flush=True)
     subprocess.run(cmd, check=True)

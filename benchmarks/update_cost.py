@@ -1,6 +1,6 @@
 """Cost of one learning update as the number of agents grows: centralized joint DQN vs per-agent VDN.
 
-Builds the training pipeline's own learner (``train.Learner``: actor, loss, target updater,
+Builds the training pipeline's own learner (``algorithms.Learner``: actor, loss, target updater,
 Adam, replay buffer) for random 10×10 instances with ``n`` agents, fills the buffer with
 random-action transitions, and times ``--updates`` optimizer steps (batch ``replay.batch_size``).
 Each ``(algo, n)`` runs in its own process so that its peak resident memory is its own::
@@ -34,29 +34,27 @@ DEFAULT_AGENTS = {"dqn": [2, 3, 4, 5, 6], "iql": [2, 4, 8, 16], "vdn": [2, 3, 4,
 def measure(algo: str, n: int, updates: int, threads: int) -> dict:
     """One ``(algo, n)`` in this process: build, fill the buffer, time the updates."""
     import torch
-    from hydra import compose, initialize_config_dir
     from torchrl.envs.utils import step_mdp
 
     from mapf_torchrl import builders as B
-    from mapf_torchrl.cli import CONFIG_DIR
-    from mapf_torchrl.train import Learner
+    from mapf_torchrl.algorithms import get_algo
+    from mapf_torchrl.cli import compose_config
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("config", overrides=[f"algo={algo}", "env=random_10x10", f"env.num_agents={n}"])
+    cfg = compose_config(f"algo={algo}", "experiment=random_10x10", f"env.num_agents={n}")
     env = B.make_env(cfg, num_envs=256)
-    learner = Learner.build(cfg, env)
+    learner = get_algo(cfg).build(env)
     td = env.reset()
     for _ in range(4):  # 1,024 random-action transitions
         td = env.rand_step(td)
-        learner.replay.extend(td.select(*B.replay_keys(cfg)).reshape(-1))
+        learner.extend(td)
         td = step_mdp(td)
     for _ in range(5):  # warm-up
-        learner.update(cfg)
+        learner.update()
     start = time.perf_counter()
     for _ in range(updates):
-        learner.update(cfg)
+        learner.update()
     ms = (time.perf_counter() - start) / updates * 1e3
     actor = learner.actor
     q_per_transition = n * 5 if env.factored else env.action_spec_unbatched.space.n

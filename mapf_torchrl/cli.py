@@ -22,6 +22,20 @@ def _config_dir() -> Path:
 CONFIG_DIR = _config_dir()
 
 
+def compose_config(*overrides: str, config_name: str = "config"):
+    """The composed config of ``python -m mapf_torchrl.train <overrides>`` (or of ``config_name``), outside Hydra's app.
+
+    For scripts and notebooks: ``compose_config("experiment=random_10x10", "algo=iql")``.
+    """
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        return compose(config_name, overrides=list(overrides))
+
+
+def training_option(name: str) -> str:
+    """The override that trains on env option ``name``: its recipe ``experiment=name`` where there is one, else ``env=name``."""
+    return f"experiment={name}" if (CONFIG_DIR / "experiment" / f"{name}.yaml").is_file() else f"env={name}"
+
+
 def run_dir_of(cfg) -> Path:
     """The directory a run writes into: ``resume``'s dir when resuming, else Hydra's output dir."""
     return Path(cfg.resume) if cfg.get("resume") else Path(HydraConfig.get().runtime.output_dir)
