@@ -24,7 +24,9 @@ from .dynamics import (
 )
 from .grid import validate_instance
 from .instances import InstancePool, InstanceSource, RandomInstances, movingai_pool
-from .observations import AGENT, BLOCK, FREE, GOAL, get_observation  # noqa: F401  (re-exported)
+from .observations import (  # noqa: F401  (AGENT, BLOCK, FREE, GOAL re-exported)
+    AGENT, BLOCK, DEFAULT_FOV_RADIUS, FOV_SCALARS, FREE, GOAL, FovObservation, get_observation,
+)
 from .rewards import RewardConfig, ShapingInputs, get_heuristic, no_shaping, reward_components
 
 REWARD_KEYS = ("collision", "arrival", "step", "heuristic")
@@ -72,7 +74,7 @@ class MAPFEnv(EnvBase):
         device: torch device of every tensor.
         seed: seeds the env's ``torch.Generator`` (see :meth:`set_seed`).
         observation: encoding of ``"observation"``, a name in
-            :data:`~mapf_torchrl.envs.observations.OBSERVATIONS` (``seed``, ``channels``, ``distance``).
+            :data:`~mapf_torchrl.envs.observations.OBSERVATIONS` (``seed``, ``channels``, ``distance``, ``fov``).
         action_mask: also emit ``"action_mask"``, the joint actions in which no agent
             moves into a block or off the grid (factored: ``("agents", "action_mask")``, per agent).
         action_mode: ``"joint"`` (one action id over ``5ⁿ`` joint actions) or ``"factored"``
@@ -80,6 +82,7 @@ class MAPFEnv(EnvBase):
         collisions: ``"classic"`` (every agent of a vertex conflict waits) or ``"pogema"``
             (POGEMA 1.4.0's ``collision_system="soft"``: the lowest-index agent enters);
             :data:`~mapf_torchrl.envs.dynamics.COLLISION_RULES`.
+        fov_radius: ``observation="fov"``: the window's radius ``r`` (``2r + 1`` cells a side), at least 1.
 
     Specs:
         With ``n`` agents on an ``H×W`` grid and batch ``*B``:
@@ -121,6 +124,17 @@ class MAPFEnv(EnvBase):
         - reward: ``("agents", "reward")`` float32 ``(*B, n, 1)``, each agent's summed
           components, and the team ``"reward"`` ``(*B, 1)``, their sum (what the mixers learn);
         - done, terminated, truncated: shared, at the root, as above.
+
+        With ``observation="fov"`` (factored mode only; radius ``r = fov_radius``) the root
+        ``"observation"`` is the seed encoding ``(*B, H·W)`` and the agents' entries are
+        (:class:`~mapf_torchrl.envs.observations.FovObservation`), shaped by ``r`` alone:
+
+        - ``("agents", "observation")``: float32 ``(*B, n, 8, 2r + 1, 2r + 1)``, agent ``i``'s window
+          centred on it, off-map cells as blocks: blocks, other agents, own cost-to-go relative to
+          its cell, own goal (or its direction on the border), the others' cost-to-go and
+          shortest-path moves on their cells, everyone's previous positions;
+        - ``("agents", "scalars")``: float32 ``(*B, n, 4)``: ``log1p(distance to go) / 4``, on its
+          goal, and the unit vector towards the goal.
     """
 
     batch_locked = True
@@ -145,6 +159,7 @@ class MAPFEnv(EnvBase):
         action_mask: bool = False,
         action_mode: str = "joint",
         collisions: str = "classic",
+        fov_radius: int = DEFAULT_FOV_RADIUS,
     ):
         if source is None:
             if grid is None or starts is None or goals is None:
@@ -169,7 +184,13 @@ class MAPFEnv(EnvBase):
                 f"use fewer agents, action_mode='factored', or raise max_joint_actions deliberately"
             )
         self._heuristic = get_heuristic(heuristic)
-        self._obs_kind = get_observation(observation)
+        if int(fov_radius) < 1:
+            raise ValueError(f"fov_radius must be >= 1, got {fov_radius}")
+        self._obs_kind = get_observation(observation, fov_radius=int(fov_radius))
+        self._fov = isinstance(self._obs_kind, FovObservation)
+        if self._fov and not self.factored:
+            raise ValueError("observation=fov is a per-agent view: it needs action_mode='factored' (iql, vdn, qmix), "
+                             "not the joint action space")
         super().__init__(device=device, batch_size=batch_size)
         if self.device is None:
             self._device = torch.device("cpu")
@@ -178,6 +199,7 @@ class MAPFEnv(EnvBase):
         self.max_steps, self.heuristic_name = int(max_steps), heuristic
         self.heuristic_weight, self.gamma, self.rewards = float(heuristic_weight), float(gamma), rewards
         self.observation, self.action_mask, self.action_mode = observation, bool(action_mask), action_mode
+        self.fov_radius = int(fov_radius)
         self._obs_shape = self._obs_kind.shape(n, self.height, self.width)
         self._agent_obs_shape = self._obs_kind.agent_shape(self.height, self.width) if self.factored else None
         self._num_envs = batch_size.numel()
@@ -206,6 +228,8 @@ class MAPFEnv(EnvBase):
         extra, agents = {}, {}
         if self.factored:
             agents["observation"] = Unbounded(shape=(*B, n, *self._agent_obs_shape), dtype=torch.float32)
+            if self._fov:
+                agents["scalars"] = Unbounded(shape=(*B, n, len(FOV_SCALARS)), dtype=torch.float32)
             if self.action_mask:
                 agents["action_mask"] = Binary(shape=(*B, n, NUM_ACTIONS), dtype=torch.bool)
             extra["agents"] = Composite(agents, shape=(*B, n))
@@ -268,7 +292,9 @@ class MAPFEnv(EnvBase):
         inside = (row >= 0) & (row < H) & (col >= 0) & (col < W)
         #: framed cell id -> index into the flat observation of its batch element (-1 on the frame).
         self._obs_index = torch.where(inside, row * W + col, -1)
-        if self.factored:
+        if self._fov:  # the windows read _blocked and _dist; the positions one step before:
+            self._previous = torch.zeros(N, n, 2, dtype=torch.long, device=dev)
+        elif self.factored:
             self._agent_static = torch.zeros(N, n, 3, H * W, device=dev)
         else:  # the (5ⁿ, n) table of per-agent actions of every joint id
             self._num_joint_actions = num_joint_actions(n)
@@ -333,9 +359,14 @@ class MAPFEnv(EnvBase):
         if reward is not None:
             out["reward"] = reward.sum(-1, keepdim=True)
         valid = framed_valid_moves(cells, self._free, self.width) if self.action_mask else None
-        if self.factored:
+        if self._fov:
+            window, scalars = self._obs_kind.views(
+                self._blocked, self._dist, self._goals, state["positions"], self._previous)
+            agents = {"observation": window, "scalars": scalars}
+        elif self.factored:
             agents = {"observation": self._obs_kind.agent_observe(self._agent_static, flat_cells)}
             agents["observation"] = agents["observation"].reshape(len(cells), self.num_agents, *self._agent_obs_shape)
+        if self.factored:
             if reward is not None:
                 agents["reward"] = reward.unsqueeze(-1)
             if valid is not None:
@@ -372,7 +403,7 @@ class MAPFEnv(EnvBase):
             self._free[idx], self._goal_cells[idx] = framed_free_cells(blocked), framed_cells(goals, self.width)
             self._dist[idx] = dist.reshape(len(idx), n, -1).to(torch.float32)
             self._static_obs[idx] = self._obs_kind.static(blocked, goals, self._dist[idx]).to(self._static_obs.dtype)
-            if self.factored:
+            if self.factored and not self._fov:
                 self._agent_static[idx] = self._obs_kind.agent_static(self._static_obs[idx], goals, self.width)
         k, dev = len(idx), self.device
         starts = self._starts[idx]
@@ -390,6 +421,8 @@ class MAPFEnv(EnvBase):
             prev = tensordict if "positions" in tensordict.keys() else self._last
             for key, value in fresh.items():
                 fresh[key] = self._flat(prev, key, *value.shape[1:]).index_copy(0, idx, value)
+        if self._fov:  # where the agents stood one step before: at reset, where they stand
+            self._previous = self._previous.index_copy(0, idx, starts) if partial else fresh["positions"].clone()
         zeros = torch.zeros(N, n, dtype=torch.float32, device=self.device)
         out = self._output(fresh, framed_cells(fresh["positions"], self.width), {k: zeros for k in REWARD_KEYS})
         self._last = out
@@ -427,6 +460,8 @@ class MAPFEnv(EnvBase):
             "collisions": self._flat(tensordict, "collisions", 1) + collided.sum(-1, keepdim=True),
             "step_count": step_count,
         }
+        if self._fov:
+            self._previous = positions
         out = self._output(state, cells, components, reward)
         self._last = out
         return out

@@ -19,6 +19,11 @@ static part (:meth:`Observation.agent_static`, :meth:`Observation.agent_observe`
 positions, the other agents' goals]``. Agent ``i``'s own position is always channel 1, as in the
 joint planes, so the window readout of :class:`~mapf_torchrl.models.AgentConvFeatures` finds it.
 The seed encoding has no agent-centric form.
+
+``fov`` (:class:`FovObservation`, factored mode only) is the one whose per-agent shape depends on
+neither the map nor the number of agents: an ``(8, 2r + 1, 2r + 1)`` window centred on each agent
+(blocks, the others, cost-to-go fields, goal, the previous positions) plus 4 scalars per agent,
+gathered from whole-map planes with one indexing op per step.
 """
 
 from __future__ import annotations
@@ -26,6 +31,8 @@ from __future__ import annotations
 import functools
 
 import torch
+
+from .dynamics import ACTION_DELTAS
 
 #: Seed Table 1 values of the ``seed`` observation.
 FREE, BLOCK, GOAL, AGENT = 1.0, 2.0, 5.0, 100.0
@@ -148,8 +155,140 @@ OBSERVATIONS: dict[str, Observation] = {
 }
 
 
-def get_observation(name: str) -> Observation:
-    """``OBSERVATIONS[name]``; ``ValueError`` naming the known encodings otherwise."""
+def get_observation(name: str, fov_radius: int | None = None) -> Observation:
+    """``OBSERVATIONS[name]`` (for ``fov``, of radius ``fov_radius`` when given); ``ValueError`` for unknown names."""
     if name not in OBSERVATIONS:
         raise ValueError(f"unknown observation {name!r}; choose one of {sorted(OBSERVATIONS)}")
+    if name == "fov" and fov_radius is not None:
+        return FovObservation(fov_radius)
     return OBSERVATIONS[name]
+
+
+# --------------------------------------------------------------------------- fov: local views
+
+
+#: Default ``fov_radius`` of :class:`~mapf_torchrl.envs.MAPFEnv`: an 11×11 window.
+DEFAULT_FOV_RADIUS = 5
+#: The channels of one agent's ``fov`` window, in order (see :class:`FovObservation`).
+FOV_CHANNELS = ("blocks", "others", "cost_to_go", "goal", "others_cost_to_go", "others_move_row",
+                "others_move_col", "previous")
+#: The per-agent scalars of ``observation=fov``, in order (see :class:`FovObservation`).
+FOV_SCALARS = ("distance_to_go", "at_goal", "goal_row", "goal_col")
+#: ``cost_to_go`` of cells with a difference of more than this many radii, blocks and cells off the map.
+FOV_FAR = 2.0
+
+
+def log_distance(d: torch.Tensor) -> torch.Tensor:
+    """``log1p(d) / 4``: a distance to go that tells 30 steps from 300 on any map (about 1.0 at 54 steps)."""
+    return torch.log1p(d) / 4
+
+
+@functools.lru_cache(maxsize=None)
+def window_offsets(radius: int, device: torch.device) -> torch.Tensor:
+    """``((2r + 1)², 2)`` long (d_row, d_col) of a window's cells, row-major; the centre is at index ``K // 2``."""
+    span = torch.arange(-radius, radius + 1, device=device)
+    return torch.cartesian_prod(span, span)
+
+
+def window_cells(positions: torch.Tensor, radius: int, height: int, width: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The cells of the ``(2r + 1)×(2r + 1)`` window around each of ``positions`` ``(..., 2)`` (row, col).
+
+    Returns:
+        ``(flat, inside)``, both ``(..., (2r + 1)²)``: the row-major flat cell id (row · W + col; clamped onto
+        the map where the cell is off it) and whether the cell is on the ``height × width`` map.
+    """
+    cells = positions.unsqueeze(-2) + window_offsets(radius, positions.device)
+    row, col = cells.unbind(-1)
+    inside = (row >= 0) & (row < height) & (col >= 0) & (col < width)
+    return row.clamp(0, height - 1) * width + col.clamp(0, width - 1), inside
+
+
+class FovObservation(SeedObservation):
+    """Agent-centric ``(8, 2r + 1, 2r + 1)`` windows and 4 scalars per agent; the size of neither depends on H, W, n.
+
+    Factored mode only: the joint ``"observation"`` stays the seed encoding (for renderers and logs), and the
+    per-agent entries are ``("agents", "observation")`` and ``("agents", "scalars")``. The window of agent
+    ``i`` is centred on ``i``; cells off the map read as blocks. Its channels (:data:`FOV_CHANNELS`):
+
+    0. ``blocks``: 1 on blocks and off the map.
+    1. ``others``: 1 on the other agents.
+    2. ``cost_to_go``: ``i``'s BFS distance to its goal relative to its own cell, ``(d(cell) − d(i)) / r``,
+       clipped to ``[−FOV_FAR, FOV_FAR]``; blocks, cells off the map and unreachable ones read :data:`FOV_FAR`.
+       Relative, so the slope is the same 1/r per step however far the goal is.
+    3. ``goal``: 1 on ``i``'s goal, or, when the goal is outside the window, on the window's border cell
+       towards it (the offset scaled onto the border).
+    4. ``others_cost_to_go``: on each other agent ``j``, ``log_distance`` of ``j``'s BFS distance to its goal.
+    5. 6. ``others_move_row``, ``others_move_col``: on each other agent ``j``, the (d_row, d_col) of ``j``'s
+       shortest-path move (the first of up, down, right, left, stay that lowers its distance; stay on its goal).
+    7. ``previous``: 1 on the cells the agents (``i`` included) stood on one step before (at reset, where they stand).
+
+    Scalars (:data:`FOV_SCALARS`): ``log_distance`` of ``i``'s distance to go, whether ``i`` is on its goal,
+    and the unit vector (row, col) from ``i`` towards its goal (0, 0 on it).
+    """
+
+    name = "fov"
+
+    def __init__(self, radius: int = DEFAULT_FOV_RADIUS):
+        if int(radius) < 1:
+            raise ValueError(f"fov_radius must be >= 1, got {radius}")
+        self.radius = int(radius)
+
+    def agent_shape(self, height, width):
+        size = 2 * self.radius + 1
+        return (len(FOV_CHANNELS), size, size)
+
+    def views(
+        self, blocked: torch.Tensor, dist: torch.Tensor, goals: torch.Tensor, positions: torch.Tensor,
+        previous: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every agent's window and scalars.
+
+        Args:
+            blocked: ``(N, H, W)`` bool.
+            dist: ``(N, n, H·W)`` float BFS distance of each agent's goal (``UNREACHABLE`` on blocks).
+            goals, positions, previous: ``(N, n, 2)`` long (row, col): goals, cells now, cells one step before.
+
+        Returns:
+            ``(N, n, 8, 2r + 1, 2r + 1)`` float32 windows and ``(N, n, 4)`` float32 scalars.
+        """
+        N, n = positions.shape[:2]
+        H, W = blocked.shape[-2:]
+        r, size = self.radius, 2 * self.radius + 1
+        K, centre = size * size, size * size // 2
+        flat, inside = window_cells(positions, r, H, W)  # (N, n, K)
+        # Own distance field over the own window: one gather.
+        d = torch.where(inside, dist.gather(2, flat), float("inf"))
+        here = d[..., centre]
+        cost = ((d - here.unsqueeze(-1)) / r).clamp(-FOV_FAR, FOV_FAR).nan_to_num(FOV_FAR)
+        # Each agent's shortest-path move, read off the 4 neighbours of its window centre (r >= 1).
+        steps = torch.tensor([dr * size + dc for dr, dc in ACTION_DELTAS], device=d.device)
+        best = d[..., centre + steps].argmin(-1)  # ties: the first action; stay where nothing is lower
+        move = torch.tensor(ACTION_DELTAS, dtype=torch.float32, device=d.device)[best]  # (N, n, 2)
+        # Planes over the whole map, then every agent's window from them: one gather.
+        cells = positions[..., 0] * W + positions[..., 1]
+        planes = torch.zeros(N, 5, H * W, device=d.device)
+        planes[:, 0] = blocked.reshape(N, -1)
+        values = torch.stack([torch.ones_like(here), log_distance(here), move[..., 0], move[..., 1]], 1)
+        planes[:, 1:].scatter_(2, cells.unsqueeze(1).expand(N, 4, n), values)
+        previous_plane = torch.zeros(N, H * W, device=d.device)
+        previous_plane.scatter_(1, previous[..., 0] * W + previous[..., 1], 1.0)
+        planes = torch.cat([planes, previous_plane.unsqueeze(1)], 1)
+        seen = planes.gather(2, flat.reshape(N, 1, n * K).expand(N, 6, n * K)).reshape(N, 6, n, K).transpose(1, 2)
+        seen = seen * inside.unsqueeze(2)
+        seen[:, :, 0] += (~inside).to(torch.float32)
+        seen[:, :, 1:5, centre] = 0.0  # the agent itself is no other
+        # The own goal, or its projection onto the window's border.
+        offset = goals - positions
+        reach = offset.abs().amax(-1, keepdim=True).clamp(min=1)
+        shown = torch.where(reach > r, torch.round(offset * r / reach).long(), offset)
+        goal = torch.zeros(N, n, K, device=d.device)
+        goal.scatter_(2, ((shown[..., 0] + r) * size + shown[..., 1] + r).unsqueeze(-1), 1.0)
+        window = torch.cat([seen[:, :, :1], seen[:, :, 1:2], cost.unsqueeze(2), goal.unsqueeze(2), seen[:, :, 2:]], 2)
+        direction = offset.to(torch.float32)
+        direction = direction / direction.norm(dim=-1, keepdim=True).clamp(min=1e-6)
+        at_goal = (offset == 0).all(-1, keepdim=True).to(torch.float32)
+        scalars = torch.cat([log_distance(here).unsqueeze(-1), at_goal, direction], -1)
+        return window.reshape(N, n, len(FOV_CHANNELS), size, size), scalars
+
+
+OBSERVATIONS["fov"] = FovObservation()
