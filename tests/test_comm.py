@@ -1,0 +1,124 @@
+"""CommQNet: the neighbour mask, size invariance, the no-communication ablation, a DQN step, the QValueActor."""
+
+import pytest
+import torch
+from tensordict.nn import TensorDictModule
+from torchrl.objectives import DQNLoss, SoftUpdate
+
+from mapf_torchrl.comm import CommQNet, StateSummary, make_comm_actor, neighbours
+from mapf_torchrl.envs import MAPFEnv
+from mapf_torchrl.envs.observations import FOV_CHANNELS, FOV_SCALARS
+
+VIEW = (len(FOV_CHANNELS), 5, 5)
+
+
+def inputs(positions, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    n = len(positions)
+    return (torch.rand(1, n, *VIEW, generator=g), torch.rand(1, n, len(FOV_SCALARS), generator=g),
+            torch.tensor([positions]))
+
+
+def net(**kw):
+    torch.manual_seed(0)
+    return CommQNet(view_shape=VIEW, hidden=32, comm_radius=2, max_neighbours=4, **kw).eval()
+
+
+def test_agent_outside_radius_changes_nothing():
+    # Agent 2 is within the radius of agent 1 only, agent 3 of nobody; agent 0 hears agent 1 alone.
+    model = net(comm_rounds=1)
+    view, scalars, positions = inputs([(3, 3), (3, 5), (3, 7), (12, 12)])
+    q = model(view, scalars, positions)[0]
+    moved = positions.clone()
+    moved[0, 3] = torch.tensor([20, 0])
+    view2, scalars2 = view.clone(), scalars.clone()
+    view2[0, 2:] += 1.0  # agents 2 and 3 see and feel something else
+    scalars2[0, 2:] -= 1.0
+    q2 = model(view2, scalars2, moved)[0]
+    torch.testing.assert_close(q2[0], q[0])  # agent 2 is at Chebyshev distance 4 > 2 from agent 0
+    assert not torch.allclose(q2[1], q[1])  # ...but a neighbour of agent 1
+    assert not torch.allclose(q2[2], q[2])
+
+
+def test_neighbours_within_radius_nearest_first_and_capped():
+    positions = torch.tensor([[[5, 5], [5, 6], [7, 7], [3, 5], [8, 5], [0, 0]]])
+    index, valid, relative = neighbours(positions, radius=2, max_neighbours=2)
+    assert index.shape == valid.shape == (1, 6, 2)
+    assert index[0, 0].tolist() == [1, 3] and valid[0, 0].all()  # distances 1 and 2; (7, 7) is farther
+    torch.testing.assert_close(relative[0, 0], torch.tensor([[0.0, 0.5], [-1.0, 0.0]]))
+    assert not valid[0, 5].any()  # agent 5 hears nobody
+    mask = torch.tensor([[True, False, True, True, True, True]])
+    index, valid, _ = neighbours(positions, radius=2, max_neighbours=2, agent_mask=mask)
+    assert index[0, 0].tolist() == [3, 2]  # padding agent 1 is heard by no one
+
+
+def test_no_communication_rounds_means_independent_agents():
+    model = net(comm_rounds=0)
+    view, scalars, positions = inputs([(0, 0), (0, 1), (1, 0), (1, 1)])
+    q = model(view, scalars, positions)
+    for i in range(4):
+        alone = model(view[:, i:i + 1], scalars[:, i:i + 1], positions[:, i:i + 1])
+        torch.testing.assert_close(alone[0, 0], q[0, i])
+
+
+def test_padding_agents_are_not_heard():
+    model = net(comm_rounds=2)
+    view, scalars, positions = inputs([(0, 0), (0, 1), (1, 1)])
+    mask = torch.tensor([[True, True, False]])
+    q = model(view, scalars, positions, mask)
+    torch.testing.assert_close(q[:, :2], model(view[:, :2], scalars[:, :2], positions[:, :2]))
+
+
+def test_output_shape_invariant_to_map_and_agents():
+    model = None
+    for H, W, n in [(6, 6, 2), (12, 9, 5), (16, 16, 11)]:
+        env = MAPFEnv.random(H, W, n, batch_size=(2,), action_mode="factored", observation="fov", fov_radius=3,
+                             seed=0)
+        actor = model or make_comm_actor(env, hidden=32, comm_rounds=2)
+        model = actor
+        td = actor(env.reset())
+        assert td["agents", "action_value"].shape == (2, n, 5)
+        assert td["agents", "action"].shape == (2, n)
+
+
+def test_actor_masks_actions_and_emits_a_size_free_state():
+    env = MAPFEnv.random(8, 8, 3, batch_size=(2,), action_mode="factored", observation="fov", action_mask=True,
+                         seed=0)
+    actor = make_comm_actor(env, hidden=32, emit_embedding=True)
+    td = actor(env.reset())
+    chosen = td["agents", "action_mask"].gather(-1, td["agents", "action"].unsqueeze(-1))
+    assert chosen.all()
+    summary = TensorDictModule(StateSummary(), [("agents", "embedding")], ["comm_state"])
+    assert summary(td)["comm_state"].shape == (2, 64)
+
+
+def test_bad_env():
+    env = MAPFEnv.random(6, 6, 2, action_mode="factored", observation="distance")
+    with pytest.raises(ValueError, match="observation=fov"):
+        make_comm_actor(env)
+    with pytest.raises(ValueError, match="comm_radius >= 1"):
+        CommQNet(comm_radius=0)
+
+
+def test_dqn_train_step_on_agent_keys():
+    env = MAPFEnv.random(7, 7, 3, batch_size=(4,), action_mode="factored", observation="fov", fov_radius=2,
+                         max_steps=8, seed=0)
+    actor = make_comm_actor(env, hidden=16, conv_channels=8, comm_rounds=1)
+    with torch.no_grad():
+        data = env.rollout(4, actor).reshape(-1)
+    agents = data["next", "agents"]
+    for key in ("done", "terminated"):  # the shared flags, per agent
+        agents.set(key, data["next", key].unsqueeze(-2).expand(*agents.batch_size, 1))
+    loss = DQNLoss(actor, action_space="categorical", delay_value=True)
+    loss.set_keys(action_value=("agents", "action_value"), action=("agents", "action"),
+                  value=("agents", "chosen_action_value"), reward=("agents", "reward"),
+                  done=("agents", "done"), terminated=("agents", "terminated"))
+    updater = SoftUpdate(loss, eps=0.9)
+    optim = torch.optim.Adam(loss.parameters(), lr=1e-3)
+    before = [p.detach().clone() for p in actor.parameters()]
+    value = loss(data)["loss"]
+    assert torch.isfinite(value)
+    value.backward()
+    optim.step()
+    updater.step()
+    assert any(not torch.equal(b, p) for b, p in zip(before, actor.parameters()))
