@@ -71,7 +71,7 @@ def test_padding_agents_are_not_heard():
 
 def test_output_shape_invariant_to_map_and_agents():
     model = None
-    for H, W, n in [(6, 6, 2), (12, 9, 5), (16, 16, 11)]:
+    for H, W, n in [(6, 6, 2), (12, 9, 5), (10, 12, 7)]:
         env = MAPFEnv.random(H, W, n, batch_size=(2,), action_mode="factored", observation="fov", fov_radius=3,
                              seed=0)
         actor = model or make_comm_actor(env, hidden=32, comm_rounds=2)

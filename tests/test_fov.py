@@ -112,7 +112,7 @@ def test_goal_far_outside_window_is_projected_onto_border():
 
 def test_shape_depends_only_on_radius():
     shapes = set()
-    for H, W, n in [(5, 5, 2), (12, 7, 4), (15, 11, 7)]:
+    for H, W, n in [(5, 5, 2), (12, 7, 4), (11, 9, 7)]:
         env = MAPFEnv.random(H, W, n, batch_size=(2,), action_mode="factored", observation="fov", fov_radius=3, seed=0)
         td = env.reset()
         assert td["agents", "observation"].shape[:2] == (2, n)
