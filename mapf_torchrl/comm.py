@@ -19,7 +19,7 @@ from __future__ import annotations
 import functools
 
 import torch
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.modules import QValueActor
 
@@ -28,6 +28,8 @@ from .envs.observations import FOV_CHANNELS, FOV_SCALARS, window_cells, window_o
 
 #: Keys a :class:`CommQNet` reads from an env's tensordict (``observation=fov``, factored mode).
 COMM_IN_KEYS = (("agents", "observation"), ("agents", "scalars"), "positions")
+#: Where :func:`make_comm_actor` with ``emit_embedding`` puts the size-free mixer state.
+COMM_STATE = "comm_state"
 
 
 @functools.lru_cache(maxsize=None)
@@ -175,10 +177,12 @@ def make_comm_actor(env, *, comm_radius: int | None = None, emit_embedding: bool
 
     Reads :data:`COMM_IN_KEYS`; writes ``("agents", "action_value")``, ``("agents", "action")`` and
     ``("agents", "chosen_action_value")``; masks with ``("agents", "action_mask")`` if the env emits one.
-    With ``emit_embedding`` it also writes ``("agents", "embedding")``, from which
-    ``TensorDictModule(StateSummary(), [("agents", "embedding")], ["comm_state"])`` gives a ``(B, 2·hidden)``
-    state; a QMIX mixer's hypernetworks can read ``"comm_state"`` instead of ``"state"`` (it is computed in the
-    same forward as the Q-values, so the loss's value and target networks each produce their own).
+    With ``emit_embedding`` it also writes ``("agents", "embedding")`` ``(*B, n, hidden)`` and, through
+    :class:`StateSummary`, ``"comm_state"`` ``(*B, 2·hidden)``. A QMIX mixer reads ``"comm_state"`` instead of
+    the env's ``"state"``: ``TensorDictModule(QMixer(state_shape=(2 * hidden,), …), in_keys=[("agents",
+    "chosen_action_value"), "comm_state"], out_keys=["chosen_action_value"])``. QMixerLoss runs the actor
+    before the mixer, on the sample and (target parameters) on its ``"next"``, so each finds its own state,
+    and the mixer's gradient reaches the encoder. (TorchRL's QMixer still sizes its weights by ``n_agents``.)
 
     Args:
         env: a :class:`~mapf_torchrl.envs.MAPFEnv` with ``action_mode="factored"`` and ``observation="fov"``.
@@ -199,6 +203,9 @@ def make_comm_actor(env, *, comm_radius: int | None = None, emit_embedding: bool
     )
     out_keys = [("agents", "action_value")] + ([("agents", "embedding")] if emit_embedding else [])
     module = TensorDictModule(net, in_keys=list(COMM_IN_KEYS), out_keys=out_keys)
+    if emit_embedding:
+        module = TensorDictSequential(module, TensorDictModule(StateSummary(), [("agents", "embedding")],
+                                                               [COMM_STATE]))
     return QValueActor(
         module, spec=env.full_action_spec_unbatched, action_space="categorical",
         action_key=("agents", "action"), action_value_key=("agents", "action_value"),

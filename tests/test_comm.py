@@ -88,8 +88,8 @@ def test_actor_masks_actions_and_emits_a_size_free_state():
     td = actor(env.reset())
     chosen = td["agents", "action_mask"].gather(-1, td["agents", "action"].unsqueeze(-1))
     assert chosen.all()
-    summary = TensorDictModule(StateSummary(), [("agents", "embedding")], ["comm_state"])
-    assert summary(td)["comm_state"].shape == (2, 64)
+    assert td["agents", "embedding"].shape == (2, 3, 32) and td["comm_state"].shape == (2, 64)
+    torch.testing.assert_close(td["comm_state"], StateSummary()(td["agents", "embedding"]))
 
 
 def test_bad_env():
@@ -122,3 +122,22 @@ def test_dqn_train_step_on_agent_keys():
     optim.step()
     updater.step()
     assert any(not torch.equal(b, p) for b, p in zip(before, actor.parameters()))
+
+
+def test_qmix_train_step_on_the_pooled_state():
+    from torchrl.modules.models.multiagent import QMixer
+    from torchrl.objectives.multiagent import QMixerLoss
+
+    env = MAPFEnv.random(7, 7, 3, batch_size=(4,), action_mode="factored", observation="fov", fov_radius=2,
+                         max_steps=8, seed=0)
+    actor = make_comm_actor(env, hidden=16, conv_channels=8, comm_rounds=1, emit_embedding=True)
+    with torch.no_grad():
+        data = env.rollout(4, actor).reshape(-1)
+    mixer = TensorDictModule(QMixer(state_shape=(32,), mixing_embed_dim=8, n_agents=3, device="cpu"),
+                             in_keys=[("agents", "chosen_action_value"), "comm_state"], out_keys=["chosen_action_value"])
+    loss = QMixerLoss(actor, mixer, delay_value=True, action_space="categorical")
+    SoftUpdate(loss, eps=0.9)
+    value = loss(data)["loss"]
+    value.backward()
+    assert torch.isfinite(value)
+    assert actor.module[0].module[0].module.conv[0].weight.grad.abs().sum() > 0
