@@ -134,7 +134,8 @@ def test_qmix_train_step_on_the_pooled_state():
     with torch.no_grad():
         data = env.rollout(4, actor).reshape(-1)
     mixer = TensorDictModule(QMixer(state_shape=(32,), mixing_embed_dim=8, n_agents=3, device="cpu"),
-                             in_keys=[("agents", "chosen_action_value"), "comm_state"], out_keys=["chosen_action_value"])
+                             in_keys=[("agents", "chosen_action_value"), "comm_state"],
+                             out_keys=["chosen_action_value"])
     loss = QMixerLoss(actor, mixer, delay_value=True, action_space="categorical")
     SoftUpdate(loss, eps=0.9)
     value = loss(data)["loss"]

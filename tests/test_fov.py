@@ -133,3 +133,15 @@ def test_bad_input():
         MAPFEnv.random(6, 6, 2, observation="fov")
     with pytest.raises(ValueError, match="fov_radius must be >= 1"):
         MAPFEnv.random(6, 6, 2, observation="fov", action_mode="factored", fov_radius=0)
+
+
+def test_partial_reset_keeps_the_others_previous_positions():
+    env = MAPFEnv.random(7, 7, 3, batch_size=(2,), action_mode="factored", observation="fov", fov_radius=2, seed=3)
+    td = env.reset()
+    before = td["positions"].clone()
+    td["agents", "action"] = env.full_action_spec["agents", "action"].rand()
+    td = env.step(td)["next"]
+    td["_reset"] = torch.tensor([[True], [False]])
+    out = env.reset(td)
+    check_against_reference(env, out[1:], before[1:])  # element 1 kept its step: previous = before it
+    check_against_reference(env, out[:1], out["positions"][:1])  # element 0 is new: previous = now

@@ -1,0 +1,66 @@
+"""Policy cost per env step against n: the fov views, CommQNet's forward and the PIBT shield, on one thread.
+
+For each agent count a random map (density 0.1, about 4 free cells per agent), batch 1, no grad::
+
+    python benchmarks/comm_cost.py                    # n = 8, 64, 256
+    python benchmarks/comm_cost.py --agents 8 32 --reps 50
+
+Prints a markdown table of CPU milliseconds (``time.process_time``, so other processes on a busy
+machine inflate it less than wall time) per call.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import torch
+
+from mapf_torchrl.comm import CommQNet
+from mapf_torchrl.envs.grid import bfs_distances
+from mapf_torchrl.envs.observations import FovObservation
+from mapf_torchrl.shield import pibt_actions
+
+
+def cpu_ms(f, reps: int) -> float:
+    f()
+    start = time.process_time()
+    for _ in range(reps):
+        f()
+    return (time.process_time() - start) / reps * 1e3
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--agents", type=int, nargs="+", default=[8, 64, 256])
+    p.add_argument("--reps", type=int, default=20)
+    p.add_argument("--radius", type=int, default=5)
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    nets = {f"comm rounds={r}, conv={c}": CommQNet(comm_rounds=r, comm_radius=args.radius, conv_channels=c,
+                                                   view_shape=(8, 2 * args.radius + 1, 2 * args.radius + 1)).eval()
+            for r, c in ((0, 32), (2, 32), (2, 16))}
+    print("| n | map | fov views | " + " | ".join(nets) + " | PIBT shield |")
+    print("|---" * (4 + len(nets)) + "|")
+    for n in args.agents:
+        side = max(8, math.ceil(math.sqrt(4 * n / 0.9)))
+        blocked = torch.rand(1, side, side) < 0.1
+        free = (~blocked).flatten(1).nonzero()[:, 1]
+        cells = free[torch.randperm(len(free))[:2 * n]]
+        starts, goals = torch.stack([cells // side, cells % side], -1).reshape(1, 2, n, 2).unbind(1)
+        dist = bfs_distances(blocked, goals).reshape(1, n, -1).float()
+        fov = FovObservation(args.radius)
+        view, scalars = fov.views(blocked, dist, goals, starts, starts)
+        views_ms = cpu_ms(lambda: fov.views(blocked, dist, goals, starts, starts), args.reps)
+        row = [str(n), f"{side}×{side}", f"{views_ms:.2f}"]
+        with torch.no_grad():
+            row += [f"{cpu_ms(lambda: net(view, scalars, starts), args.reps):.2f}" for net in nets.values()]
+        q = torch.randn(1, n, 5)
+        row.append(f"{cpu_ms(lambda: pibt_actions(q, starts, blocked), args.reps):.2f}")
+        print("| " + " | ".join(row) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
