@@ -32,7 +32,7 @@ import functools
 
 import torch
 
-from .dynamics import ACTION_DELTAS
+from .dynamics import action_deltas
 
 #: Seed Table 1 values of the ``seed`` observation.
 FREE, BLOCK, GOAL, AGENT = 1.0, 2.0, 5.0, 100.0
@@ -261,18 +261,15 @@ class FovObservation(SeedObservation):
         here = d[..., centre]
         cost = ((d - here.unsqueeze(-1)) / r).clamp(-FOV_FAR, FOV_FAR).nan_to_num(FOV_FAR)
         # Each agent's shortest-path move, read off the 4 neighbours of its window centre (r >= 1).
-        steps = torch.tensor([dr * size + dc for dr, dc in ACTION_DELTAS], device=d.device)
-        best = d[..., centre + steps].argmin(-1)  # ties: the first action; stay where nothing is lower
-        move = torch.tensor(ACTION_DELTAS, dtype=torch.float32, device=d.device)[best]  # (N, n, 2)
+        deltas = action_deltas(d.device)
+        best = d[..., centre + deltas[:, 0] * size + deltas[:, 1]].argmin(-1)  # ties: the first; stay if none lower
+        move = deltas[best].to(torch.float32)  # (N, n, 2)
         # Planes over the whole map, then every agent's window from them: one gather.
-        cells = positions[..., 0] * W + positions[..., 1]
-        planes = torch.zeros(N, 5, H * W, device=d.device)
+        planes = torch.zeros(N, 6, H * W, device=d.device)
         planes[:, 0] = blocked.reshape(N, -1)
         values = torch.stack([torch.ones_like(here), log_distance(here), move[..., 0], move[..., 1]], 1)
-        planes[:, 1:].scatter_(2, cells.unsqueeze(1).expand(N, 4, n), values)
-        previous_plane = torch.zeros(N, H * W, device=d.device)
-        previous_plane.scatter_(1, previous[..., 0] * W + previous[..., 1], 1.0)
-        planes = torch.cat([planes, previous_plane.unsqueeze(1)], 1)
+        planes[:, 1:5].scatter_(2, (positions[..., 0] * W + positions[..., 1]).unsqueeze(1).expand(N, 4, n), values)
+        planes[:, 5].scatter_(1, previous[..., 0] * W + previous[..., 1], 1.0)
         seen = planes.gather(2, flat.reshape(N, 1, n * K).expand(N, 6, n * K)).reshape(N, 6, n, K).transpose(1, 2)
         seen = seen * inside.unsqueeze(2)
         seen[:, :, 0] += (~inside).to(torch.float32)
