@@ -115,6 +115,7 @@ def make_env(cfg, *, num_envs: int | None = None, seed: int | None = None, devic
         action_mask=cfg.env.action_mask,
         action_mode=get_algo(cfg).action_mode,
         collisions=cfg.env.collisions,
+        fov_radius=cfg.env.fov_radius,
     )
 
 

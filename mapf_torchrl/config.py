@@ -242,11 +242,12 @@ class EnvConfig:
     set: Optional[str] = ranged(None, optional(one_of(registry("envs.pogema", "POGEMA_SETS")),
                                                "unless env.kind=pogema"))
     path: Optional[str] = None  #: instances: a JSON file of instances (format in mapf_torchrl/envs/pogema.py)
+    fov_radius: int = ranged(5, COUNT)  #: observation=fov: each agent's (2r+1)x(2r+1) window
 
 
 @dataclasses.dataclass
 class ObservationConfig:
-    #: seed (flat seed encoding), channels or distance (stacked planes)
+    #: seed (flat seed encoding), channels or distance (stacked planes), fov (a local window per agent)
     name: str = ranged("seed", one_of(registry("envs.observations", "OBSERVATIONS")))
 
 
@@ -271,6 +272,12 @@ class ModelConfig:
     branching: bool = False  #: cnn, algo=dqn: add shared per-agent advantages Σᵢ Aᵢ(s, aᵢ) to the joint ones
     #: observation=distance: add −w × the agents' BFS steps to go after the action (models.DistancePrior; 0: off)
     distance_prior: float = ranged(0.0, at_least(0))
+    comm_rounds: int = ranged(2, at_least(0))  #: comm: rounds of attention over the neighbours (0: none)
+    #: comm: the neighbours an agent hears (Chebyshev distance)
+    comm_radius: Optional[int] = ranged(None, optional(COUNT, "for env.fov_radius"))
+    max_neighbours: int = ranged(8, COUNT)  #: comm: the nearest this many within comm_radius
+    heads: int = ranged(4, COUNT)  #: comm: attention heads (a divisor of hidden[0])
+    conv_channels: int = ranged(32, COUNT)  #: comm: width of the view encoder's 3x3 convolutions
 
 
 @dataclasses.dataclass

@@ -273,6 +273,17 @@ def cnn_qnet(obs_shape, num_agents, num_actions, observation="distance", hidden=
     return QNetwork(features, num_actions, hidden, init_std, dueling, agent_ids, branches)
 
 
+@register_model("comm")
+def comm_qnet(obs_shape, num_agents, num_actions, observation="fov", hidden=(64,), comm_rounds=2, comm_radius=None,
+              max_neighbours=8, heads=4, conv_channels=32, agent_ids=0, branching=False):
+    """Per-agent views, attention over neighbours, Q-head (:class:`~mapf_torchrl.comm.CommQNet`).
+
+    It reads several keys (view, scalars, positions), so the per-agent algorithms build it as a whole
+    actor (:func:`~mapf_torchrl.comm.make_comm_actor`); this entry names it and its options.
+    """
+    raise ValueError("model=comm is a per-agent network on observation=fov: use algo=iql, vdn or qmix")
+
+
 class DistancePrior(nn.Module):
     """Minus ``weight`` × the agents' BFS steps to their goals after an action, read off distance planes.
 
@@ -318,7 +329,8 @@ class WithPrior(nn.Module):
 
 
 #: The ``model`` config fields a factory may read (the others are the algorithm's: agent_id, distance_prior).
-NETWORK_FIELDS = ("hidden", "input", "init_std", "dueling", "channels", "radius", "branching")
+NETWORK_FIELDS = ("hidden", "input", "init_std", "dueling", "channels", "radius", "branching", "comm_rounds",
+                  "comm_radius", "max_neighbours", "heads", "conv_channels")
 
 
 def model_kwargs(model_cfg) -> dict:

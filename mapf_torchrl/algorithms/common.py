@@ -23,6 +23,7 @@ from torchrl.modules import QValueActor
 from torchrl.objectives import HardUpdate, LossModule, SoftUpdate, ValueEstimators
 
 from ..exploration import EXPLORATIONS
+from ..comm import make_comm_actor
 from ..models import make_agent_qnet, make_qnet, model_kwargs
 from ..samplers import make_replay
 
@@ -47,10 +48,13 @@ class Algorithm:
     Class attributes a subclass sets:
         name: the ``algo.name`` it answers to.
         action_mode: the env's action layout, ``"joint"`` (one of 5ⁿ) or ``"factored"`` (one per agent).
+        mixes_embeddings: a mixer conditions on the actor's pooled embeddings (QMIX with ``model=comm``).
     """
 
     name: ClassVar[str]
     action_mode: ClassVar[str]
+    #: with model=comm, the actor also writes the pooled agent embeddings (``comm.COMM_STATE``) for a mixer
+    mixes_embeddings: ClassVar[bool] = False
 
     def __init__(self, cfg):
         self.cfg = cfg
@@ -68,6 +72,16 @@ class Algorithm:
         elif cfg.model.agent_id:
             raise ValueError(f"model.agent_id=true is for the per-agent algos (iql, vdn, qmix), not algo={cls.name}")
         model_kwargs(cfg.model)  # a model value this model does not read
+        if (cfg.observation.name == "fov") != (cfg.model.name == "comm"):
+            raise ValueError(f"observation=fov and model=comm go together (the comm network reads the local views "
+                             f"and their scalars), got observation={cfg.observation.name} model={cfg.model.name}")
+        if cfg.model.name == "comm":
+            if cls.action_mode != "factored":
+                raise ValueError(f"observation=fov model=comm act per agent: use algo=iql, vdn or qmix, not "
+                                 f"algo={cls.name}")
+            if len(cfg.model.hidden) != 1 or cfg.model.hidden[0] % cfg.model.heads:
+                raise ValueError(f"model=comm: model.hidden must be one width divisible by model.heads="
+                                 f"{cfg.model.heads}, got {list(cfg.model.hidden)}")
         if cfg.model.distance_prior and cfg.observation.name != "distance":
             raise ValueError(f"model.distance_prior reads the BFS distance planes: add observation=distance "
                              f"(got observation={cfg.observation.name})")
@@ -86,6 +100,9 @@ class Algorithm:
         """The ``cfg.model`` Q-network in a ``QValueActor`` on the env's action key (and mask, if any)."""
         c, lead, action_key = self.cfg.model, len(env.batch_size), env.action_key
         kwargs = {**model_kwargs(c), "distance_prior": c.distance_prior}
+        if c.name == "comm":
+            hp = {k: v for k, v in kwargs.items() if k not in ("hidden", "distance_prior", "branching")}
+            return make_comm_actor(env, hidden=c.hidden[0], emit_embedding=self.mixes_embeddings, **hp)
         if self.action_mode == "joint":
             spec = env.action_spec_unbatched
             net = make_qnet(c.name, env.observation_spec["observation"].shape[lead:], env.num_agents, spec.space.n,
@@ -122,16 +139,22 @@ class Algorithm:
         loss.make_value_estimator(ValueEstimators.TD0, gamma=self.cfg.gamma)
         return loss
 
-    def replay_keys(self, loss: LossModule) -> tuple:
-        """What a transition keeps in the replay buffer: the keys the loss reads (the seed's s, a, r, s', done)."""
-        return tuple(dict.fromkeys(unravel_key(k) for k in loss.in_keys))
+    def replay_keys(self, loss: LossModule, actor: QValueActor) -> tuple:
+        """What a transition keeps in the replay buffer: the keys the loss reads (the seed's s, a, r, s', done).
+
+        Not what the actor computes (its values, the embeddings a mixer reads): the loss recomputes those.
+        The action is kept: the collecting policy's, exploration included.
+        """
+        made = {unravel_key(k) for k in actor.out_keys} - {unravel_key(loss.tensor_keys.action)}
+        keys = (unravel_key(k) for k in loss.in_keys)
+        return tuple(dict.fromkeys(k for k in keys if k not in made and not (k[0] == "next" and k[1:] in made)))
 
     def build(self, env: EnvBase) -> "Learner":
         """Actor, exploration, loss, target updater, Adam and the replay buffer, on ``env``'s device."""
         cfg = self.cfg
         actor = self.make_actor(env)
         loss = self.make_loss(actor, env)
-        keys, multistep = self.replay_keys(loss), None
+        keys, multistep = self.replay_keys(loss, actor), None
         if cfg.n_steps > 1:  # n-step returns: the discount of each transition's bootstrap goes with it
             keys, multistep = keys + ("steps_to_next_obs",), MultiStep(cfg.gamma, cfg.n_steps)
         return Learner(actor, self.make_exploration(env), loss, make_target_updater(cfg, loss),

@@ -53,7 +53,7 @@ class IQL(Algorithm):
                       done=(*group, "done"), terminated=(*group, "terminated"))
         return loss
 
-    def replay_keys(self, loss):
+    def replay_keys(self, loss, actor):
         # The per-agent done keys are made from the shared ones at loss time: store those.
         shared = {("next", *k): ("next", v) for k, v in loss.shared_done_keys.items()}
-        return tuple(dict.fromkeys(shared.get(k, k) for k in super().replay_keys(loss)))
+        return tuple(dict.fromkeys(shared.get(k, k) for k in super().replay_keys(loss, actor)))
