@@ -14,6 +14,7 @@ from __future__ import annotations
 import torch
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 from torchrl.data import PrioritizedSampler as _TorchRLPrioritizedSampler
+from torchrl.envs import Transform
 from torchrl.data.replay_buffers.samplers import prioritized as _prioritized
 
 
@@ -61,8 +62,30 @@ SAMPLERS = {
 }
 
 
-def make_replay(c, device) -> TensorDictReplayBuffer:
-    """The replay buffer of the ``replay`` config ``c``: ``memory_capacity`` transitions on ``device``."""
+class CompactObservations(Transform):
+    """The replay's codec for observations whose values are whole multiples of ``1 / scale`` in [0, 255].
+
+    Stored as uint8 ``value × scale`` (on ``extend``, the inverse pass) and read back as float32
+    ``stored / scale`` (on ``sample``): exact, and a quarter of float32's bytes.
+    """
+
+    def __init__(self, keys, scale: float):
+        keys = list(keys)
+        super().__init__(in_keys=keys, out_keys=keys, in_keys_inv=keys, out_keys_inv=keys)
+        self.scale = float(scale)
+
+    def _apply_transform(self, stored: torch.Tensor) -> torch.Tensor:
+        return stored.to(torch.float32) / self.scale
+
+    def _inv_apply_transform(self, value: torch.Tensor) -> torch.Tensor:
+        return (value * self.scale).round_().to(torch.uint8)
+
+
+def make_replay(c, device, compact: CompactObservations | None = None) -> TensorDictReplayBuffer:
+    """The replay buffer of the ``replay`` config ``c``: ``memory_capacity`` transitions on ``device``.
+
+    ``compact``: stores those observations as uint8 (see :class:`CompactObservations`).
+    """
     if c.name not in SAMPLERS:
         raise ValueError(f"unknown replay {c.name!r}; choose one of {sorted(SAMPLERS)}")
     if c.memory_capacity < c.batch_size:
@@ -72,4 +95,5 @@ def make_replay(c, device) -> TensorDictReplayBuffer:
         sampler=SAMPLERS[c.name](c),
         batch_size=c.batch_size,
         priority_key="td_error",
+        transform=compact,
     )

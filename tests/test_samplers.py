@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -34,3 +35,28 @@ def test_sampling_follows_priorities_and_updates():
     rb.update_priority(torch.tensor([3]), torch.tensor([1e-6]))
     counts = torch.bincount(rb.sample()["x"], minlength=4).float() / 4000
     assert counts[3].item() < 0.01
+
+
+@pytest.mark.parametrize("overrides", [("algo=dqn",), ("algo=dqn", "observation=channels"), ("algo=iql",),
+                                       ("algo=iql", "observation=fov", "model=comm")],
+                         ids=["seed", "channels", "distance_per_agent", "fov"])
+def test_replay_stores_observations_compactly_and_samples_them_exactly(overrides):
+    """Planes and seed codes go in as uint8 and come out equal to what was collected; fov stays float32."""
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.algorithms import get_algo
+    from mapf_torchrl.cli import compose_config
+
+    cfg = compose_config(*overrides, "device=cpu")
+    env = B.make_env(cfg, num_envs=4, device=torch.device("cpu"))
+    learner = get_algo(cfg).build(env)
+    td = env.rollout(6, learner.policy, break_when_any_done=False)
+    learner.extend(td)
+    stored = learner.replay.storage._storage
+    obs_keys = [k for k in learner.replay_keys if "observation" in (k if isinstance(k, tuple) else (k,))]
+    assert obs_keys
+    want = torch.float32 if "observation=fov" in overrides else torch.uint8
+    assert all(stored[k].dtype == want for k in obs_keys)
+    sample = learner.replay.sample()
+    collected = td.reshape(-1)[sample["index"]]
+    for k in learner.replay_keys:
+        assert sample[k].dtype == collected[k].dtype and torch.equal(sample[k], collected[k]), k

@@ -25,7 +25,8 @@ from torchrl.objectives import HardUpdate, LossModule, SoftUpdate, ValueEstimato
 from ..exploration import EXPLORATIONS
 from ..comm import make_comm_actor
 from ..models import make_agent_qnet, make_qnet, model_kwargs
-from ..samplers import make_replay
+from ..envs.observations import MAX_COMPACT_AGENTS, get_observation
+from ..samplers import CompactObservations, make_replay
 
 #: ``target_update.name`` → ``(loss, target_update config) -> TargetNetUpdater``.
 TARGET_UPDATERS = {
@@ -158,9 +159,18 @@ class Algorithm:
         if cfg.n_steps > 1:  # n-step returns: the discount of each transition's bootstrap goes with it
             keys, multistep = keys + ("steps_to_next_obs",), MultiStep(cfg.gamma, cfg.n_steps)
         return Learner(actor, self.make_exploration(env), loss, make_target_updater(cfg, loss),
-                       torch.optim.Adam(loss.parameters(), lr=cfg.lr), make_replay(cfg.replay, env.device), keys,
+                       torch.optim.Adam(loss.parameters(), lr=cfg.lr),
+                       make_replay(cfg.replay, env.device, compact_observations(env, keys)), keys,
                        multistep=multistep, max_grad_norm=cfg.max_grad_norm,
                        prioritized=cfg.replay.name == "prioritized")
+
+
+def compact_observations(env, keys) -> CompactObservations | None:
+    """The uint8 replay codec of the env's observation keys among ``keys``, where its encoding allows one."""
+    scale = get_observation(env.observation).replay_scale
+    if scale is None or env.num_agents > MAX_COMPACT_AGENTS:
+        return None
+    return CompactObservations([k for k in keys if (k if isinstance(k, str) else k[-1]) == "observation"], scale)
 
 
 @dataclasses.dataclass

@@ -42,6 +42,8 @@ DISTANCE_STEP = 0.25
 #: What the ``distance`` planes read on blocks, and the cap of far (or unreachable) cells: 16 steps.
 #: A tighter cap keeps blocks and far cells close to the scale of the slope (cap 8.0 learnt 3x slower).
 BLOCKED_DISTANCE = 4.0
+#: The seed codes of up to this many agents (100 + i) fit a uint8, so their replay may be compact.
+MAX_COMPACT_AGENTS = 156
 
 
 class Observation:
@@ -49,6 +51,9 @@ class Observation:
 
     name: str
     static_dtype: torch.dtype
+    #: Every value is a whole multiple of ``1 / replay_scale`` in [0, 255] (for up to :data:`MAX_COMPACT_AGENTS`
+    #: agents), so the replay buffer may store ``value × replay_scale`` as uint8, exactly; ``None``: it may not.
+    replay_scale: float | None = None
 
     def shape(self, num_agents: int, height: int, width: int) -> tuple[int, ...]:
         raise NotImplementedError
@@ -88,6 +93,7 @@ def _agent_codes(num_envs: int, num_agents: int, device: torch.device) -> torch.
 
 class SeedObservation(Observation):
     name, static_dtype = "seed", torch.uint8  # every code below 100 fits; a quarter of float32's reads
+    replay_scale = 1.0  # the codes themselves, agents' 100 + i included
 
     def shape(self, num_agents, height, width):
         return (height * width,)
@@ -109,6 +115,7 @@ class ChannelObservation(Observation):
 
     def __init__(self, name: str, distance: bool):
         self.name, self.distance = name, distance
+        self.replay_scale = 1 / DISTANCE_STEP if distance else 1.0  # 0/1 planes; BFS steps up to the cap
 
     def shape(self, num_agents, height, width):
         return (1 + 2 * num_agents, height, width)
@@ -227,6 +234,7 @@ class FovObservation(SeedObservation):
     """
 
     name = "fov"
+    replay_scale = None  # cost-to-go and log-distances are not whole steps (the root seed codes would be)
 
     def __init__(self, radius: int = DEFAULT_FOV_RADIUS):
         if int(radius) < 1:
