@@ -61,7 +61,8 @@ def run() -> None:
     from mapf_torchrl.checkpoint import load_checkpoint
     from mapf_torchrl.cli import CONFIG_DIR
     from mapf_torchrl.config import TrainConfig
-    from mapf_torchrl.evaluation import JOINT_VALUE_KEY, OptimumCache, ShortestPathPolicy, evaluate
+    from mapf_torchrl.evaluation import OptimumCache, evaluate
+    from mapf_torchrl.policies import JOINT_VALUE_KEY, ShortestPathPolicy
     from mapf_torchrl.utils import write_text_atomic
 
     torch.set_num_threads(1)

@@ -12,7 +12,7 @@ SoC over a reference plan's on the instances both solve. Writes into its Hydra r
 * ``csr_vs_agents.png`` / ``soc_vs_agents.png``: one line per algorithm, log-scale agent axis.
 
 Policies: a training run dir (its greedy actor; a per-agent network plays any map size and agent count,
-the joint dqn only its own), ``rule`` (:class:`~mapf_torchrl.evaluation.ShortestPathPolicy`, joint where
+the joint dqn only its own), ``rule`` (:class:`~mapf_torchrl.policies.ShortestPathPolicy`, joint where
 5ⁿ allows, else independent), or a planner (``cbs``, ``lacam``) whose plan is replayed through the env.
 Plans are cached on disk by instance hash (``cache_dir``), so reruns are free, and planned in parallel
 (``workers``).
@@ -27,7 +27,6 @@ import math
 import os
 import sys
 import time
-import warnings
 from pathlib import Path
 from typing import Optional
 
@@ -38,17 +37,17 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from .baselines import (EXHAUSTIVE_MAX_AGENTS, Plan, exhaustive_optimal, path_costs, plan_to_actions, solve_optimal,
-                        solve_suboptimal)
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
 from .config import COUNT, DEVICE, at_least, each, greater_than, one_of, optional, ranged, registry, validate
 from .envs import MAPFEnv
 from .envs.dynamics import encode_joint_action
 from .envs.instances import InstancePool
 from .envs.pogema import POGEMA_SETS, BenchmarkInstance, load_instances, pogema_benchmark, published_results
-from .evaluation import LOOP_BREAK_MAX_AGENTS, ShortestPathPolicy, greedy_rollout
+from .evaluation import greedy_rollout
 from .metrics import pogema_metrics
+from .planners import Plan, chain_plans, exhaustive_fits, path_costs, plan_to_actions, solve
 from .plots import save_figure
+from .policies import LOOP_BREAK_MAX_AGENTS, ShortestPathPolicy
 from .utils import json_safe, provenance, write_text_atomic
 
 PLANNERS = ("cbs", "lacam")
@@ -73,7 +72,7 @@ class BenchmarkConfig:
     agents: Optional[list[int]] = ranged(None, optional(each(COUNT), "for all of the suite's"))
     loop_break: bool = False  #: never re-enter a visited joint configuration (LoopBreaker; at most 5 agents)
     #: how LoopBreaker leaves a loop
-    loop_escape: str = ranged("value", one_of(registry("evaluation", "LOOP_ESCAPES")))
+    loop_escape: str = ranged("value", one_of(registry("policies", "LOOP_ESCAPES")))
     reference: str = ranged("auto", one_of(*REFERENCES))  #: the plan SoC is compared with (see above)
     cbs_max_agents: int = ranged(8, at_least(0))  #: reference=auto: CBS up to this many agents, LaCAM above
     #: reference=auto: the exact search on instances with at most this many joint configurations (0: never)
@@ -124,15 +123,8 @@ def default_cache_dir() -> Path:
 
 
 def _solve(inst, algorithm: str, time_limit: float, max_steps: int, max_configurations: int) -> dict:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        if algorithm == "cbs":
-            plan = solve_optimal(inst.grid, inst.starts, inst.goals, time_limit=time_limit)
-        elif algorithm == "exhaustive":
-            plan = exhaustive_optimal(inst.grid, inst.starts, inst.goals, max_steps=max_steps,
-                                      max_configurations=max_configurations)
-        else:
-            plan = solve_suboptimal(inst.grid, inst.starts, inst.goals, algorithm=algorithm, time_limit=time_limit)
+    plan = solve(inst.grid, inst.starts, inst.goals, algorithm, time_limit, max_steps=max_steps,
+                 max_configurations=max_configurations)
     return dataclasses.asdict(plan)
 
 
@@ -162,31 +154,25 @@ def _bar(iterable, cfg, total: int, desc: str):
     return tqdm(iterable, total=total, desc=desc, dynamic_ncols=True, file=sys.stderr)
 
 
-def _tiny(inst, cfg) -> bool:
-    """Small enough for the exact joint-space search (:func:`~mapf_torchrl.baselines.exhaustive_optimal`)."""
-    return (inst.num_agents <= EXHAUSTIVE_MAX_AGENTS
-            and math.perm(int((~inst.grid).sum()), inst.num_agents) <= cfg.exhaustive_max_configurations)
+def reference_chain(inst, cfg) -> tuple[str, ...]:
+    """The planners that give ``inst`` its reference plan, each where those before it found none (``reference=auto``:
+    the exact search on tiny instances, else CBS up to ``cbs_max_agents`` agents, then LaCAM)."""
+    if cfg.reference != "auto":
+        return (cfg.reference,)
+    if exhaustive_fits(inst.grid, inst.num_agents, cfg.exhaustive_max_configurations):
+        return "exhaustive", "lacam"
+    return ("cbs", "lacam") if inst.num_agents <= cfg.cbs_max_agents else ("lacam",)
 
 
 def reference_plans(instances, cfg, max_steps: int) -> list[Plan | None]:
-    """The reference plan of each instance (see :class:`BenchmarkConfig`), ``None`` for ``reference=none``."""
+    """The reference plan of each instance (see :class:`BenchmarkConfig`), ``None`` for ``reference=none``.
+
+    Each planner of the chains (:func:`reference_chain`) solves all its instances at once, through the plan cache.
+    """
     if cfg.reference == "none":
         return [None] * len(instances)
-    if cfg.reference != "auto":
-        return plans(instances, cfg.reference, cfg, max_steps)
-    n = instances[0].num_agents
-    out: list[Plan | None] = [None] * len(instances)
-    is_tiny = [_tiny(inst, cfg) for inst in instances]
-    tiny = [k for k, t in enumerate(is_tiny) if t]
-    rest = [k for k, t in enumerate(is_tiny) if not t]
-    for group, algorithm in ((tiny, "exhaustive"), (rest, "cbs" if n <= cfg.cbs_max_agents else "lacam")):
-        for k, plan in zip(group, plans([instances[k] for k in group], algorithm, cfg, max_steps)):
-            out[k] = plan
-    # LaCAM where CBS ran out of time (a proven infeasible instance needs no second try).
-    retry = [k for k, p in enumerate(out) if not p.solved and p.status != "infeasible" and p.algorithm != "lacam"]
-    for k, plan in zip(retry, plans([instances[k] for k in retry], "lacam", cfg, max_steps)):
-        out[k] = plan
-    return out
+    return chain_plans([reference_chain(inst, cfg) for inst in instances],
+                       lambda ks, algorithm, step: plans([instances[k] for k in ks], algorithm, cfg, max_steps))
 
 
 class PlanPolicy(torch.nn.Module):

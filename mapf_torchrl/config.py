@@ -356,7 +356,7 @@ class TrainConfig:
     loop_break: bool = False  #: evaluations: never step back into a visited joint configuration (LoopBreaker)
     #: ... leaving a loop for the best-valued new successor (value), the nearest to the goals (distance),
     #: or that from the first loop on (handover)
-    loop_escape: str = ranged("value", one_of(registry("evaluation", "LOOP_ESCAPES")))
+    loop_escape: str = ranged("value", one_of(registry("policies", "LOOP_ESCAPES")))
     stop_on_success: bool = True  #: stop once greedy evaluation succeeds (see below) at SOC ≤ stop_soc_ratio × optimal
     stop_soc_ratio: float = ranged(1.05, at_least(1))  #: no SOC is below the optimum: below 1 nothing could stop
     stop_success_rate: float = ranged(1.0, PROBABILITY)  #: ... and a greedy success rate of at least this
@@ -367,7 +367,7 @@ class TrainConfig:
     cbs_time_limit: float = ranged(10.0, greater_than(0))  #: seconds per instance for CBS
     #: pymapf solver ("lacam", 10 s) as the reference where CBS times out
     reference_fallback: Optional[str] = ranged(
-        None, optional(one_of(registry("baselines", "suboptimal_solvers"), ignore_case=True), "for CBS only"))
+        None, optional(one_of(registry("planners", "suboptimal_solvers"), ignore_case=True), "for CBS only"))
     gif: bool = True
     progress: bool = True
     resume: Optional[str] = None  #: a previous run dir to continue from its checkpoint.pt
@@ -495,7 +495,7 @@ def _algo_fits(cfg) -> None:
 @cross_check(TrainConfig)
 def _loop_break_fits(cfg) -> None:
     if cfg.loop_break:
-        from .evaluation import check_loop_break
+        from .policies import check_loop_break
 
         check_loop_break(cfg.env.num_agents, cfg.loop_escape)
 

@@ -27,8 +27,9 @@ from . import builders as B
 from .checkpoint import CHECKPOINT, load_checkpoint
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
 from .config import COUNT, FRACTION, SEED, EnvConfig, TrainConfig, optional, ranged, validate
-from .evaluation import OptimumCache, breakdown, evaluate, reference_note, scalar_metrics
+from .evaluation import OptimumCache, evaluate
 from .plots import save_ratio_histogram
+from .reporting import breakdown, breakdown_markdown, reference_note, scalar_metrics
 from .render import render_rollout_gif
 from .utils import json_safe, write_text_atomic
 
@@ -107,17 +108,6 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
         f"{metrics['collisions_per_episode']:.2f}{reference_note(metrics)} | {out_dir}"
     )
     return result
-
-
-def breakdown_markdown(tables: dict) -> str:
-    """The per-density and per-optimal-makespan tables of :func:`~mapf_torchrl.evaluation.breakdown` as markdown."""
-    lines = []
-    for title, rows in (("obstacle density", tables["by_density"]),
-                        ("optimal makespan", tables["by_optimal_makespan"])):
-        lines += [f"| {title} | episodes | success | SOC/optimal |", "|---|---|---|---|"]
-        lines += [f"| {r['bin']} | {r['episodes']} | {r['success_rate']:.3f} | {r['soc_ratio']:.3f} |" for r in rows]
-        lines.append("")
-    return "\n".join(lines)
 
 
 def check_run_dir(cfg: DictConfig) -> None:

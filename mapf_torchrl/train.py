@@ -28,8 +28,9 @@ from .checkpoint import (REPLAY_DIR, episode_state, load_checkpoint, rng_state, 
                          set_rng_state)
 from .config import TrainConfig, validate
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors, run_dir_of
-from .evaluation import OptimumCache, evaluate, reference_note, scalar_metrics
+from .evaluation import OptimumCache, evaluate
 from .plots import save_learning_curve
+from .reporting import reference_note, scalar_metrics
 from .render import render_rollout_gif
 from .utils import json_safe, write_text_atomic
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from mapf_torchrl.baselines import (
+from mapf_torchrl.planners import (
     Plan,
     PlanningError,
     PlanningWarning,

@@ -8,7 +8,7 @@ import pytest
 import torch
 from torchrl.envs.utils import step_mdp
 
-from mapf_torchrl.baselines import Plan, solve_optimal
+from mapf_torchrl.planners import Plan, solve_optimal
 from mapf_torchrl.envs import MAPFEnv
 from mapf_torchrl.envs.grid import sample_random_instances
 from mapf_torchrl.envs.instances import seed_instance

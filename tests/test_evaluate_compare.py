@@ -13,8 +13,9 @@ import yaml
 
 from conftest import run_cli, tiny
 from mapf_torchrl import compare as C
-from mapf_torchrl.baselines import validate_plan
-from mapf_torchrl.evaluation import OptimumCache, reference_note, summarize_rows
+from mapf_torchrl.evaluation import OptimumCache
+from mapf_torchrl.planners import Plan, chain_plans, reference_plan, validate_plan
+from mapf_torchrl.reporting import reference_note, summarize_rows
 
 METRICS = ("success_rate", "sum_of_costs", "optimal_sum_of_costs", "soc_ratio", "makespan", "collisions_per_episode")
 
@@ -55,6 +56,41 @@ def test_metrics_count_each_reference():
     assert m["soc_ratio"] == pytest.approx((1.2 + 1.0) / 2)
     assert reference_note(m) == " | reference: CBS 33%, lacam 33%, none 33%"
     assert reference_note(summarize_rows(rows[:1])) == ""
+
+
+def test_reference_note_never_rounds_a_share_to_0_or_100_percent():
+    rows = [{"reference": "cbs"}] * 999 + [{"reference": None}]
+    assert reference_note({"rows": rows}) == " | reference: CBS >99%, none <1%"
+    rows = [{"reference": "cbs"}] * 199 + [{"reference": "lacam"}]  # 99.5 % and 0.5 %
+    assert reference_note({"rows": rows}) == " | reference: CBS >99%, lacam <1%"
+    rows = [{"reference": "cbs"}] * 3 + [{"reference": "lacam"}]
+    assert reference_note({"rows": rows}) == " | reference: CBS 75%, lacam 25%"
+
+
+def test_reference_chain_goes_on_only_where_there_may_still_be_a_plan():
+    """One chain serves OptimumCache and the benchmark: the next planner where no plan was found, none after a
+    plan or a proof that there is none; each step solves all its items by planner at once."""
+    solved = Plan("optimal", "cbs", "", 0.0, 2, 1, [[(0, 0)]])
+    outcome = {"a": solved, "b": Plan("timeout", "cbs", "", 0.0), "c": Plan("infeasible", "exhaustive", "", 0.0)}
+    calls = []
+
+    def solve_group(items, algorithm, step):
+        calls.append((step, algorithm, items))
+        return [outcome[names[k]] if algorithm == "first" else Plan("feasible", "lacam", "", 0.0, 3, 2, [[(0, 0)]])
+                for k in items]
+
+    names = ["a", "b", "c", "b"]
+    chains = [("first", "second")] * 3 + [("first",)]
+    out = chain_plans(chains, solve_group)
+    assert calls == [(0, "first", [0, 1, 2, 3]), (1, "second", [1])]
+    assert out[0] is solved and out[1].algorithm == "lacam" and out[2].status == "infeasible"
+    assert out[3].status == "timeout"  # its chain has no second planner
+    assert chain_plans([()], solve_group) == [None]
+    grid, starts, goals = crowded_instance()
+    plan = reference_plan(grid, starts, goals, ("cbs", "lacam"), time_limit=(1e-6, 10.0))
+    assert plan.solved and plan.algorithm == "lacam"
+    with pytest.raises(ValueError, match="2 limits for the 1 planners"):
+        reference_plan(grid, starts, goals, ("cbs",), time_limit=(1.0, 2.0))
 
 
 def test_unknown_reference_fallback_is_a_value_error():

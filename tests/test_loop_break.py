@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from torchrl.envs.utils import step_mdp
 
 from mapf_torchrl.envs.dynamics import (configuration_key, decode_joint_action, framed_cell_positions, framed_cells,
                                         framed_free_cells, joint_outcomes, joint_successors, resolve_framed_moves,
@@ -11,7 +12,8 @@ from mapf_torchrl.envs.dynamics import (configuration_key, decode_joint_action, 
 from mapf_torchrl.envs.grid import bfs_distances
 from mapf_torchrl.envs.instances import RandomInstances
 from mapf_torchrl.envs.mapf_env import MAPFEnv
-from mapf_torchrl.evaluation import LoopBreaker, ShortestPathPolicy, greedy_rollout
+from mapf_torchrl.evaluation import greedy_rollout
+from mapf_torchrl.policies import LoopBreaker, ShortestPathPolicy
 
 
 def random_env(action_mode="joint", num_agents=3, batch=8, seed=0, max_steps=24) -> MAPFEnv:
@@ -142,6 +144,35 @@ def test_loop_breaker_refuses_too_many_agents():
                   observation="distance")
     with pytest.raises(ValueError, match="num_agents=6"):
         LoopBreaker(env)
+
+
+@pytest.mark.parametrize("action_mode", ["joint", "factored"])
+def test_loop_breaker_is_a_tensordict_module_that_resets(action_mode):
+    """It names what it reads and writes, and reset() starts a new rollout: the same actions as a fresh one."""
+    from tensordict.nn import TensorDictModuleBase
+
+    env = random_env(action_mode)
+    breaker = LoopBreaker(env, "distance")
+    assert isinstance(breaker, TensorDictModuleBase)
+    values, action = ("agents", "action_value"), ("agents", "action")
+    if action_mode == "joint":
+        values, action = "action_value", "action"
+    assert breaker.in_keys == ["positions", "grid", values] and breaker.out_keys == [action]
+    policy = FixedValues(env, stay_values(env))
+
+    def actions(module):
+        env.set_seed(3)
+        td, out = env.reset(), []
+        for _ in range(6):
+            td = module(policy(td))
+            out.append(td[action].clone())
+            td = step_mdp(env.step(td))
+        return torch.stack(out)
+
+    first = actions(breaker)
+    breaker.reset()
+    assert torch.equal(actions(breaker), first)
+    assert torch.equal(actions(LoopBreaker(env, "distance")), first)
 
 
 def test_loop_breaker_refuses_an_unknown_escape():

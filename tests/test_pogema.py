@@ -136,7 +136,7 @@ def test_sets_load_with_names_seeds_and_counts():
 
 def test_published_lacam_soc_is_never_below_a_proven_optimum():
     """The instances are the benchmark's own: on 2-agent puzzles the exact optimum never beats published LaCAM."""
-    from mapf_torchrl.baselines import exhaustive_optimal
+    from mapf_torchrl.planners import exhaustive_optimal
 
     lacam = {(r["map_name"], r["seed"]): r for r in pg.published_results("puzzles")["LaCAM"] if r["num_agents"] == 2}
     equal = 0

@@ -2,7 +2,7 @@
 
 No TorchRL in here: every function takes and returns plain tensors with a
 leading flat batch dimension ``B``, so the environment, the gymnasium adapter,
-the exhaustive search in :mod:`mapf_torchrl.baselines` and the tests all share
+the exhaustive search in :mod:`mapf_torchrl.planners.exact` and the tests all share
 one implementation of the rules.
 
 Conflict rules (a cancelled move leaves the agent where it was):

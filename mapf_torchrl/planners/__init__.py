@@ -1,0 +1,43 @@
+"""Classical MAPF planners: optimal CBS, fast suboptimal solvers, an exact joint-space search, reference chains.
+
+The package owns planning without learning, in four modules:
+
+* :mod:`~mapf_torchrl.planners.plan`: :class:`Plan` (what every planner returns), its statuses, the
+  failure policy (:class:`PlanningWarning` / :class:`PlanningError`) and the plan utilities (costs,
+  replay actions, validation);
+* :mod:`~mapf_torchrl.planners.pymapf`: the pymapf adapters, :func:`solve_optimal` (CBS) and
+  :func:`solve_suboptimal` (LaCAM, LNS, PIBT, …);
+* :mod:`~mapf_torchrl.planners.exact`: :func:`exhaustive_optimal`, the exact search on the project's
+  own dynamics;
+* :mod:`~mapf_torchrl.planners.reference`: :func:`reference_plan` / :func:`chain_plans`, the chain of
+  planners that gives evaluation and the benchmark their reference plans.
+"""
+
+from .exact import EXHAUSTIVE_MAX_AGENTS, exhaustive_fits, exhaustive_optimal, joint_configurations
+from .plan import (STATUSES, Plan, PlanningError, PlanningWarning, path_costs, plan_to_actions, plan_to_joint_actions,
+                   validate_plan)
+from .pymapf import DEFAULT_CBS_EXPANSIONS, solve_optimal, solve_suboptimal, suboptimal_solvers
+from .reference import chain_plans, goes_on, reference_plan, solve
+
+__all__ = [
+    "DEFAULT_CBS_EXPANSIONS",
+    "EXHAUSTIVE_MAX_AGENTS",
+    "STATUSES",
+    "Plan",
+    "PlanningError",
+    "PlanningWarning",
+    "chain_plans",
+    "exhaustive_fits",
+    "exhaustive_optimal",
+    "goes_on",
+    "joint_configurations",
+    "path_costs",
+    "plan_to_actions",
+    "plan_to_joint_actions",
+    "reference_plan",
+    "solve",
+    "solve_optimal",
+    "solve_suboptimal",
+    "suboptimal_solvers",
+    "validate_plan",
+]
