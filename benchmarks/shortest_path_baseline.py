@@ -57,8 +57,9 @@ def run() -> None:
 
     from mapf_torchrl import builders as B
     from mapf_torchrl.cli import compose_config
+    from mapf_torchrl.evaluation import OptimumCache, evaluate
+    from mapf_torchrl.policies import JOINT_VALUE_KEY, ShortestPathPolicy
     from mapf_torchrl.runs import load_run
-    from mapf_torchrl.evaluation import JOINT_VALUE_KEY, OptimumCache, ShortestPathPolicy, evaluate
     from mapf_torchrl.utils import provenance, write_json_atomic
 
     torch.set_num_threads(1)

@@ -336,11 +336,11 @@ class PlayConfig:
     loop_break: bool = False  #: never step back into a visited joint configuration (LoopBreaker)
     #: ... leaving a loop for the best-valued new successor (value), the nearest to the goals (distance),
     #: or that from the first loop on (handover)
-    loop_escape: str = ranged("value", one_of(registry("evaluation", "LOOP_ESCAPES")))
+    loop_escape: str = ranged("value", one_of(registry("policies", "LOOP_ESCAPES")))
     cbs_time_limit: float = ranged(10.0, greater_than(0))  #: seconds per instance for CBS
     #: pymapf solver ("lacam", 10 s) as the reference where CBS times out
     reference_fallback: Optional[str] = ranged(
-        None, optional(one_of(registry("baselines", "suboptimal_solvers"), ignore_case=True), "for CBS only"))
+        None, optional(one_of(registry("planners", "suboptimal_solvers"), ignore_case=True), "for CBS only"))
     gif: bool = True  #: write rollout.gif
 
 
@@ -517,7 +517,7 @@ def _algo_fits(cfg) -> None:
 @cross_check(TrainConfig)
 def _loop_break_fits(cfg) -> None:
     if cfg.loop_break:
-        from .evaluation import check_loop_break
+        from .policies import check_loop_break
 
         check_loop_break(cfg.env.num_agents, cfg.loop_escape)
 
