@@ -71,6 +71,8 @@ class BenchmarkConfig:
     #: agent counts to play
     agents: Optional[list[int]] = ranged(None, optional(each(COUNT), "for all of the suite's"))
     loop_break: bool = False  #: never re-enter a visited joint configuration (LoopBreaker; at most 5 agents)
+    #: pibt: execute the policy's most preferred collision-free joint move (a hybrid, labelled apart)
+    shield: Optional[str] = ranged(None, optional(one_of(registry("shield", "SHIELDS")), "for the pure policy"))
     #: how LoopBreaker leaves a loop
     loop_escape: str = ranged("value", one_of(registry("policies", "LOOP_ESCAPES")))
     reference: str = ranged("auto", one_of(*REFERENCES))  #: the plan SoC is compared with (see above)
@@ -110,8 +112,8 @@ def check_suite(cfg) -> None:
         raise ValueError(f"suite={cfg.suite}: neither a POGEMA set ({', '.join(POGEMA_SETS)}) nor an instance file")
 
 
-def instance_hash(inst) -> str:
-    """A stable id of an instance (map, starts, goals), the plan cache's key."""
+def plan_cache_key(inst) -> str:
+    """The plan cache's file name of an instance: a sha256 of its map, starts and goals (stable across runs)."""
     h = hashlib.sha256()
     for part in (np.asarray(inst.grid.shape), inst.grid.astype(np.uint8), inst.starts, inst.goals):
         h.update(np.ascontiguousarray(part, dtype=np.int64 if part.dtype != np.uint8 else np.uint8).tobytes())
@@ -135,7 +137,7 @@ def plans(instances, algorithm: str, cfg, max_steps: int) -> list[Plan]:
     folder = Path(cfg.cache_dir) if cfg.cache_dir else default_cache_dir()
     limit = f"{max_steps}steps" if algorithm == "exhaustive" else f"{cfg.planner_time_limit:g}s"
     folder = folder / f"{algorithm}-{limit}"
-    paths = [folder / f"{instance_hash(i)}.json" for i in instances]
+    paths = [folder / f"{plan_cache_key(i)}.json" for i in instances]
     missing = [k for k, p in enumerate(paths) if not p.is_file()]
     if missing:
         jobs = (delayed(_solve)(instances[k], algorithm, cfg.planner_time_limit, max_steps,
@@ -207,66 +209,50 @@ def plan_actions(batch_plans: list[Plan], num_agents: int) -> torch.Tensor:
     return out
 
 
-def load_run_policy(run_dir: str):
-    """``(train_cfg, make_actor(env))`` of a training run; a ``ValueError`` naming what is missing."""
-    from . import builders as B
-    from .checkpoint import load_checkpoint
-    from .config import TrainConfig
-
-    ckpt = load_checkpoint(run_dir, key="policy")
-    train_cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), ckpt["config"])
-
-    def make(env):
-        actor = B.make_actor(train_cfg, env)
-        try:
-            actor.load_state_dict(ckpt["actor"])
-        except RuntimeError:
-            raise ValueError(f"policy={run_dir}: its network does not fit {env.height}x{env.width} maps with "
-                             f"{env.num_agents} agents (a joint network is tied to its map size)") from None
-        return actor.to(env.device)
-
-    return train_cfg, make
-
-
 def check_policy(cfg, agent_counts):
-    """Before anything runs: the policy names something that can play these agent counts.
+    """Before anything runs: the policy names something that can play these agent counts (and shield).
 
     Returns:
-        ``None`` for ``rule`` and the planners, else the run's :func:`load_run_policy`.
+        ``None`` for ``rule`` and the planners, else the run (:func:`~mapf_torchrl.runs.load_run`).
     """
+    if cfg.shield is not None and cfg.loop_break:
+        raise ValueError(f"loop_break=true and shield={cfg.shield} both choose the executed action: pick one")
+    if cfg.shield is not None and cfg.policy in PLANNERS:
+        raise ValueError(f"shield={cfg.shield} executes a policy's per-agent preferences; policy={cfg.policy} "
+                         "plays a planner's conflict-free plan")
     if cfg.policy in ("rule", *PLANNERS):
         return None
     if not Path(cfg.policy).is_dir():
         raise ValueError(f"policy={cfg.policy}: not rule, cbs, lacam nor a training run directory")
-    from . import builders as B
+    from .runs import load_run
 
-    run = load_run_policy(cfg.policy)
-    train_cfg = run[0]
-    joint = B.get_algo(train_cfg).action_mode == "joint" or train_cfg.model.agent_id
-    others = sorted(set(agent_counts) - {train_cfg.env.num_agents})
-    if joint and others:
-        raise ValueError(f"policy={cfg.policy} is a {train_cfg.algo.name} network for {train_cfg.env.num_agents} "
+    run = load_run(cfg.policy, key="policy")
+    others = sorted(n for n in set(agent_counts) if not run.algo.serves(n))
+    if others:
+        raise ValueError(f"policy={cfg.policy} is a {run.cfg.algo.name} network for {run.cfg.env.num_agents} "
                          f"agents; it cannot play {', '.join(map(str, others))} agents "
-                         f"(pass agents=[{train_cfg.env.num_agents}])")
+                         f"(pass agents=[{run.cfg.env.num_agents}])")
+    if cfg.shield is not None and run.algo.action_mode != "factored":
+        raise ValueError(f"shield={cfg.shield} orders each agent's own moves by its Q-values: it needs a per-agent "
+                         f"policy (iql, vdn, qmix); policy={cfg.policy} is algo={run.cfg.algo.name}")
     return run
 
 
-def make_protocol_env(instances, cfg, max_steps: int, collisions: str, train_cfg=None) -> MAPFEnv:
+def make_protocol_env(instances, cfg, max_steps: int, collisions: str, run=None) -> MAPFEnv:
     """A batched env that plays ``instances`` in order (padded to one size), with the run's settings if any."""
     n = instances[0].num_agents
     batch = min(cfg.batch, len(instances))
     source = InstancePool(instances, sequential=True, pad=True)
     device = torch.device(cfg.device)
-    if train_cfg is None:  # rule and planners: joint where 5ⁿ is small enough for the joint rule
-        mode = "joint" if n <= LOOP_BREAK_MAX_AGENTS else "factored"
+    if run is None:  # rule and planners: joint where 5ⁿ is small enough for the joint rule (and unshielded)
+        mode = "joint" if n <= LOOP_BREAK_MAX_AGENTS and cfg.shield is None else "factored"
         return MAPFEnv(source=source, batch_size=(batch,), max_steps=max_steps, collisions=collisions,
                        action_mode=mode, observation="seed" if mode == "joint" else "distance", device=device, seed=0)
-    from . import builders as B
-
+    c = run.cfg
     return MAPFEnv(source=source, batch_size=(batch,), max_steps=max_steps, collisions=collisions,
-                   action_mode=B.get_algo(train_cfg).action_mode, observation=train_cfg.observation.name,
-                   action_mask=train_cfg.env.action_mask, heuristic=train_cfg.heuristic.name,
-                   gamma=train_cfg.gamma, device=device, seed=0, max_joint_actions=5**8)
+                   action_mode=run.algo.action_mode, observation=c.observation.name, fov_radius=c.env.fov_radius,
+                   action_mask=c.env.action_mask, heuristic=c.heuristic.name, gamma=c.gamma, device=device, seed=0,
+                   max_joint_actions=5**8)
 
 
 # --------------------------------------------------------------------------- the protocol
@@ -274,12 +260,12 @@ def make_protocol_env(instances, cfg, max_steps: int, collisions: str, train_cfg
 
 def play(cfg, instances, max_steps: int, collisions: str, run=None) -> list[dict]:
     """POGEMA metrics of the policy on every instance (one agent count), in order."""
-    env = make_protocol_env(instances, cfg, max_steps, collisions, None if run is None else run[0])
+    env = make_protocol_env(instances, cfg, max_steps, collisions, run)
     n, B = env.num_agents, env.batch_size[0]
     if cfg.policy in PLANNERS:
         planned = plans(instances, cfg.policy, cfg, max_steps)
     else:
-        policy = run[1](env) if run is not None else ShortestPathPolicy(env, joint=n <= LOOP_BREAK_MAX_AGENTS)
+        policy = run.make_actor(env) if run is not None else ShortestPathPolicy(env, joint=not env.factored)
     rows = []
     env.set_seed(0)
     for start in _bar(range(0, len(instances), B), cfg, math.ceil(len(instances) / B), f"{n} agents"):
@@ -289,7 +275,7 @@ def play(cfg, instances, max_steps: int, collisions: str, run=None) -> list[dict
             acts = torch.cat([acts, acts[-1:].expand(B - len(chunk), *acts.shape[1:])]) if len(chunk) < B else acts
             policy = PlanPolicy(acts.to(env.device), env.factored)
         rollout, final = greedy_rollout(policy, env, loop_break=cfg.loop_break and n <= LOOP_BREAK_MAX_AGENTS,
-                                        keep_steps=False, loop_escape=cfg.loop_escape)
+                                        keep_steps=False, loop_escape=cfg.loop_escape, shield=cfg.shield)
         first = rollout[:, 0]
         for b, inst in enumerate(chunk):
             # The pool hands instances out in order: check that this element holds its own.
@@ -433,8 +419,9 @@ def run_benchmark(cfg: DictConfig, out_dir: Path) -> dict:
     summary = summarize(rows)
     published = published_summary(name, rows) if is_set else {}
     label = {"rule": "rule", "cbs": "cbs (pymapf)", "lacam": "lacam (pymapf)"}.get(cfg.policy) or \
-        f"{run[0].algo.name} {Path(cfg.policy).name}"
+        f"{run.cfg.algo.name} {Path(cfg.policy).name}"
     label += " + loop_break" if cfg.loop_break else ""
+    label += f" + {cfg.shield} shield" if cfg.shield else ""
     result = {**provenance(), "suite": name, "policy": cfg.policy, "label": label, "max_steps": max_steps, "collisions": collisions,
               "config": OmegaConf.to_container(cfg), "wall_s": wall, "summary": summary,
               "published": published, "rows": rows}

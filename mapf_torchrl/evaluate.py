@@ -8,7 +8,8 @@ tables), ``breakdown.md``, ``rollout.gif`` and ``soc_ratio_hist.png`` into
 of their stream, never seen in training; ``seed=`` picks another stream of it,
 ``env=`` another env option (same agent count), ``density=`` another obstacle density;
 ``loop_break=true`` plays the greedy policy that never re-enters a visited joint configuration
-(:class:`~mapf_torchrl.evaluation.LoopBreaker`; ``loop_escape=distance`` leaves a loop towards the goals).
+(:class:`~mapf_torchrl.policies.LoopBreaker`; ``loop_escape=distance`` leaves a loop towards the goals);
+``shield=pibt`` executes a per-agent policy's preferences through PIBT (:mod:`mapf_torchrl.shield`).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from . import builders as B
 from .checkpoint import CHECKPOINT
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
-from .config import COUNT, FRACTION, SEED, EnvConfig, PlayConfig, optional, ranged, validate
+from .config import COUNT, FRACTION, SEED, EnvConfig, PlayConfig, cross_check, one_of, optional, ranged, registry, validate
 from .evaluation import OptimumCache, evaluate
 from .plots import save_ratio_histogram
 from .reporting import breakdown, breakdown_markdown, reference_note, scalar_metrics
@@ -50,9 +51,17 @@ class EvaluateConfig(PlayConfig):
     #: instance stream seed
     seed: Optional[int] = ranged(None, optional(SEED, "for the run's env.eval_seed"))
     batch: int = ranged(256, COUNT)  #: episodes run side by side
+    #: pibt: execute the per-agent Q-values' most preferred collision-free joint move (a hybrid; report it apart)
+    shield: Optional[str] = ranged(None, optional(one_of(registry("shield", "SHIELDS")), "for the pure policy"))
 
 
 ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
+
+
+@cross_check(EvaluateConfig)
+def _one_executor(cfg) -> None:
+    if cfg.loop_break and cfg.shield is not None:
+        raise ValueError(f"loop_break=true and shield={cfg.shield} both choose the executed action: pick one")
 
 
 def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
@@ -64,6 +73,9 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
     """
     validate(cfg, EvaluateConfig)
     run = load_run(cfg.run_dir, key="run_dir")
+    if cfg.shield is not None and run.algo.action_mode != "factored":
+        raise ValueError(f"shield={cfg.shield} orders each agent's own moves by its Q-values: it needs a per-agent "
+                         f"policy (iql, vdn, qmix); {cfg.run_dir} is algo={run.cfg.algo.name}")
     env_cfg = run.cfg.env if cfg.env is None else cfg.env
     if cfg.density is not None:
         if env_cfg.kind != "random":
@@ -74,12 +86,13 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
                        env=env_cfg)
     actor = run.make_actor(env)
     metrics, rollout = evaluate(actor, env, cfg.episodes, OptimumCache(cfg.cbs_time_limit, cfg.reference_fallback),
-                               loop_break=cfg.loop_break, loop_escape=cfg.loop_escape)
+                               loop_break=cfg.loop_break, loop_escape=cfg.loop_escape, shield=cfg.shield)
     tables = breakdown(metrics["rows"])
     result = {**scalar_metrics(metrics), "run_dir": str(cfg.run_dir), "algo": run.cfg.algo.name,
               "env": OmegaConf.to_container(env_cfg),
               "observation": run.cfg.observation.name, "model": run.cfg.model.name, "seed": seed,
               "loop_break": cfg.loop_break, "loop_escape": cfg.loop_escape if cfg.loop_break else None,
+              "shield": cfg.shield,
               "frames": run.checkpoint["counters"]["frames"], **tables}
     write_text_atomic(out_dir / "eval.json",
                       json.dumps(json_safe({**result, "soc_ratios": metrics["soc_ratios"]}), indent=2))

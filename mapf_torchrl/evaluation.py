@@ -18,29 +18,38 @@ from .metrics import episode_metrics
 from .planners import reference_plan, suboptimal_solvers
 from .policies import LoopBreaker
 from .reporting import summarize_rows
+from .shield import make_shield
 
 
 def greedy_rollout(
-    policy, env: MAPFEnv, loop_break: bool = False, keep_steps: bool = True, loop_escape: str = "value"
+    policy, env: MAPFEnv, loop_break: bool = False, keep_steps: bool = True, loop_escape: str = "value",
+    shield: str | None = None,
 ) -> tuple[TensorDictBase, TensorDictBase]:
     """One episode per batch element with the deterministic policy.
 
     With ``loop_break``, a :class:`LoopBreaker` replaces any greedy joint action that would
-    return to a configuration the episode has visited (by the rule ``loop_escape`` names).
+    return to a configuration the episode has visited (by the rule ``loop_escape`` names). With
+    ``shield="pibt"``, :class:`~mapf_torchrl.shield.PIBTShield` executes the most preferred
+    collision-free joint move by the policy's per-agent values (a hybrid, reported apart).
 
     Returns:
         ``(rollout, final)``: the stacked steps ``(B, T)`` (no auto-reset; with ``keep_steps=False``
         only the first, ``(B, 1)``, which still holds each element's instance) and the
         ``("next", …)`` state on which each element's episode ended ``(B,)``.
     """
+    if loop_break and shield is not None:
+        raise ValueError(f"loop_break and shield={shield} both choose the executed action: pick one")
     steps = []
     breaker = LoopBreaker(env, loop_escape) if loop_break else None
+    guard = make_shield(shield)
     td = env.reset()
     final = None
     ended = torch.zeros(env.batch_size, dtype=torch.bool, device=env.device)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(env.max_steps):
             td = policy(td)
+            if guard is not None:
+                td = guard(td)
             td = env.step(td if breaker is None else breaker(td))
             if keep_steps or not steps:
                 steps.append(td)
@@ -96,12 +105,14 @@ class OptimumCache:
 
 
 def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None = None, seed: int | None = None,
-             loop_break: bool = False, keep_rollout: bool = True, loop_escape: str = "value"):
+             loop_break: bool = False, keep_rollout: bool = True, loop_escape: str = "value",
+             shield: str | None = None):
     """Greedy metrics over ``episodes`` episodes, each judged against its CBS optimum.
 
     ``seed`` reseeds ``env`` first, so that repeated calls see the same instances; ``loop_break``
     plays :class:`LoopBreaker`'s history-aware greedy policy (escaping by ``loop_escape``)
-    instead of the plain greedy one.
+    instead of the plain greedy one; ``shield`` executes it through a collision shield (see
+    :func:`greedy_rollout`).
 
     Returns:
         ``(metrics, rollout)``: a dict of floats (``success_rate``, ``sum_of_costs`` and
@@ -119,7 +130,7 @@ def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None =
     rows, first_rollout = [], None
     while len(rows) < episodes:
         rollout, final = greedy_rollout(policy, env, loop_break, keep_steps=keep_rollout and first_rollout is None,
-                                       loop_escape=loop_escape)
+                                       loop_escape=loop_escape, shield=shield)
         first_rollout = rollout if first_rollout is None else first_rollout
         m = {k: v.cpu() for k, v in episode_metrics(final).items()}
         for b in range(min(env.batch_size[0], episodes - len(rows))):

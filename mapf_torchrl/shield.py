@@ -168,3 +168,16 @@ class PIBTShield(TensorDictModuleBase):
                                default_priorities(distance, step), mask)
         tensordict.set(("agents", "action"), actions.reshape(*lead, n))
         return tensordict
+
+
+#: ``shield`` values of ``evaluate`` and ``benchmark``: what executes the policy's per-agent preferences.
+SHIELDS = {"pibt": PIBTShield}
+
+
+def make_shield(name: str | None) -> PIBTShield | None:
+    """The :data:`SHIELDS` module ``name`` (``None``: no shield, the pure policy)."""
+    if name is None:
+        return None
+    if name not in SHIELDS:
+        raise ValueError(f"shield={name!r}: choose one of {sorted(SHIELDS)}, or null")
+    return SHIELDS[name]()

@@ -13,7 +13,7 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs.utils import check_env_specs
 
-from mapf_torchrl.benchmark import BenchmarkConfig, PlanPolicy, instance_hash, run_benchmark
+from mapf_torchrl.benchmark import BenchmarkConfig, PlanPolicy, plan_cache_key, run_benchmark
 from mapf_torchrl.envs import MAPFEnv, resolve_moves
 from mapf_torchrl.envs import pogema as pg
 from mapf_torchrl.envs.dynamics import encode_joint_action
@@ -261,8 +261,8 @@ def test_protocol_on_two_puzzles_and_a_corridor(tmp_path):
     for name in ("benchmark.md", "benchmark.csv", "csr_vs_agents.png", "soc_vs_agents.png"):
         assert (tmp_path / "rule" / name).is_file()
     # The plans are cached by instance hash, so the second run planned nothing.
-    assert (tmp_path / "cache" / "cbs-10s" / f"{instance_hash(two[0])}.json").is_file()
-    assert (tmp_path / "cache" / "exhaustive-16steps" / f"{instance_hash(two[0])}.json").is_file()
+    assert (tmp_path / "cache" / "cbs-10s" / f"{plan_cache_key(two[0])}.json").is_file()
+    assert (tmp_path / "cache" / "exhaustive-16steps" / f"{plan_cache_key(two[0])}.json").is_file()
 
 
 def test_plan_policy_plays_actions_then_stays():
