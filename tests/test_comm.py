@@ -1,5 +1,7 @@
 """CommQNet: the neighbour mask, size invariance, the no-communication ablation, a DQN step, the QValueActor."""
 
+from pathlib import Path
+
 import pytest
 import torch
 from tensordict.nn import TensorDictModule
@@ -142,3 +144,23 @@ def test_qmix_train_step_on_the_pooled_state():
     value.backward()
     assert torch.isfinite(value)
     assert actor.module[0].module[0].module.conv[0].weight.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("algo", ["iql", "qmix"])
+def test_fov_comm_trains_and_evaluates_pure_and_shielded(algo, tmp_path):
+    """``algo=… observation=fov model=comm`` trains, and ``evaluate`` plays it pure and with ``shield=pibt``."""
+    import json
+
+    from conftest import compose_train, run_cli, tiny
+    from mapf_torchrl.train import train
+
+    train(compose_train(f"algo={algo}", "observation=fov", "model=comm", "env=tiny_4x4",
+                        *tiny("total_frames=1024", "gif=false", "model.comm_rounds=1")), tmp_path)
+    assert json.loads((tmp_path / "eval.json").read_text())["frames"] == 1024
+    for shield in ([], ["shield=pibt"]):
+        proc = run_cli("evaluate", f"run_dir={tmp_path}", "episodes=2", "gif=false", *shield, cwd=tmp_path)
+        out = proc.stdout.strip().splitlines()[-1].split("|")[-1].strip()
+        result = json.loads((Path(out) / "eval.json").read_text())
+        assert result["shield"] == (shield[0].split("=")[1] if shield else None)
+        if shield:
+            assert result["collisions_per_episode"] == 0

@@ -138,7 +138,8 @@ def test_evaluate_reloads_the_checkpoint_and_writes_its_files(trained_run, tmp_p
 
 
 @pytest.mark.parametrize("case", ["missing_run_dir", "corrupt_checkpoint", "agent_count_mismatch", "no_run_dir",
-                                  "zero_episodes", "density_out_of_range"])
+                                  "zero_episodes", "density_out_of_range", "shield_on_a_joint_run",
+                                  "shield_with_loop_break"])
 def test_evaluate_bad_input_is_one_error_line(trained_run, tmp_path, case):
     if case == "missing_run_dir":
         target = tmp_path / "no_such_run"
@@ -155,6 +156,10 @@ def test_evaluate_bad_input_is_one_error_line(trained_run, tmp_path, case):
         args, needles = [f"run_dir={trained_run.run_dir}", "episodes=0"], ("episodes=0: must be >= 1",)
     elif case == "density_out_of_range":
         args, needles = [f"run_dir={trained_run.run_dir}", "density=1.5"], ("density=1.5: must be in [0, 1)",)
+    elif case == "shield_on_a_joint_run":  # the trained run is the joint dqn: no per-agent Q-values to order
+        args, needles = [f"run_dir={trained_run.run_dir}", "shield=pibt", "episodes=1"], ("per-agent",)
+    elif case == "shield_with_loop_break":
+        args, needles = [f"run_dir={trained_run.run_dir}", "shield=pibt", "loop_break=true"], ("pick one",)
     else:
         args, needles = [], ("run_dir",)
     before = evaluate_dirs(trained_run.run_dir)

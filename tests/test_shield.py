@@ -93,3 +93,19 @@ def test_shield_without_per_agent_q_values_is_refused():
                      "grid": torch.zeros(2, 3, 3, dtype=torch.bool)}, batch_size=[2])
     with pytest.raises(ValueError, match="per-agent Q-values"):
         PIBTShield()(td)
+
+
+def test_evaluate_with_the_shield_never_collides_and_reports_apart():
+    """The independent rule collides on random maps; shielded by PIBT it never does, on the same instances."""
+    from mapf_torchrl.evaluation import evaluate
+    from mapf_torchrl.policies import ShortestPathPolicy
+
+    env = MAPFEnv.random(num_agents=6, batch_size=(16,), seed=3, action_mode="factored", observation="distance",
+                         max_steps=32)
+    rule = ShortestPathPolicy(env, joint=False)
+    pure, _ = evaluate(rule, env, 16, seed=5, keep_rollout=False)
+    shielded, _ = evaluate(rule, env, 16, seed=5, keep_rollout=False, shield="pibt")
+    assert pure["collisions_per_episode"] > 0
+    assert shielded["collisions_per_episode"] == 0
+    with pytest.raises(ValueError, match="pick one"):
+        evaluate(rule, env, 1, loop_break=True, shield="pibt")
