@@ -32,7 +32,8 @@ SEED_SOC = {2: 19, 3: 30, 4: 40}  # documented in mapf_torchrl/envs/instances.py
 @functools.cache
 def seed_cbs(n: int) -> Plan:
     inst = seed_instance(n)
-    return solve_optimal(inst.grid.astype(int), inst.starts, inst.goals, time_limit=60.0)
+    # No time limit: the expansion budget ends it, so the outcome does not depend on how loaded the machine is.
+    return solve_optimal(inst.grid.astype(int), inst.starts, inst.goals, time_limit=None)
 
 
 def seed_args(n: int):
