@@ -216,6 +216,18 @@ def update_cost_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+def replay_memory_table() -> str:
+    """RESULTS.md: replay bytes per transition, float32 against the uint8 codec (``replay_memory.py``)."""
+    data = read_result("replay_memory.json")
+    lines = [f"{measured(data)}:", "",
+             "| algo | agents | map | bytes / transition, float32 | uint8 planes | ratio | GiB at 100k, float32 | uint8 |",
+             "|---|---:|---|---:|---:|---:|---:|---:|"]
+    lines += [f"| `{r['algo']}` | {r['agents']} | {r['map']} | {r['float32_bytes']:,} | {r['compact_bytes']:,} | "
+              f"{r['ratio']:.2f} | {r['gib_at_default_capacity_float32']:.2f} | "
+              f"{r['gib_at_default_capacity_compact']:.2f} |" for r in data["rows"]]
+    return "\n".join(lines) + "\n"
+
+
 #: Marker name: (the file it is in, its renderer).
 TABLES = {
     "pogema:table": (README, lambda: pogema_readme(load_runs())),
@@ -223,6 +235,7 @@ TABLES = {
     "throughput:table": (README, throughput_table),
     "shortest-path:table": (README, shortest_path_table),
     "update-cost:table": (README, update_cost_table),
+    "replay-memory:table": (RESULTS_MD, replay_memory_table),
 }
 
 
