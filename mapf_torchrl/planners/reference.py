@@ -16,6 +16,7 @@ from .exact import exhaustive_optimal
 from .plan import Plan
 from .pymapf import solve_optimal, solve_suboptimal
 
+
 def solve(grid, starts, goals, algorithm: str, time_limit: float | None = 10.0, *, max_steps: int = 64,
           max_configurations: int = 20_000) -> Plan:
     """``algorithm``'s plan, its :class:`~mapf_torchrl.planners.plan.PlanningWarning` silenced.
