@@ -1,6 +1,6 @@
 """The floor every learned policy should clear: shortest-path policies without learning, judged like the trained runs.
 
-:class:`~mapf_torchrl.evaluation.ShortestPathPolicy` moves the agents towards their goals (BFS
+:class:`~mapf_torchrl.policies.ShortestPathPolicy` moves the agents towards their goals (BFS
 distances): each on its own ("independent"), or by the joint move whose outcome under the env's
 conflict rules is nearest the goals ("joint"); nothing is learned. It plays the held-out instances of
 ``benchmarks/generalization.py`` (the ``eval`` part of the env option's stream, ``--seed``) through

@@ -293,7 +293,7 @@ class DistancePrior(nn.Module):
     rules (:func:`~mapf_torchrl.envs.dynamics.joint_successors`: blocked and conflicting moves
     cancelled); an agent-centric network sees only its own agent, so its prior ignores the others.
     Added to a Q-network's output, the untrained network plays
-    :class:`~mapf_torchrl.evaluation.ShortestPathPolicy` and learning fits the residual.
+    :class:`~mapf_torchrl.policies.ShortestPathPolicy` and learning fits the residual.
     """
 
     def __init__(self, obs_shape: Sequence[int], num_agents: int, num_actions: int, weight: float):
