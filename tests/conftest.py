@@ -44,6 +44,12 @@ TINY = (
 
 
 
+#: Group options that need others beside them: the cnn reads planes; the local views and the comm
+#: network go together, with a per-agent algo.
+OPTION_NEEDS = {("model", "cnn"): ("observation=distance",), ("observation", "fov"): ("algo=iql", "model=comm"),
+                ("model", "comm"): ("algo=iql", "observation=fov")}
+
+
 def tiny(*changes: str) -> list[str]:
     """:data:`TINY` with some of its keys replaced (or added): ``tiny("total_frames=1024")``."""
     keys = {c.split("=", 1)[0] for c in changes}

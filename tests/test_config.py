@@ -9,7 +9,7 @@ import torch
 from omegaconf import OmegaConf
 
 import mapf_torchrl.cli as cli
-from conftest import compose_train
+from conftest import OPTION_NEEDS, compose_train
 from mapf_torchrl import builders as B
 from mapf_torchrl import algorithms, samplers
 from mapf_torchrl.algorithms import get_algo
@@ -65,7 +65,7 @@ def test_defaults_compose_to_the_schema():
 
 @pytest.mark.parametrize("group,option", ALL_OPTIONS, ids=[f"{g}={o}" for g, o in ALL_OPTIONS])
 def test_every_option_composes(group, option):
-    cfg = compose_train(f"{group}={option}")
+    cfg = compose_train(f"{group}={option}", *OPTION_NEEDS.get((group, option), ()))
     OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
     validate(cfg)  # every shipped option is within the declared ranges
     key, registry = REGISTRIES[group]
@@ -110,7 +110,7 @@ def test_group_options_map_one_to_one_onto_registry(group):
 )
 def test_every_option_builds(group, option):
     """The composed option is accepted by its builder (env, actor, exploration, loss, target updater, replay)."""
-    needs = ["observation=distance"] if (group, option) == ("model", "cnn") else []  # cnn reads planes
+    needs = OPTION_NEEDS.get((group, option), ())
     cfg = compose_train(f"{group}={option}", "replay.memory_capacity=256", "replay.batch_size=32", *needs)
     env = B.make_env(cfg, num_envs=2, device=torch.device("cpu"))
     td = env.reset()

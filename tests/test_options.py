@@ -13,7 +13,7 @@ from omegaconf import OmegaConf
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import Compose, RewardScaling, RewardSum, TransformedEnv
 
-from conftest import compose_train, tiny
+from conftest import OPTION_NEEDS, compose_train, tiny
 from mapf_torchrl import builders as B
 from mapf_torchrl.cli import CONFIG_DIR
 from mapf_torchrl.algorithms import get_algo
@@ -25,8 +25,6 @@ SMALL = ("device=cpu", "env.num_envs=4", "frames_per_batch=32", "updates_per_bat
          "replay.memory_capacity=64", "replay.batch_size=16", "init_random_frames=0")
 GROUPS = sorted(p.name for p in Path(CONFIG_DIR).iterdir() if p.is_dir() and p.name != "hydra")
 OPTIONS = [(g, p.stem) for g in GROUPS for p in sorted((Path(CONFIG_DIR) / g).glob("*.yaml"))]
-#: Options that need more than themselves: the cnn reads planes.
-NEEDS = {("model", "cnn"): ("observation=distance",)}
 
 
 def one_update(cfg, run_dir: Path) -> None:
@@ -58,7 +56,7 @@ def test_every_group_option_collects_and_updates(group, option, tmp_path):
         pytest.importorskip("wandb")
     if (group, option) == ("collector", "multisync"):
         pytest.skip("test_multisync_collector_trains runs it through train()")
-    one_update(compose_train(f"{group}={option}", *NEEDS.get((group, option), ()), *SMALL), tmp_path)
+    one_update(compose_train(f"{group}={option}", *OPTION_NEEDS.get((group, option), ()), *SMALL), tmp_path)
 
 
 def short_train(tmp_path: Path, *overrides: str) -> dict:
