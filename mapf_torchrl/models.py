@@ -349,7 +349,7 @@ def model_kwargs(model_cfg) -> dict:
     default = ModelConfig()
     kwargs = {}
     for key in NETWORK_FIELDS:
-        value = model_cfg[key]
+        value = getattr(model_cfg, key)
         value = list(value) if isinstance(value, Sequence) and not isinstance(value, str) else value
         if key in reads:
             kwargs[key] = value

@@ -118,7 +118,7 @@ def test_time_limit_stops_after_the_first_batch_then_evaluates_and_saves(tmp_pat
 
 def exploration(name: str, *overrides: str):
     cfg = compose_train("env=tiny_4x4", f"exploration={name}", *overrides)
-    return cfg.exploration, B.make_exploration(cfg, B.make_env(cfg, num_envs=1, device=CPU))
+    return cfg.exploration, get_algo(cfg).make_exploration(B.make_env(cfg, num_envs=1, device=CPU))
 
 
 def f32(x: float) -> float:
