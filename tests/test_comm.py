@@ -146,21 +146,18 @@ def test_qmix_train_step_on_the_pooled_state():
     assert actor.module[0].module[0].module.conv[0].weight.grad.abs().sum() > 0
 
 
-@pytest.mark.parametrize("algo", ["iql", "qmix"])
-def test_fov_comm_trains_and_evaluates_pure_and_shielded(algo, tmp_path):
-    """``algo=… observation=fov model=comm`` trains, and ``evaluate`` plays it pure and with ``shield=pibt``."""
+def test_fov_comm_trains_and_evaluates_shielded(tmp_path):
+    """``algo=qmix observation=fov model=comm`` trains (its greedy evaluations play the pure policy), and
+    ``evaluate shield=pibt`` plays it through the shield. iql and vdn build and update in test_options."""
     import json
 
     from conftest import compose_train, run_cli, tiny
     from mapf_torchrl.train import train
 
-    train(compose_train(f"algo={algo}", "observation=fov", "model=comm", "env=tiny_4x4",
+    train(compose_train("algo=qmix", "observation=fov", "model=comm", "env=tiny_4x4",
                         *tiny("total_frames=1024", "gif=false", "model.comm_rounds=1")), tmp_path)
     assert json.loads((tmp_path / "eval.json").read_text())["frames"] == 1024
-    for shield in ([], ["shield=pibt"]):
-        proc = run_cli("evaluate", f"run_dir={tmp_path}", "episodes=2", "gif=false", *shield, cwd=tmp_path)
-        out = proc.stdout.strip().splitlines()[-1].split("|")[-1].strip()
-        result = json.loads((Path(out) / "eval.json").read_text())
-        assert result["shield"] == (shield[0].split("=")[1] if shield else None)
-        if shield:
-            assert result["collisions_per_episode"] == 0
+    proc = run_cli("evaluate", f"run_dir={tmp_path}", "episodes=2", "gif=false", "shield=pibt", cwd=tmp_path)
+    out = proc.stdout.strip().splitlines()[-1].split("|")[-1].strip()
+    result = json.loads((Path(out) / "eval.json").read_text())
+    assert result["shield"] == "pibt" and result["collisions_per_episode"] == 0

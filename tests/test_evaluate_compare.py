@@ -138,8 +138,7 @@ def test_evaluate_reloads_the_checkpoint_and_writes_its_files(trained_run, tmp_p
 
 
 @pytest.mark.parametrize("case", ["missing_run_dir", "corrupt_checkpoint", "agent_count_mismatch", "no_run_dir",
-                                  "zero_episodes", "density_out_of_range", "shield_on_a_joint_run",
-                                  "shield_with_loop_break"])
+                                  "zero_episodes", "density_out_of_range", "shield_on_a_joint_run"])
 def test_evaluate_bad_input_is_one_error_line(trained_run, tmp_path, case):
     if case == "missing_run_dir":
         target = tmp_path / "no_such_run"
@@ -158,8 +157,6 @@ def test_evaluate_bad_input_is_one_error_line(trained_run, tmp_path, case):
         args, needles = [f"run_dir={trained_run.run_dir}", "density=1.5"], ("density=1.5: must be in [0, 1)",)
     elif case == "shield_on_a_joint_run":  # the trained run is the joint dqn: no per-agent Q-values to order
         args, needles = [f"run_dir={trained_run.run_dir}", "shield=pibt", "episodes=1"], ("per-agent",)
-    elif case == "shield_with_loop_break":
-        args, needles = [f"run_dir={trained_run.run_dir}", "shield=pibt", "loop_break=true"], ("pick one",)
     else:
         args, needles = [], ("run_dir",)
     before = evaluate_dirs(trained_run.run_dir)

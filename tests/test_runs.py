@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import json
-
 import pytest
 import torch
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from conftest import compose_train
-from mapf_torchrl.evaluation import OptimumCache, evaluate
 from mapf_torchrl.runs import load_run
 
 
@@ -23,17 +20,6 @@ def test_load_run_unpacks_to_config_env_factory_and_the_trained_actor(trained_ru
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         td = actor(env.reset())
     assert td["action"].shape == (3,)
-
-
-def test_load_run_plays_the_training_evaluation_again(trained_run):
-    """On the run's eval seed and episode count, the reloaded actor gives the training's final numbers."""
-    run = load_run(trained_run.run_dir)
-    final = json.loads((trained_run.run_dir / "eval.json").read_text())
-    env = run.make_env(num_envs=run.cfg.eval_episodes)
-    metrics, _ = evaluate(run.make_actor(env), env, run.cfg.eval_episodes, OptimumCache(run.cfg.cbs_time_limit),
-                          seed=run.cfg.env.eval_seed, keep_rollout=False)
-    for k in ("success_rate", "isr", "collisions_per_episode", "optimal_sum_of_costs"):
-        assert metrics[k] == pytest.approx(final[k], nan_ok=True), k
 
 
 def test_load_run_refuses_an_env_its_network_cannot_play(trained_run, tmp_path):

@@ -231,19 +231,15 @@ BAD_TRAIN = {
     "nan_heuristic_weight": (["heuristic.weight=nan"], ("heuristic.weight=nan", "finite")),
     "zero_eval_interval": (["eval_interval=0"], ("eval_interval=0", "null for no periodic evaluation")),
     "plus_key": (["+foo=1"], ("foo: not a key of this config",)),
-    "plus_nested_typo": (["+model.hiden=[8]"], ("model.hiden", "did you mean model.hidden")),
     "value_the_model_does_not_read": (["model.channels=[8]"], ("model.channels=[8]", "model=mlp does not read it")),
     "fov_with_the_joint_dqn": (["observation=fov", "model=comm"], ("algo=dqn", "iql, vdn or qmix")),
-    "fov_without_comm": (["algo=iql", "observation=fov"], ("observation=fov and model=comm",)),
-    "fov_radius_zero": (["algo=iql", "observation=fov", "model=comm", "env.fov_radius=0"], ("env.fov_radius=0",)),
 }
 
 #: The cases rejected by the declared ranges: no Hydra run dir at all.
 RANGE_CASES = ("gamma_above_one", "no_envs", "no_threads", "multisync_without_workers", "nan_heuristic_weight",
                "zero_eval_interval", "zero_total_frames", "negative_total_frames", "memory_below_batch",
                "unknown_reference_fallback", "unknown_loop_escape", "loop_break_too_many_agents", "plus_key",
-               "plus_nested_typo", "value_the_model_does_not_read", "fov_with_the_joint_dqn", "fov_without_comm",
-               "fov_radius_zero")
+               "value_the_model_does_not_read", "fov_with_the_joint_dqn")
 
 
 

@@ -135,6 +135,10 @@ def test_defaults_edges_and_nulls_are_valid():
         (["env.curriculum_frames=100"], r"env.curriculum_frames needs env.kind=random"),
         (["model.agent_id=true"], r"^model.agent_id=true is for the per-agent algos"),
         (["model.distance_prior=0.2"], r"^model.distance_prior reads the BFS distance planes"),
+        (["+model.hiden=[8]"], r"^model.hiden: not a key of this config .*did you mean model.hidden\?"),
+        (["algo=iql", "observation=fov"], r"^observation=fov and model=comm go together"),
+        (["algo=iql", "observation=fov", "model=comm", "env.fov_radius=0"], r"^env.fov_radius=0: must be >= 1"),
+        (["algo=iql", "observation=fov", "model=comm", "model.hidden=[30]"], r"model.hidden must be one width"),
     ],
 )
 def test_cross_checks_run_in_validate(overrides, match):
@@ -162,3 +166,9 @@ def test_null_intervals_evaluate_and_checkpoint_only_at_the_end(tmp_path):
     assert [p["frames"] for p in result["curve"]] == [1536], "only the final evaluation"
     assert json.loads((tmp_path / "eval.json").read_text())["frames"] == 1536
     assert (tmp_path / "checkpoint.pt").is_file()
+
+
+def test_evaluate_refuses_the_shield_beside_loop_break():
+    cfg = OmegaConf.merge(OmegaConf.structured(EvaluateConfig), {"run_dir": "x", "shield": "pibt", "loop_break": True})
+    with pytest.raises(ValueError, match="pick one"):
+        validate(cfg, EvaluateConfig)
