@@ -202,8 +202,10 @@ def update_cost_table() -> str:
     rows = {(r["algo"], r["agents"]): r for r in data["rows"]}
     batch = data["rows"][0]["batch_size"]
     load = ", ".join(f"{x:.2f}" for x in data["load_average_at_start"])
+    busy = data["load_average_at_start"][0] > 1.5  # more than the benchmark's own job on the 2 cores
     lines = [f"{measured(data)}: batch {batch}, {data['threads']} thread(s), mean of {data['updates']} updates; "
-             f"load average {load} at the start (other jobs shared the 2 cores, so the times are pessimistic):", "",
+             f"load average {load} at the start"
+             f"{' (other jobs shared the 2 cores, so the times are pessimistic)' if busy else ''}:", "",
              "| agents | `dqn` parameters | `dqn` Q-values / transition | `dqn` ms / update | `dqn` peak RSS MiB "
              "| `vdn` parameters | `vdn` ms / update | `vdn` peak RSS MiB |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|"]
