@@ -84,7 +84,8 @@ def _file_source(c, split):
 ENV_KINDS = {
     "seed": lambda c, split: InstancePool([seed_instance(c.num_agents)]),
     "ascii": _ascii_source,
-    "random": lambda c, split: RandomInstances(c.height, c.width, c.num_agents, c.density, split=split),
+    "random": lambda c, split: RandomInstances(c.height, c.width, c.num_agents, c.density, split=split,
+                                               min_size=c.min_size, min_density=c.min_density),
     "movingai": _movingai_source,
     "pogema": _pogema_source,
     "instances": _file_source,

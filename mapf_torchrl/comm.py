@@ -111,7 +111,8 @@ class CommQNet(nn.Module):
         comm_radius: Chebyshev radius within which agents hear each other, at least 1.
         max_neighbours: at most this many (nearest) neighbours heard per agent.
         heads: attention heads (divides ``hidden``).
-        conv_channels: channels of the two convolutions.
+        conv_channels: channels of the two stride-2 convolutions (11×11 → 6×6 → 3×3 at r = 5; stride 1 first
+            cost 4× the update time on CPU, measured in ``benchmarks/comm_cost.py``).
         num_actions: Q-values per agent.
         emit_embedding: also return the final embeddings ``(…, n, hidden)`` (for :class:`StateSummary`).
     """
@@ -127,9 +128,9 @@ class CommQNet(nn.Module):
         channels, size, _ = view_shape
         self.comm_radius, self.max_neighbours, self.emit_embedding = comm_radius, max_neighbours, emit_embedding
         self.conv = nn.Sequential(
-            nn.Conv2d(channels, conv_channels, 3, padding=1), nn.ReLU(),
+            nn.Conv2d(channels, conv_channels, 3, stride=2, padding=1), nn.ReLU(),
             nn.Conv2d(conv_channels, conv_channels, 3, stride=2, padding=1), nn.ReLU(), nn.Flatten(),
-            nn.Linear(conv_channels * ((size + 1) // 2) ** 2, hidden),
+            nn.Linear(conv_channels * ((size + 3) // 4) ** 2, hidden),
         )
         self.scalars = nn.Linear(num_scalars, hidden)
         self.encode = nn.Sequential(nn.ReLU(), nn.Linear(2 * hidden, hidden), nn.ReLU())

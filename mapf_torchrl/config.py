@@ -222,6 +222,10 @@ class EnvConfig:
     height: int = ranged(10, at_least(3))  #: random: a walled grid (the outer ring blocked) needs 3 or more
     width: int = ranged(10, at_least(3))
     density: float = ranged(0.15, FRACTION)
+    #: random: mixed sizes, each map's sides drawn from [min_size, height] and [min_size, width] (null: fixed)
+    min_size: Optional[int] = ranged(None, optional(at_least(3), "for maps of height x width only"))
+    #: random: mixed densities, each map's drawn from [min_density, density] (null: density only)
+    min_density: Optional[float] = ranged(None, optional(FRACTION, "for the density only"))
     map: Optional[str] = None  #: MovingAI .map (a path, or a file name shipped in mapf_torchrl/data/movingai)
     scens: list[str] = field(default_factory=list)  #: MovingAI .scen files
     #: movingai: "first" num_agents of each file (a fixed pool) or "random" per episode
@@ -527,6 +531,18 @@ def _curriculum_fits(cfg) -> None:
     if cfg.env.curriculum_frames > 0 and (cfg.env.kind != "random" or cfg.collector.name != "single"):
         raise ValueError("env.curriculum_frames needs env.kind=random and collector=single (it changes the "
                          "density of the env in this process)")
+
+
+@cross_check(TrainConfig)
+def _mixed_random_maps_fit(cfg) -> None:
+    e = cfg.env
+    if (e.min_size is not None or e.min_density is not None) and e.kind != "random":
+        raise ValueError(f"env.min_size and env.min_density mix random maps: they need env.kind=random, got {e.kind}")
+    if e.min_size is not None and e.min_size > min(e.height, e.width):
+        raise ValueError(f"env.min_size={e.min_size}: must be <= env.height and env.width ({e.height}x{e.width})")
+    if e.min_density is not None and (e.min_density > e.density or e.curriculum_frames > 0):
+        raise ValueError(f"env.min_density={e.min_density}: must be <= env.density={e.density}, without a "
+                         "density curriculum (env.curriculum_frames=0)")
 
 
 def register_configs() -> None:

@@ -350,6 +350,45 @@ def test_random_density_roughly_right(density):
     assert len({tuple(g.flatten().tolist()) for g in blocked}) > 150 or density == 0.0
 
 
+def test_random_mixed_sizes_and_densities():
+    """min_size / min_density: each map a walled h x w grid in the top-left corner, the rest blocks."""
+    blocked, starts, goals, dist = sample(300, 4, height=16, width=12, num_agents=3, density=0.3, min_size=6,
+                                          min_density=0.05)
+    assert blocked.shape == (300, 16, 12)
+    # Each map's sides: one past its last free row and column, then its wall.
+    heights = torch.stack([(~b).any(1).nonzero().max() + 2 for b in blocked])
+    widths = torch.stack([(~b).any(0).nonzero().max() + 2 for b in blocked])
+    assert heights.min() >= 6 and widths.min() >= 6 and heights.max() <= 16 and widths.max() <= 12
+    assert len(set(heights.tolist())) > 6 and len(set(widths.tolist())) > 4  # sizes do vary
+    densities = []
+    for b in range(300):
+        h, w = int(heights[b]), int(widths[b])
+        assert blocked[b, h - 1:].all() and blocked[b, :, w - 1:].all()  # the wall and the padding
+        grid = blocked[b, :h, :w].numpy()
+        assert is_walled(grid)
+        check_instance(grid, starts[b].numpy(), goals[b].numpy())
+        densities.append(blocked[b, 1:h - 1, 1:w - 1].float().mean().item())
+    assert min(densities) < 0.1 and max(densities) > 0.25
+    for b in range(0, 300, 60):
+        for i in range(3):
+            assert np.array_equal(dist[b, i].numpy(), bfs_distance_map(blocked[b].numpy(), goals[b, i].numpy()))
+    # Without them, the stream is the fixed-size one, draw for draw.
+    fixed = sample(20, 4, height=16, width=12, num_agents=3, density=0.3)
+    again = sample(20, 4, height=16, width=12, num_agents=3, density=0.3, min_size=None, min_density=None)
+    assert all(torch.equal(x, y) for x, y in zip(fixed, again))
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(min_size=2), r"min_size must be in \[3, 10\]"),
+    (dict(min_size=11), r"min_size must be in \[3, 10\]"),
+    (dict(min_density=0.5), r"min_density must be in \[0, density=0.2\]"),
+    (dict(min_size=4, num_agents=3), r"3 agents need 6 distinct start and goal cells, the 4x4 interior has 4"),
+])
+def test_random_mixed_sizes_bad_input(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        RandomInstances(**{**dict(height=10, width=10, num_agents=2, density=0.2), **kwargs})
+
+
 def test_random_instances_reproducible_from_seed():
     a = sample(50, 7, height=8, width=9, num_agents=3, density=0.2)
     b = sample(50, 7, height=8, width=9, num_agents=3, density=0.2)

@@ -203,6 +203,9 @@ def sample_random_instances(
     density: float,
     generator: torch.Generator,
     device: torch.device | str = "cpu",
+    *,
+    min_size: int | None = None,
+    min_density: float | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Sample ``count`` random walled instances in one vectorized pass.
 
@@ -212,16 +215,34 @@ def sample_random_instances(
     start and no agent starts on its own goal. Grids whose largest component is
     smaller than ``2n`` cells are redrawn.
 
+    Args:
+        min_size: mixed sizes: each instance's walled map is ``h × w``, ``h`` uniform in ``[min_size, height]``
+            and ``w`` in ``[min_size, width]``, in the top-left corner of the ``height × width`` grid, the rest
+            blocks (a local view cannot tell the padding from a wall). None: every map is ``height × width``.
+        min_density: mixed densities: each instance's density uniform in ``[min_density, density]``.
+
     Returns:
         ``blocked (count, H, W)`` bool, ``starts`` and ``goals`` ``(count, n, 2)`` long.
     """
     H, W, n = height, width, num_agents
     blocked = torch.empty(count, H, W, dtype=torch.bool, device=device)
     comp = torch.empty_like(blocked)
+    # Drawn only when asked for, so the fixed-size stream stays the one it always was.
+    outside = None
+    if min_size is not None:
+        sides = [torch.randint(min_size, side + 1, (count,), generator=generator, device=device) for side in (H, W)]
+        rows, cols = torch.arange(H, device=device), torch.arange(W, device=device)
+        outside = (rows.view(1, H, 1) >= sides[0].view(-1, 1, 1) - 1) | (cols.view(1, 1, W) >= sides[1].view(-1, 1, 1) - 1)
+    top = density
+    if min_density is not None:
+        density = min_density + (density - min_density) * torch.rand(count, 1, 1, generator=generator, device=device)
     todo = torch.arange(count, device=device)
     for _ in range(MAX_REDRAWS):
-        b = torch.rand(len(todo), H, W, generator=generator, device=device) < density
+        b = torch.rand(len(todo), H, W, generator=generator, device=device) < (
+            density[todo] if torch.is_tensor(density) else density)
         b[:, 0, :] = b[:, -1, :] = b[:, :, 0] = b[:, :, -1] = True
+        if outside is not None:
+            b |= outside[todo]
         c = largest_component(~b)
         blocked[todo], comp[todo] = b, c
         todo = todo[c.view(len(todo), -1).sum(1) < 2 * n]
@@ -229,8 +250,9 @@ def sample_random_instances(
             break
     if len(todo):
         raise ValueError(
-            f"density={density} leaves fewer than {2 * n} connected free cells for {n} agents' starts and "
-            f"goals in {MAX_REDRAWS} draws of a {H}x{W} grid; lower the density or the agent count"
+            f"density={top} leaves fewer than {2 * n} connected free cells for "
+            f"{n} agents' starts and goals in {MAX_REDRAWS} draws of a {H}x{W} grid; lower the density or the "
+            f"agent count"
         )
     scores = torch.rand(count, H * W, generator=generator, device=device)
     scores = scores.masked_fill(~comp.view(count, -1), -1.0)

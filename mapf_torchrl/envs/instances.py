@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import os
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 import torch
@@ -218,6 +218,8 @@ class RandomInstances(InstanceStream):
     """Random walled grids at ``density`` with ``num_agents`` agents (see :func:`sample_random_instances`).
 
     ``density`` may be changed between samples (a curriculum); it applies from the next chunk on.
+    ``min_size`` and ``min_density`` mix map sizes and densities: each instance draws its side from
+    ``[min_size, height]`` (``width``) and its density from ``[min_density, density]``.
     """
 
     height: int = 10
@@ -226,6 +228,8 @@ class RandomInstances(InstanceStream):
     density: float = 0.15
     chunk: int = 1024
     split: str = "all"
+    min_size: Optional[int] = None
+    min_density: Optional[float] = None
 
     def __post_init__(self):
         self._check_split()
@@ -235,16 +239,23 @@ class RandomInstances(InstanceStream):
             raise ValueError(f"num_agents must be a positive integer, got {self.num_agents!r}")
         if self.height < 3 or self.width < 3:
             raise ValueError(f"a walled random grid needs height and width >= 3, got {self.height}x{self.width}")
-        interior = (self.height - 2) * (self.width - 2)
+        if self.min_size is not None and not 3 <= self.min_size <= min(self.height, self.width):
+            raise ValueError(f"min_size must be in [3, {min(self.height, self.width)}] (a walled grid within the "
+                             f"{self.height}x{self.width} one), got {self.min_size}")
+        if self.min_density is not None and not 0.0 <= self.min_density <= self.density:
+            raise ValueError(f"min_density must be in [0, density={self.density}], got {self.min_density}")
+        smallest = (self.height, self.width) if self.min_size is None else (self.min_size, self.min_size)
+        interior = (smallest[0] - 2) * (smallest[1] - 2)
         if 2 * self.num_agents > interior:
             raise ValueError(
                 f"{self.num_agents} agents need {2 * self.num_agents} distinct start and goal cells, "
-                f"the {self.height}x{self.width} interior has {interior}"
+                f"the {smallest[0]}x{smallest[1]} interior has {interior}"
             )
         self.reseed()
 
     def _draw(self, count, generator, device):
-        return sample_random_instances(count, self.height, self.width, self.num_agents, self.density, generator, device)
+        return sample_random_instances(count, self.height, self.width, self.num_agents, self.density, generator, device,
+                                       min_size=self.min_size, min_density=self.min_density)
 
 
 class ScenarioInstances(InstanceStream):
