@@ -8,6 +8,8 @@ Each ``(algo, n)`` runs in its own process so that its peak resident memory is i
     python benchmarks/update_cost.py                      # dqn n=2..6, vdn n=2..16
     python benchmarks/update_cost.py --algos dqn qmix --agents 2 3 4
     python benchmarks/update_cost.py --json benchmarks/results/update_cost.json   # the README's table
+    python benchmarks/update_cost.py --model comm --algos iql vdn --agents 2 4 8 16 32 \
+        --json benchmarks/results/update_cost_comm.json     # fov views + CommQNet (RESULTS.md)
 
 Prints a markdown table: parameters, Q-values per transition, ms per update, peak RSS; ``--json``
 also writes the rows with the command, commit, date and machine (``benchmarks/tables.py`` reads it).
@@ -31,7 +33,11 @@ from mapf_torchrl.utils import provenance, write_json_atomic
 DEFAULT_AGENTS = {"dqn": [2, 3, 4, 5, 6], "iql": [2, 4, 8, 16], "vdn": [2, 3, 4, 5, 6, 8, 16], "qmix": [2, 4, 8, 16]}
 
 
-def measure(algo: str, n: int, updates: int, threads: int) -> dict:
+#: ``--model``: the overrides beside ``experiment=random_10x10`` (default: the experiment's own model).
+MODELS = {"default": (), "comm": ("observation=fov", "model=comm")}
+
+
+def measure(algo: str, n: int, updates: int, threads: int, model: str = "default") -> dict:
     """One ``(algo, n)`` in this process: build, fill the buffer, time the updates."""
     import torch
     from torchrl.envs.utils import step_mdp
@@ -42,7 +48,7 @@ def measure(algo: str, n: int, updates: int, threads: int) -> dict:
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    cfg = compose_config(f"algo={algo}", "experiment=random_10x10", f"env.num_agents={n}")
+    cfg = compose_config(f"algo={algo}", "experiment=random_10x10", f"env.num_agents={n}", *MODELS[model])
     env = B.make_env(cfg, num_envs=256)
     learner = get_algo(cfg).build(env)
     td = env.reset()
@@ -59,7 +65,7 @@ def measure(algo: str, n: int, updates: int, threads: int) -> dict:
     actor = learner.actor
     q_per_transition = n * 5 if env.factored else env.action_spec_unbatched.space.n
     return {
-        "algo": algo, "agents": n, "parameters": sum(p.numel() for p in learner.loss.parameters()),
+        "algo": algo, "model": cfg.model.name, "agents": n, "parameters": sum(p.numel() for p in learner.loss.parameters()),
         "actor_parameters": sum(p.numel() for p in actor.parameters()),
         "q_values_per_transition": q_per_transition, "batch_size": cfg.replay.batch_size,
         "ms_per_update": ms, "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -72,18 +78,20 @@ def main() -> None:
     parser.add_argument("--agents", nargs="+", type=int, help="default: per algo, see DEFAULT_AGENTS")
     parser.add_argument("--updates", type=int, default=50)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--model", choices=list(MODELS), default="default",
+                        help="comm: observation=fov model=comm (per-agent algos only)")
     parser.add_argument("--json", metavar="OUT", help="also write the rows to this JSON file (atomically)")
     parser.add_argument("--one", nargs=2, metavar=("ALGO", "N"), help=argparse.SUPPRESS)  # the child process
     args = parser.parse_args()
     if args.one:
-        print(json.dumps(measure(args.one[0], int(args.one[1]), args.updates, args.threads)))
+        print(json.dumps(measure(args.one[0], int(args.one[1]), args.updates, args.threads, args.model)))
         return
     load = os.getloadavg()  # other jobs on the cores slow the updates: the table says how loaded they were
     rows = []
     for algo in args.algos:
         for n in args.agents or DEFAULT_AGENTS[algo]:
             cmd = [sys.executable, __file__, "--one", algo, str(n), "--updates", str(args.updates),
-                   "--threads", str(args.threads)]
+                   "--threads", str(args.threads), "--model", args.model]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode:
                 print(f"{algo} n={n} failed: {proc.stderr.strip().splitlines()[-1]}", file=sys.stderr)
@@ -92,13 +100,14 @@ def main() -> None:
             print(rows[-1], file=sys.stderr, flush=True)
     print(f"\nmeasured {datetime.date.today()} | random 10x10, batch {rows[0]['batch_size'] if rows else '?'}, "
           f"{args.threads} thread(s), mean of {args.updates} updates\n")
-    print("| algo | agents | trained parameters | Q-values per transition | ms / update | peak RSS MiB |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print("| algo | model | agents | trained parameters | Q-values per transition | ms / update | peak RSS MiB |")
+    print("|---|---|---:|---:|---:|---:|---:|")
     for r in rows:
-        print(f"| {r['algo']} | {r['agents']} | {r['parameters']:,} | {r['q_values_per_transition']:,} "
+        print(f"| {r['algo']} | {r['model']} | {r['agents']} | {r['parameters']:,} | {r['q_values_per_transition']:,} "
               f"| {r['ms_per_update']:.1f} | {r['peak_rss_mib']:.0f} |")
     if args.json:
         write_json_atomic(args.json, {**provenance(), "load_average_at_start": load, "threads": args.threads,
+                                      "model": args.model,
                                       "updates": args.updates, "rows": rows})
 
 

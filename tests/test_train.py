@@ -208,23 +208,33 @@ def _corrupt_run(trained_run, tmp_path: Path) -> Path:
 
 
 #: case → (overrides on top of TINY, words the error line must contain)
+#: Through the command line, each kind of failure once: one ``error:`` line on stderr, no traceback, no checkpoint.
 BAD_TRAIN = {
     "unknown_group_option": (["env=nope"], ("env", "nope")),
     "unknown_key": (["foo=1"], ("foo",)),
     "wrong_type": (["total_frames=abc"], ("total_frames", "abc")),
-    "zero_total_frames": (["total_frames=0"], ("total_frames",)),
-    "negative_total_frames": (["total_frames=-512"], ("total_frames",)),
-    "memory_below_batch": (["replay.memory_capacity=32", "replay.batch_size=64"], ("memory_capacity", "batch_size")),
     "cuda_without_gpu": (["device=cuda"], ("cuda",)),
     "resume_nowhere": (["resume={tmp}/nowhere"], ("resume=", "nowhere")),
     "resume_corrupt": (["resume={corrupt}"], ("garbled", "corrupt")),
+    # Declared ranges and cross checks (mapf_torchrl.config.validate), checked before Hydra creates the run dir.
+    "gamma_above_one": (["gamma=1.5"], ("gamma=1.5: must be in (0, 1]",)),
+    "fov_with_the_joint_dqn": (["observation=fov", "model=comm"], ("algo=dqn", "iql, vdn or qmix")),
+}
+
+#: The cases rejected by the declared ranges: no Hydra run dir at all.
+RANGE_CASES = ("gamma_above_one", "fov_with_the_joint_dqn")
+
+#: More of what ``validate`` rejects, in-process: the command line prints the same message after ``error:``
+#: (the cases above show that path once for a range and once for a cross check).
+BAD_CONFIG = {
+    "zero_total_frames": (["total_frames=0"], ("total_frames",)),
+    "negative_total_frames": (["total_frames=-512"], ("total_frames",)),
+    "memory_below_batch": (["replay.memory_capacity=32", "replay.batch_size=64"], ("memory_capacity", "batch_size")),
     "unknown_reference_fallback": (["reference_fallback=nope"], ("reference_fallback", "nope")),
     "loop_break_too_many_agents": (["loop_break=true", "algo=vdn", "experiment=random_10x10", "env.num_agents=6"],
                                    ("loop_break", "num_agents=6")),
     "unknown_loop_escape": (["loop_escape=nearest"], ("loop_escape", "nearest")),
     "distance_prior_without_distance_planes": (["model.distance_prior=0.2"], ("distance_prior", "observation=distance")),
-    # Declared ranges (mapf_torchrl.config.validate), checked before Hydra creates the run dir.
-    "gamma_above_one": (["gamma=1.5"], ("gamma=1.5: must be in (0, 1]",)),
     "no_envs": (["experiment=random_10x10", "env.num_envs=-4"], ("env.num_envs=-4: must be >= 1",)),
     "no_threads": (["threads=0"], ("threads=0: must be >= 1",)),
     "multisync_without_workers": (["collector=multisync", "collector.num_workers=0"], ("collector.num_workers=0",)),
@@ -232,16 +242,18 @@ BAD_TRAIN = {
     "zero_eval_interval": (["eval_interval=0"], ("eval_interval=0", "null for no periodic evaluation")),
     "plus_key": (["+foo=1"], ("foo: not a key of this config",)),
     "value_the_model_does_not_read": (["model.channels=[8]"], ("model.channels=[8]", "model=mlp does not read it")),
-    "fov_with_the_joint_dqn": (["observation=fov", "model=comm"], ("algo=dqn", "iql, vdn or qmix")),
 }
 
-#: The cases rejected by the declared ranges: no Hydra run dir at all.
-RANGE_CASES = ("gamma_above_one", "no_envs", "no_threads", "multisync_without_workers", "nan_heuristic_weight",
-               "zero_eval_interval", "zero_total_frames", "negative_total_frames", "memory_below_batch",
-               "unknown_reference_fallback", "unknown_loop_escape", "loop_break_too_many_agents", "plus_key",
-               "value_the_model_does_not_read", "fov_with_the_joint_dqn")
 
+@pytest.mark.parametrize("case", list(BAD_CONFIG))
+def test_bad_config_is_one_value_error(case):
+    from mapf_torchrl.config import validate
 
+    args, needles = BAD_CONFIG[case]
+    with pytest.raises(ValueError) as info:
+        validate(compose_train(*tiny(*args)))
+    assert all(n in str(info.value) for n in needles), str(info.value)
+    assert "\n" not in str(info.value), "one line"
 
 
 @pytest.fixture(scope="module")
