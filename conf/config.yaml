@@ -14,6 +14,7 @@ defaults:
   - replay: uniform
   - logger: csv
   - collector: single
+  - pretrain: none
   - env: seed_2
   - algo: dqn
   - experiment: null

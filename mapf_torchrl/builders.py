@@ -100,9 +100,9 @@ def make_source(env_cfg, split: str = "train"):
 
 
 def make_env(cfg, *, num_envs: int | None = None, seed: int | None = None, device=None,
-             split: str = "train") -> MAPFEnv:
-    """The batched training env, or with ``split="eval"`` the held-out evaluation one."""
-    source = make_source(cfg.env, split)
+             split: str = "train", source=None) -> MAPFEnv:
+    """The batched training env, or with ``split="eval"`` the held-out evaluation one (``source``: other instances)."""
+    source = make_source(cfg.env, split) if source is None else source
     return MAPFEnv(
         source=source,
         batch_size=(num_envs or cfg.env.num_envs,),

@@ -29,6 +29,7 @@ import difflib
 import importlib
 import math
 import typing
+from pathlib import Path
 from dataclasses import field
 from typing import Any, Callable, Iterable, Optional, Union
 
@@ -319,6 +320,25 @@ class ReplayConfig:
 
 
 @dataclasses.dataclass
+class DemosConfig:
+    """Planner demonstrations a run learns from (made by ``python -m mapf_torchrl.demos``)."""
+
+    path: Optional[str] = None  #: a demonstrations dir (its manifest.json); null: none
+    #: held out of training, for the accuracy logged (the manifest's last shards, at least one)
+    holdout: float = ranged(0.05, between(0, 1, hi_open=True))
+
+
+@dataclasses.dataclass
+class PretrainConfig:
+    """``pretrain=bc``: cross-entropy of the Q-values (as logits) against the expert's actions, before any RL."""
+
+    name: str = ranged("none", one_of(registry("pretrain", "PRETRAINERS")))
+    steps: int = ranged(2000, COUNT)  #: optimizer steps on demonstrations
+    batch_size: int = ranged(256, COUNT)  #: transitions per step
+    log_interval: int = ranged(100, COUNT)  #: steps between logged loss / accuracy
+
+
+@dataclasses.dataclass
 class LoggerConfig:
     name: str = ranged("csv", one_of(registry("builders", "LOGGERS")))
     project: str = "mapf_torchrl"  #: wandb project
@@ -367,6 +387,8 @@ class TrainConfig(PlayConfig):
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
+    pretrain: PretrainConfig = field(default_factory=PretrainConfig)
+    demos: DemosConfig = field(default_factory=DemosConfig)
 
     seed: int = ranged(0, SEED)
     #: torch CPU threads (2 fill the 2-core reference machine; 1 per job when two run side by side)
@@ -543,6 +565,15 @@ def _mixed_random_maps_fit(cfg) -> None:
     if e.min_density is not None and (e.min_density > e.density or e.curriculum_frames > 0):
         raise ValueError(f"env.min_density={e.min_density}: must be <= env.density={e.density}, without a "
                          "density curriculum (env.curriculum_frames=0)")
+
+
+@cross_check(TrainConfig)
+def _demos_for_pretraining(cfg) -> None:
+    if cfg.pretrain.name != "none" and cfg.demos.path is None:
+        raise ValueError(f"pretrain={cfg.pretrain.name} learns from demonstrations: give demos.path=<dir> "
+                         "(python -m mapf_torchrl.demos makes one)")
+    if cfg.demos.path is not None and not Path(cfg.demos.path).is_dir():
+        raise ValueError(f"demos.path={cfg.demos.path}: no such directory")
 
 
 def register_configs() -> None:

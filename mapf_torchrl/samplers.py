@@ -81,10 +81,69 @@ class CompactObservations(Transform):
         return (value * self.scale).round_().to(torch.uint8)
 
 
-def make_replay(c, device, compact: CompactObservations | None = None) -> TensorDictReplayBuffer:
+#: ``observation=fov`` channels stored as int8 by :class:`CompactFov` (``cost_to_go`` in whole steps); the
+#: ``others_cost_to_go`` channel (``log_distance`` of a whole number of steps) is stored as that number.
+FOV_INT8_CHANNELS = (0, 1, 2, 3, 5, 6, 7)
+FOV_COST_CHANNEL, FOV_DISTANCE_CHANNEL = 2, 4
+
+
+def encode_fov(view: torch.Tensor, radius: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(…, 8, S, S)`` float32 fov windows → int8 planes ``(…, 7, S, S)`` and int16 distances ``(…, S, S)``."""
+    planes = view[..., FOV_INT8_CHANNELS, :, :].clone()
+    planes[..., FOV_INT8_CHANNELS.index(FOV_COST_CHANNEL), :, :] *= radius
+    distance = torch.expm1(view[..., FOV_DISTANCE_CHANNEL, :, :].double() * 4).round_()
+    return planes.round_().to(torch.int8), distance.to(torch.int16)
+
+
+def decode_fov(planes: torch.Tensor, distance: torch.Tensor, radius: int) -> torch.Tensor:
+    """The inverse of :func:`encode_fov`, bit for bit: the env's own float32 operations on the stored integers."""
+    from .envs.observations import log_distance
+
+    out = planes.new_zeros(planes.shape[:-3] + (len(FOV_INT8_CHANNELS) + 1,) + planes.shape[-2:], dtype=torch.float32)
+    out[..., FOV_INT8_CHANNELS, :, :] = planes.to(torch.float32)
+    out[..., FOV_COST_CHANNEL, :, :] /= radius
+    out[..., FOV_DISTANCE_CHANNEL, :, :] = log_distance(distance.to(torch.float32))
+    return out
+
+
+class CompactFov(Transform):
+    """The replay's exact codec of ``observation=fov`` windows: int8 planes and int16 distances, 3.6× fewer bytes.
+
+    On ``extend`` (``inv``) each window key becomes ``key`` (int8 planes) and ``…, "observation_distance"``
+    (int16); on ``sample`` (``forward``) they become the float32 windows again, equal to the env's.
+    """
+
+    def __init__(self, keys, radius: int):
+        keys = [k if isinstance(k, tuple) else (k,) for k in keys]
+        super().__init__(in_keys=keys, out_keys=keys, in_keys_inv=keys, out_keys_inv=keys)
+        self.radius = int(radius)
+
+    @staticmethod
+    def distance_key(key: tuple) -> tuple:
+        return key[:-1] + ("observation_distance",)
+
+    def _inv_call(self, tensordict):
+        present = [k for k in self.in_keys_inv if k in tensordict.keys(True)]
+        out = tensordict.exclude(*present)  # a new structure: the caller's nested tensordicts stay as they were
+        for key in present:
+            planes, distance = encode_fov(tensordict.get(key), self.radius)
+            out.set(key, planes)
+            out.set(self.distance_key(key), distance)
+        return out
+
+    def forward(self, tensordict):
+        for key in [k for k in self.in_keys if self.distance_key(k) in tensordict.keys(True)]:
+            tensordict.set(key, decode_fov(tensordict.get(key), tensordict.get(self.distance_key(key)), self.radius))
+            del tensordict[self.distance_key(key)]
+        return tensordict
+
+    _call = forward
+
+
+def make_replay(c, device, compact: Transform | None = None) -> TensorDictReplayBuffer:
     """The replay buffer of the ``replay`` config ``c``: ``memory_capacity`` transitions on ``device``.
 
-    ``compact``: stores those observations as uint8 (see :class:`CompactObservations`).
+    ``compact``: the observations' codec (:class:`CompactObservations`, :class:`CompactFov`).
     """
     if c.name not in SAMPLERS:
         raise ValueError(f"unknown replay {c.name!r}; choose one of {sorted(SAMPLERS)}")

@@ -26,6 +26,8 @@ from .algorithms import get_algo
 from .checkpoint import (REPLAY_DIR, episode_state, load_checkpoint, rng_state, save_checkpoint, set_episode_state,
                          set_rng_state)
 from .config import TrainConfig, validate
+from .demos import load_demos
+from .pretrain import PRETRAINERS
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors, run_dir_of
 from .evaluation import OptimumCache, evaluate
 from .plots import save_learning_curve
@@ -80,6 +82,14 @@ def train(cfg, run_dir: Path) -> dict:
         write_text_atomic(run_dir / "config.yaml", OmegaConf.to_yaml(cfg))  # what resume= reads back
     logger = B.make_logger(cfg, run_dir, resumed_at=counters["frames"] if ckpt is not None else None)
     B.set_curriculum(cfg, env, counters["frames"])  # before the collector's first reset draws instances
+    if ckpt is None and PRETRAINERS[cfg.pretrain.name] is not None:
+        demos, holdout, manifest = load_demos(cfg.demos.path, cfg, cfg.pretrain.batch_size, cfg.demos.holdout)
+        stats = PRETRAINERS[cfg.pretrain.name](cfg, learner, demos, holdout, logger)
+        counters.update(pretrain_steps=stats["steps"], pretrain_s=stats["seconds"], demo_transitions=len(demos),
+                        wall_time_s=stats["seconds"])
+        print(f"pretrain={cfg.pretrain.name}: {stats['steps']} steps on {len(demos):,} demonstrations in "
+              f"{stats['seconds']:.0f} s | accuracy {stats.get('accuracy', float('nan')):.3f}, held out "
+              f"{stats.get('holdout_accuracy', float('nan')):.3f}", file=sys.stderr)
 
     def checkpoint(episodes):
         save_checkpoint(run_dir, {**learner.state_dict(), "counters": dict(counters), "curve": curve,

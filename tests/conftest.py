@@ -47,7 +47,10 @@ TINY = (
 #: Group options that need others beside them: the cnn reads planes; the local views and the comm
 #: network go together, with a per-agent algo.
 OPTION_NEEDS = {("model", "cnn"): ("observation=distance",), ("observation", "fov"): ("algo=iql", "model=comm"),
-                ("model", "comm"): ("algo=iql", "observation=fov")}
+                ("model", "comm"): ("algo=iql", "observation=fov"),
+                ("env", "random_mixed"): ("algo=iql",),  # 8 agents: 5^8 joint actions are past the joint dqn
+                # an existing directory is all that composing checks (test_demos.py pretrains on real ones)
+                ("pretrain", "bc"): (f"demos.path={Path(__file__).resolve().parent}",)}
 
 
 def tiny(*changes: str) -> list[str]:

@@ -18,6 +18,7 @@ from mapf_torchrl.envs.observations import OBSERVATIONS
 from mapf_torchrl.envs.rewards import HEURISTICS
 from mapf_torchrl.exploration import EXPLORATIONS
 from mapf_torchrl.models import MODELS
+from mapf_torchrl.pretrain import PRETRAINERS
 
 CONF = Path(cli.CONFIG_DIR)
 
@@ -33,6 +34,7 @@ REGISTRIES = {
     "replay": ("name", samplers.SAMPLERS),
     "logger": ("name", B.LOGGERS),
     "collector": ("name", B.COLLECTORS),
+    "pretrain": ("name", PRETRAINERS),
 }
 
 

@@ -145,3 +145,38 @@ def test_partial_reset_keeps_the_others_previous_positions():
     out = env.reset(td)
     check_against_reference(env, out[1:], before[1:])  # element 1 kept its step: previous = before it
     check_against_reference(env, out[:1], out["positions"][:1])  # element 0 is new: previous = now
+
+
+@pytest.mark.parametrize("radius", [1, 3, 5])
+def test_replay_codec_is_exact_and_smaller(radius):
+    """The fov replay stores int8 planes and int16 distances, and samples back the env's float32 windows."""
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
+
+    from mapf_torchrl.envs.instances import RandomInstances
+    from mapf_torchrl.samplers import CompactFov
+
+    env = MAPFEnv(source=RandomInstances(16, 16, 6, 0.25, chunk=16, min_size=8), batch_size=(4,), seed=0,
+                  action_mode="factored", observation="fov", fov_radius=radius)
+    td, frames = env.reset(), []
+    for _ in range(12):
+        td = env.rand_step(td)
+        frames.append(td.select(("agents", "observation"), ("next", "agents", "observation"), "positions").clone())
+        td = td["next"]
+    data = torch.cat(frames)
+    keys = [("agents", "observation"), ("next", "agents", "observation")]
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(len(data)), sampler=SamplerWithoutReplacement(shuffle=False),
+                                batch_size=len(data), transform=CompactFov(keys, radius))
+    rb.extend(data)
+    stored = rb.storage._storage
+    assert stored["agents", "observation"].dtype == torch.int8
+    assert stored["agents", "observation_distance"].dtype == torch.int16
+    assert data["agents", "observation"].dtype == torch.float32, "the caller's batch is left as it was"
+    size = 2 * radius + 1
+    assert stored["agents", "observation"][0].numel() + 2 * stored["agents", "observation_distance"][0].numel() \
+        == env.num_agents * 9 * size * size  # bytes a cell: 7 int8 planes + a 2-byte distance, against float32's 32
+    sample = rb.sample()
+    for key in keys:
+        assert torch.equal(sample[key], data[key]), key
+    assert ("agents", "observation_distance") not in sample.keys(True)
+    assert isinstance(sample, TensorDict)

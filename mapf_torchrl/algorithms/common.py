@@ -26,7 +26,7 @@ from ..exploration import EXPLORATIONS
 from ..comm import make_comm_actor
 from ..models import make_agent_qnet, make_qnet, model_kwargs
 from ..envs.observations import MAX_COMPACT_AGENTS, get_observation
-from ..samplers import CompactObservations, make_replay
+from ..samplers import CompactFov, CompactObservations, make_replay
 
 #: ``target_update.name`` → ``(loss, target_update config) -> TargetNetUpdater``.
 TARGET_UPDATERS = {
@@ -165,8 +165,11 @@ class Algorithm:
                        prioritized=cfg.replay.name == "prioritized")
 
 
-def compact_observations(env, keys) -> CompactObservations | None:
-    """The uint8 replay codec of the env's observation keys among ``keys``, where its encoding allows one."""
+def compact_observations(env, keys) -> CompactObservations | CompactFov | None:
+    """The exact replay codec of the env's observation keys among ``keys``, where its encoding allows one."""
+    if env.observation == "fov":
+        return CompactFov([k for k in keys if isinstance(k, tuple) and k[-1] == "observation" and "agents" in k],
+                          env.fov_radius)
     scale = get_observation(env.observation).replay_scale
     if scale is None or env.num_agents > MAX_COMPACT_AGENTS:
         return None

@@ -1,21 +1,14 @@
 # @package _global_
 # One per-agent network for any map and any n (issue 14): local views (observation=fov), attention over
-# neighbours (model=comm), trained by iql on random maps of mixed sizes 8..24 and densities 0..0.3 with
-# 8 agents, then played without retraining on random 10x10 with 2..8 agents and on the POGEMA sets.
+# neighbours (model=comm), trained by iql on env=random_mixed (sizes 8..24, densities 0..0.3, 8 agents), then
+# played without retraining on random 10x10 with 2..8 agents and on the POGEMA sets.
 # `model.comm_rounds=0` is the no-communication ablation; algo=vdn / qmix swap the learner.
 defaults:
   - override /algo: iql
-  - override /env: random_10x10
+  - override /env: random_mixed
   - override /observation: fov
   - override /model: comm
 env:
-  height: 24
-  width: 24
-  min_size: 8
-  density: 0.3
-  min_density: 0.0
-  num_agents: 8
-  max_steps: 128
   num_envs: 64
 frames_per_batch: 1024
 updates_per_batch: 8

@@ -1,0 +1,7 @@
+# Behaviour cloning before RL: pretrain.steps optimizer steps of cross-entropy between the Q-values (as logits)
+# and the expert actions of demos.path (python -m mapf_torchrl.demos), a warm start for any algo. The run's
+# first evaluation (frames 0) is the cloned policy; updates_per_batch=0 keeps it as it is.
+name: bc
+steps: 2000
+batch_size: 256
+log_interval: 100

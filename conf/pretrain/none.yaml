@@ -1,0 +1,2 @@
+# No pretraining: the run learns by RL alone.
+name: none

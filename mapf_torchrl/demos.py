@@ -1,0 +1,266 @@
+"""Planner demonstrations: CBS / LaCAM plans replayed through MAPFEnv into transitions on disk.
+
+``python -m mapf_torchrl.demos env=<option> planner=cbs|lacam|auto instances=N out=<dir> [workers=K] [seed=S]``
+(any training override too: ``experiment=random_mixed``, ``observation=``, ``heuristic=``, ``algo=``).
+
+Instances are drawn from the ``train`` part of the env option's stream (never the held-out part, never the
+POGEMA evaluation sets), ``seed`` fixing which. Each is planned (``auto``: CBS up to ``cbs_max_agents`` agents,
+LaCAM above and where CBS runs out of ``planner_time_limit``; an instance without a plan within the limit is
+skipped and counted), and the plan is replayed through :class:`~mapf_torchrl.envs.MAPFEnv` with the config's
+observation, reward and action layout: every step becomes a transition in the env's own keys, those the
+algorithm's loss reads (``Algorithm.replay_keys``). A replay must end with every agent on its goal at the
+plan's sum of costs; anything else is an error, not a skipped instance.
+
+On disk, ``out/``:
+
+* ``shard-00000/`` …: one tensordict memmap per ``chunk`` instances, the observations in the replay's exact
+  codec (``uint8`` planes, ``int8`` / ``int16`` for ``fov``), read back by :func:`load_demos` into a TorchRL
+  ``TensorStorage``;
+* ``manifest.json``: the config the transitions depend on, per shard its instance hashes and counts, the
+  planner seconds. Written atomically after each shard, so a run stopped at any point resumes where it
+  stopped (a shard without its manifest entry is made again) and never leaves a half-listed shard.
+
+Planning runs in ``workers`` joblib processes through :func:`mapf_torchrl.benchmark.plans` (a disk cache by
+instance hash). On a Ray cluster the same worker function, :func:`plan_chunk`, runs as
+``ray.get([ray.remote(plan_chunk).remote(instances, ...) for instances in chunks])``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+import hydra
+import numpy as np
+import torch
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+from tensordict import TensorDict
+from torchrl.data import RandomSampler, TensorDictReplayBuffer, TensorStorage
+
+from . import builders as B
+from .algorithms import get_algo
+from .algorithms.common import compact_observations
+from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
+from .config import COUNT, TrainConfig, at_least, greater_than, one_of, ranged, validate
+from .config import CROSS_CHECKS, cross_check
+from .envs.grid import Instance
+from .envs.instances import instance_hash
+from .utils import write_json_atomic
+
+MANIFEST = "manifest.json"
+FORMAT = 1
+PLANNERS = ("auto", "cbs", "lacam")
+
+
+@dataclasses.dataclass
+class DemosBuildConfig(TrainConfig):
+    """What ``demos`` reads: the training config (env, observation, reward, algo) and the keys below."""
+
+    out: str = MISSING  #: the demonstrations directory (made, or resumed where it stopped)
+    planner: str = ranged("auto", one_of(*PLANNERS))  #: auto: CBS up to cbs_max_agents, LaCAM above and after CBS
+    instances: int = ranged(1000, COUNT)  #: training instances to plan
+    workers: int = ranged(1, COUNT)  #: planner processes (joblib)
+    planner_time_limit: float = ranged(10.0, greater_than(0))  #: seconds per instance for each planner
+    cbs_max_agents: int = ranged(8, at_least(0))
+    chunk: int = ranged(256, COUNT)  #: instances per shard (and per replay batch)
+    cache_dir: Optional[str] = None  #: plan cache; null: $XDG_CACHE_HOME/mapf_torchrl/plans
+    progress: bool = True  #: a tqdm bar on stderr
+
+
+ConfigStore.instance().store(name="demos_schema", node=DemosBuildConfig)
+
+
+@cross_check(DemosBuildConfig)
+def _as_training(cfg) -> None:
+    for check in CROSS_CHECKS[TrainConfig]:  # the env, observation and algo must fit as they would to train
+        check(cfg)
+
+
+def demo_config(cfg) -> dict:
+    """What the transitions depend on: a run that reads them must agree (:func:`load_demos` checks)."""
+    return {"observation": cfg.observation.name, "fov_radius": cfg.env.fov_radius,
+            "action_mode": get_algo(cfg).action_mode, "heuristic": cfg.heuristic.name,
+            "heuristic_weight": cfg.heuristic.weight, "gamma": cfg.gamma, "collisions": cfg.env.collisions}
+
+
+def chains(cfg, n: int) -> list[tuple[str, ...]]:
+    if cfg.planner == "auto":
+        return [("cbs", "lacam") if n <= cfg.cbs_max_agents else ("lacam",)]
+    return [(cfg.planner,)]
+
+
+def plan_chunk(instances: list[Instance], cfg) -> list:
+    """Each instance's plan by its planner chain (the worker function; parallel and cached inside)."""
+    from types import SimpleNamespace
+
+    from .benchmark import plans
+    from .planners import chain_plans
+
+    chain = chains(cfg, instances[0].num_agents)[0]
+    settings = SimpleNamespace(cache_dir=cfg.cache_dir, planner_time_limit=cfg.planner_time_limit,
+                               workers=cfg.workers, exhaustive_max_configurations=0, progress=False)
+    return chain_plans([chain] * len(instances),
+                       lambda ks, algorithm, step: plans([instances[k] for k in ks], algorithm, settings,
+                                                         cfg.env.max_steps))
+
+
+def draw_instances(source, count: int, generator) -> list[Instance]:
+    blocked, starts, goals = source.sample(count, generator, torch.device("cpu"))[:3]
+    return [Instance(b.numpy(), s.numpy(), g.numpy()) for b, s, g in zip(blocked, starts, goals)]
+
+
+def replay_plans(cfg, instances: list[Instance], chunk_plans: list, keys) -> TensorDict:
+    """The transitions of solved plans, replayed through the config's env; checks each reaches its plan's SOC."""
+    from .benchmark import PlanPolicy, plan_actions
+    from .envs.instances import InstancePool
+    from .evaluation import greedy_rollout
+
+    env = B.make_env(cfg, num_envs=len(instances), seed=0, source=InstancePool(instances, sequential=True))
+    rollout, final = greedy_rollout(PlanPolicy(plan_actions(chunk_plans, env.num_agents), env.factored), env)
+    for b, plan in enumerate(chunk_plans):
+        soc = int(final["arrival_step"][b].sum())
+        if not bool(final["at_goal"][b].all()) or soc != plan.sum_of_costs:
+            raise RuntimeError(f"the {plan.algorithm} plan of instance {b} replays to SOC {soc} with every agent "
+                               f"on its goal: {bool(final['at_goal'][b].all())}, not to its {plan.sum_of_costs}")
+    done = rollout["next", "done"].squeeze(-1)
+    valid = (done.cumsum(1) - done.long()) == 0  # the steps up to and including each episode's last
+    return rollout[valid].select(*keys)
+
+
+def build(cfg, out: Path) -> dict:
+    """Plan, replay and store ``cfg.instances`` demonstrations into ``out`` (resuming); returns the manifest."""
+    validate(cfg, DemosBuildConfig)
+    if cfg.env.kind == "pogema":
+        raise ValueError("env.kind=pogema is the POGEMA evaluation set: demonstrations come from training "
+                         "instances (random, movingai, instances files), never from the benchmark's")
+    env = B.make_env(cfg, num_envs=1)
+    learner = get_algo(cfg).build(env)
+    keys = list(learner.replay_keys)
+    codec = compact_observations(env, keys)
+    manifest = {"format": FORMAT, "planner": cfg.planner, "seed": cfg.seed, "instances": cfg.instances,
+                "env": OmegaConf.to_container(cfg.env), "config": demo_config(cfg),
+                "keys": [list(k) if isinstance(k, tuple) else k for k in keys], "chunk": cfg.chunk,
+                "shards": [], "transitions": 0, "solved": 0, "skipped": 0, "planner_seconds": 0.0}
+    path = out / MANIFEST
+    if path.is_file():
+        done = json.loads(path.read_text())
+        mismatch = [k for k in ("format", "planner", "seed", "env", "config", "keys", "chunk")
+                    if done.get(k) != manifest[k]]
+        if mismatch:
+            raise ValueError(f"out={out} holds demonstrations of another {', '.join(mismatch)}: "
+                             "resume with the same settings, or choose another out=")
+        manifest = {**done, "instances": cfg.instances}
+    out.mkdir(parents=True, exist_ok=True)
+    source = B.make_source(cfg.env, "train")
+    generator = torch.Generator().manual_seed(cfg.seed)
+    shards = -(-cfg.instances // cfg.chunk)
+    bar = _bar(cfg, shards * cfg.chunk, initial=len(manifest["shards"]) * cfg.chunk)
+    for k in range(shards):
+        count = min(cfg.chunk, cfg.instances - k * cfg.chunk)
+        instances = draw_instances(source, count, generator)  # every shard is drawn, so a resume draws the same
+        if k < len(manifest["shards"]):
+            continue
+        start = time.perf_counter()
+        chunk_plans = plan_chunk(instances, cfg)
+        seconds = time.perf_counter() - start
+        solved = [b for b, p in enumerate(chunk_plans) if p.solved and p.makespan <= cfg.env.max_steps]
+        data = replay_plans(cfg, [instances[b] for b in solved], [chunk_plans[b] for b in solved], keys) \
+            if solved else None
+        name = f"shard-{k:05d}"
+        shutil.rmtree(out / name, ignore_errors=True)  # a shard a stopped run left without its manifest entry
+        if data is not None:
+            (codec.inv(data) if codec is not None else data).memmap_(out / name)
+        hashes = instance_hash(*(torch.as_tensor(np.stack(x)) for x in zip(
+            *[(i.grid, i.starts, i.goals) for i in instances]))).tolist()
+        manifest["shards"].append({"name": name, "instances": count, "solved": len(solved),
+                                   "transitions": 0 if data is None else len(data), "hashes": hashes,
+                                   "planner_seconds": seconds,
+                                   "algorithms": sorted({chunk_plans[b].algorithm for b in solved})})
+        for key in ("transitions", "solved"):
+            manifest[key] += manifest["shards"][-1][key]
+        manifest["skipped"] += count - len(solved)
+        manifest["planner_seconds"] += seconds
+        write_json_atomic(path, manifest)
+        if bar is not None:
+            bar.update(count)
+    if bar is not None:
+        bar.close()
+    return manifest
+
+
+def _bar(cfg, total: int, initial: int):
+    if not cfg.progress:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, desc="demonstrations", unit="instance", dynamic_ncols=True,
+                file=sys.stderr)
+
+
+def load_demos(path, cfg, batch_size: int, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer, TensorDict | None, dict]:
+    """The demonstrations in ``path``: a replay buffer of ``batch_size`` samples (decoded), held-out ones, the manifest.
+
+    ``holdout``: the fraction of transitions kept out of the buffer (the last ones, so whole instances but at most
+    one), returned decoded for an accuracy; ``None`` at 0.
+
+    Raises:
+        ValueError: ``path`` holds no manifest or no transitions, or was made with another observation, reward,
+            action layout or conflict rule than ``cfg``'s.
+    """
+    path = Path(path)
+    if not (path / MANIFEST).is_file():
+        raise ValueError(f"demos.path={path}: no {MANIFEST} there (make one with python -m mapf_torchrl.demos)")
+    manifest = json.loads((path / MANIFEST).read_text())
+    want = demo_config(cfg)
+    wrong = {k: (manifest["config"].get(k), v) for k, v in want.items() if manifest["config"].get(k) != v}
+    if wrong:
+        raise ValueError(f"demos.path={path} was made with " + ", ".join(
+            f"{k}={a} (this run: {b})" for k, (a, b) in wrong.items()) + ": make demonstrations with the run's config")
+    shards = [TensorDict.load_memmap(path / s["name"]).to_tensordict() for s in manifest["shards"] if s["transitions"]]
+    if not shards:
+        raise ValueError(f"demos.path={path}: its manifest lists no transitions")
+    data = torch.cat(shards)
+    held = int(round(holdout * len(data)))
+    if held >= len(data):
+        raise ValueError(f"demos.holdout={holdout} leaves none of the {len(data)} demonstrations to learn from")
+    env = B.make_env(cfg, num_envs=1)
+    codec = compact_observations(env, [tuple(k) if isinstance(k, list) else k for k in manifest["keys"]])
+    rb = TensorDictReplayBuffer(storage=TensorStorage(data[: len(data) - held]), sampler=RandomSampler(),
+                                batch_size=batch_size, transform=codec)
+    kept = data[len(data) - held:] if held else None
+    if kept is not None and codec is not None:
+        kept = codec(kept.clone())
+    return rb, kept, manifest
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="demos")
+@clean_errors
+def _main(cfg: DictConfig) -> None:
+    out = Path(cfg.out)
+    start = time.perf_counter()
+    manifest = build(cfg, out)
+    wall = time.perf_counter() - start
+    planned = sum(s["instances"] for s in manifest["shards"])
+    print(f"demonstrations: {manifest['solved']} of {planned} instances solved ({manifest['skipped']} skipped), "
+          f"{manifest['transitions']:,} transitions | {manifest['transitions'] / max(wall, 1e-9):,.0f} transitions/s "
+          f"this run | planner {manifest['planner_seconds'] / max(planned, 1):.3f} s per instance | {out}")
+
+
+def precheck(cfg) -> None:
+    if OmegaConf.is_missing(cfg, "out"):
+        raise ValueError("out=<demonstrations dir> is required")
+    validate(cfg, DemosBuildConfig)
+
+
+def main() -> None:
+    hydra_main_with_clean_errors(_main, "demos", precheck=precheck)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,67 @@
+"""Pretraining on planner demonstrations (the ``pretrain`` Hydra group: :data:`PRETRAINERS`).
+
+``pretrain=bc``: behaviour cloning, the cross-entropy of the actor's Q-values, read as logits, against the
+expert's actions (per agent in the factored layout, over the 5ⁿ joint actions for ``dqn``), for
+``pretrain.steps`` Adam steps of the learner's own optimizer on the demonstrations of ``demos.path``
+(:func:`mapf_torchrl.demos.load_demos`). The target network is then synced, so RL starts from the clone.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDictBase
+
+
+def action_logits(actor, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(logits (M, A), expert actions (M,))`` of a batch of demonstrations: one row per agent or per joint action."""
+    key = ("agents", "action") if ("agents", "action_value") in actor.out_keys else "action"
+    expert = td.get(key)
+    out = actor(td.clone(False))
+    q = out.get(("agents", "action_value") if key != "action" else "action_value")
+    if expert.shape == q.shape:  # one-hot actions
+        expert = expert.long().argmax(-1)
+    return q.reshape(-1, q.shape[-1]), expert.reshape(-1).long()
+
+
+def bc_accuracy(actor, data: TensorDictBase, batch: int = 1024) -> float:
+    """The fraction of expert actions (per agent, or joint) that are the actor's greedy ones."""
+    hits, total = 0, 0
+    with torch.no_grad():
+        for start in range(0, len(data), batch):
+            logits, expert = action_logits(actor, data[start: start + batch])
+            hits += int((logits.argmax(-1) == expert).sum())
+            total += len(expert)
+    return hits / max(total, 1)
+
+
+def bc_pretrain(cfg, learner, demos, holdout, logger) -> dict:
+    """Behaviour cloning of the learner's actor; returns ``{"steps", "seconds", "loss", "accuracy", "holdout_accuracy"}``."""
+    actor, optim = learner.actor, learner.optim
+    start, stats = time.perf_counter(), {}
+    for step in range(1, cfg.pretrain.steps + 1):
+        batch = demos.sample(cfg.pretrain.batch_size)
+        logits, expert = action_logits(actor, batch)
+        loss = F.cross_entropy(logits, expert)
+        optim.zero_grad()
+        loss.backward()
+        if learner.max_grad_norm is not None:
+            torch.nn.utils.clip_grad_norm_(actor.parameters(), learner.max_grad_norm)
+        optim.step()
+        if step % cfg.pretrain.log_interval == 0 or step == cfg.pretrain.steps:
+            stats = {"loss": float(loss.detach()), "accuracy": float((logits.argmax(-1) == expert).float().mean())}
+            if holdout is not None:
+                stats["holdout_accuracy"] = bc_accuracy(actor, holdout)
+            for k, v in stats.items():
+                logger.log_scalar(f"pretrain/{k}", v, step=step)
+    with warnings.catch_warnings():  # TorchRL warns that the target was initialised (at build): it is re-synced
+        warnings.simplefilter("ignore", UserWarning)
+        learner.target.init_()  # the target network starts as the clone
+    return {"steps": cfg.pretrain.steps, "seconds": time.perf_counter() - start, **stats}
+
+
+#: ``pretrain.name`` → ``(cfg, learner, demos buffer, held-out TensorDict | None, logger) -> stats`` (none: no-op).
+PRETRAINERS = {"none": None, "bc": bc_pretrain}

@@ -1,0 +1,171 @@
+"""Planner demonstrations (``mapf_torchrl.demos``) and behaviour cloning on them (``pretrain=bc``)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+import torch
+
+from conftest import compose_train, run_cli, tiny
+from mapf_torchrl.cli import compose_config
+from mapf_torchrl.demos import MANIFEST, build, load_demos, plan_chunk, replay_plans
+
+
+def demos_cfg(out, *overrides):
+    return compose_config(*overrides, f"out={out}", "progress=false", "workers=1", config_name="demos")
+
+
+@pytest.fixture(scope="module")
+def fov_demos(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fov_demos")
+    cfg = demos_cfg(out, "experiment=random_mixed", "env.num_agents=3", "env.height=10", "env.width=10", "instances=20",
+                    "chunk=8", "planner=cbs")
+    return cfg, out, build(cfg, out)
+
+
+def test_manifest_counts_and_codec_dtypes(fov_demos):
+    cfg, out, manifest = fov_demos
+    assert [s["instances"] for s in manifest["shards"]] == [8, 8, 4]
+    assert manifest["solved"] + manifest["skipped"] == 20 and manifest["solved"] >= 18
+    assert manifest["transitions"] == sum(s["transitions"] for s in manifest["shards"]) > 0
+    assert manifest["config"]["observation"] == "fov" and manifest["config"]["action_mode"] == "factored"
+    assert json.loads((out / MANIFEST).read_text()) == manifest
+    from tensordict import TensorDict
+
+    shard = TensorDict.load_memmap(out / "shard-00000")
+    assert shard["agents", "observation"].dtype == torch.int8  # binary planes as int8, not float32
+    assert shard["agents", "observation_distance"].dtype == torch.int16
+    assert shard["next", "done"].dtype == torch.bool
+
+
+def test_replay_reaches_the_planners_sum_of_costs(fov_demos):
+    """Each solved plan replays through the env to its SOC (checked inside); a wrong SOC is an error."""
+    cfg, out, manifest = fov_demos
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.demos import draw_instances
+
+    instances = draw_instances(B.make_source(cfg.env, "train"), 8, torch.Generator().manual_seed(cfg.seed))
+    plans = plan_chunk(instances, cfg)
+    solved = [k for k, p in enumerate(plans) if p.solved]
+    keys = [tuple(k) if isinstance(k, list) else k for k in manifest["keys"]]
+    data = replay_plans(cfg, [instances[k] for k in solved], [plans[k] for k in solved], keys)
+    # One transition per step of each plan (its makespan), the last of each episode done.
+    assert len(data) == sum(plans[k].makespan for k in solved) == manifest["shards"][0]["transitions"]
+    assert int(data["next", "done"].sum()) == len(solved)
+    import dataclasses
+
+    wrong = dataclasses.replace(plans[solved[0]], sum_of_costs=plans[solved[0]].sum_of_costs + 1)
+    with pytest.raises(RuntimeError, match="replays to SOC"):
+        replay_plans(cfg, [instances[solved[0]]], [wrong], keys)
+
+
+def test_load_decodes_what_the_env_emitted(fov_demos):
+    cfg, out, manifest = fov_demos
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.demos import draw_instances
+
+    rb, held, _ = load_demos(out, cfg, batch_size=4, holdout=0.25)
+    assert len(rb) + len(held) == manifest["transitions"]
+    sample = rb.sample()
+    assert sample["agents", "observation"].dtype == torch.float32 and ("agents", "observation_distance") not in \
+        sample.keys(True)
+    # The first shard's transitions, replayed again here, equal the stored ones after decoding.
+    instances = draw_instances(B.make_source(cfg.env, "train"), 8, torch.Generator().manual_seed(cfg.seed))
+    plans = plan_chunk(instances, cfg)
+    solved = [k for k, p in enumerate(plans) if p.solved]
+    keys = [tuple(k) if isinstance(k, list) else k for k in manifest["keys"]]
+    fresh = replay_plans(cfg, [instances[k] for k in solved], [plans[k] for k in solved], keys)
+    stored = rb.storage._storage[: len(fresh)]
+    decoded = rb._transform(stored.clone())
+    for key in keys:
+        assert torch.equal(decoded[key], fresh[key]), key
+
+
+def test_resume_appends_where_it_stopped_and_is_deterministic(fov_demos, tmp_path):
+    cfg, out, manifest = fov_demos
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    cut = {**manifest, "shards": manifest["shards"][:1]}  # as if stopped after the first shard
+    cut.update({k: cut["shards"][0][k] for k in ("transitions", "solved")},
+               skipped=8 - cut["shards"][0]["solved"], planner_seconds=cut["shards"][0]["planner_seconds"])
+    (copy / MANIFEST).write_text(json.dumps(cut))
+    (copy / "shard-00001" / "next").rename(copy / "garbage")  # a half-written shard the stop left behind
+    again = build(demos_cfg(copy, *cfg_overrides()), copy)
+    assert [s["hashes"] for s in again["shards"]] == [s["hashes"] for s in manifest["shards"]]
+    assert again["transitions"] == manifest["transitions"]
+    a, _, _ = load_demos(out, cfg, 4)
+    b, _, _ = load_demos(copy, cfg, 4)
+    assert (a.storage._storage == b.storage._storage).all()
+    with pytest.raises(ValueError, match="another seed"):
+        build(demos_cfg(copy, *cfg_overrides(), "seed=1"), copy)
+
+
+def cfg_overrides():
+    return ("experiment=random_mixed", "env.num_agents=3", "env.height=10", "env.width=10", "instances=20", "chunk=8",
+            "planner=cbs")
+
+
+def test_bc_clones_the_expert_on_a_fixed_instance(tmp_path):
+    """The seed's 2-agent instance, joint dqn: behaviour cloning reaches every expert action (CBS's, optimal)."""
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.algorithms import get_algo
+    from mapf_torchrl.pretrain import bc_accuracy, bc_pretrain
+
+    out = tmp_path / "seed2"
+    build(demos_cfg(out, "env=seed_2", "instances=1", "planner=cbs"), out)
+    cfg = compose_train("env=seed_2", "pretrain=bc", f"demos.path={out}", "pretrain.steps=300",
+                        "pretrain.batch_size=16", "pretrain.log_interval=300")
+    torch.manual_seed(0)
+    learner = get_algo(cfg).build(B.make_env(cfg, num_envs=1))
+    demos, held, manifest = load_demos(out, cfg, 16)
+    assert held is None and len(demos) == manifest["transitions"] > 0
+    logged = {}
+
+    class Logger:
+        def log_scalar(self, name, value, step):
+            logged[name] = value
+
+    every = demos._transform(demos.storage._storage[:].clone())  # all of them, decoded
+    before = bc_accuracy(learner.actor, every)
+    stats = bc_pretrain(cfg, learner, demos, None, Logger())
+    assert bc_accuracy(learner.actor, every) == 1.0 > before
+    assert stats["accuracy"] == logged["pretrain/accuracy"] == 1.0
+
+
+def test_train_with_bc_then_rl_smoke(fov_demos, tmp_path):
+    cfg, out, _ = fov_demos
+    from mapf_torchrl.train import train
+
+    result = train(compose_train("experiment=random_mixed", "env.num_agents=3", "env.height=10", "env.width=10",
+                                 "pretrain=bc", f"demos.path={out}", "pretrain.steps=4", "pretrain.log_interval=2",
+                                 *tiny("total_frames=512", "env.num_envs=16", "gif=false", "model.comm_rounds=1")),
+                   tmp_path)
+    assert result["pretrain_steps"] == 4 and result["demo_transitions"] > 0 and result["pretrain_s"] > 0
+    assert (tmp_path / "logs").is_dir()
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["env=seed_2", "instances=2"], "out=<demonstrations dir> is required"),
+    (["env=seed_2", "planner=astar", "out={tmp}/d"], "planner=astar"),
+    (["env=pogema", "env.set=puzzles", "out={tmp}/d"], "never from the benchmark's"),
+])
+def test_demos_bad_input_is_one_error_line(args, needle, tmp_path):
+    proc = run_cli("demos", *[a.format(tmp=tmp_path) for a in args], cwd=tmp_path, check=False)
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
+    assert proc.returncode != 0 and len(errors) == 1 and needle in errors[0], proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "d" / MANIFEST).exists()
+
+
+def test_training_on_demos_that_do_not_fit_is_an_error(fov_demos, tmp_path):
+    from mapf_torchrl.config import validate
+
+    cfg, out, _ = fov_demos
+    with pytest.raises(ValueError, match=r"^demos.path=.*nowhere: no such directory"):
+        validate(compose_train("pretrain=bc", f"demos.path={tmp_path / 'nowhere'}"))
+    with pytest.raises(ValueError, match=r"^pretrain=bc learns from demonstrations: give demos.path"):
+        validate(compose_train("pretrain=bc"))
+    with pytest.raises(ValueError, match=r"was made with observation=fov \(this run: distance\)"):
+        load_demos(out, compose_train("experiment=random_10x10", "algo=iql"), 4)
