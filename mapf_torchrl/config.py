@@ -324,8 +324,16 @@ class DemosConfig:
     """Planner demonstrations a run learns from (made by ``python -m mapf_torchrl.demos``)."""
 
     path: Optional[str] = None  #: a demonstrations dir (its manifest.json); null: none
-    #: held out of training, for the accuracy logged (the manifest's last shards, at least one)
+    #: held out of training, for the accuracy logged (the last transitions: whole instances but one)
     holdout: float = ranged(0.05, between(0, 1, hi_open=True))
+    #: DQfD: the fraction of each update's batch drawn from the demonstrations (0: none, no margin term)
+    ratio: float = ranged(0.0, PROBABILITY)
+    #: the fraction after decay_frames (linear from ratio; null: ratio throughout)
+    ratio_final: Optional[float] = ranged(None, optional(PROBABILITY, "for ratio throughout"))
+    decay_frames: int = ranged(0, at_least(0))  #: frames over which ratio decays to ratio_final
+    margin: float = ranged(0.8, at_least(0))  #: DQfD: l(a_E, a) for a non-expert action
+    margin_weight: float = ranged(1.0, at_least(0))  #: DQfD: of the large-margin term
+    l2: float = ranged(1e-5, at_least(0))  #: DQfD: of the squared network weights
 
 
 @dataclasses.dataclass
@@ -574,6 +582,11 @@ def _demos_for_pretraining(cfg) -> None:
                          "(python -m mapf_torchrl.demos makes one)")
     if cfg.demos.path is not None and not Path(cfg.demos.path).is_dir():
         raise ValueError(f"demos.path={cfg.demos.path}: no such directory")
+    if cfg.demos.ratio > 0 and cfg.demos.path is None:
+        raise ValueError(f"demos.ratio={cfg.demos.ratio} samples demonstrations: give demos.path=<dir>")
+    if cfg.demos.ratio > 0 and (cfg.replay.name != "uniform" or cfg.n_steps > 1):
+        raise ValueError(f"demos.ratio={cfg.demos.ratio} mixes one-step demonstrations into uniform samples: it "
+                         f"needs replay=uniform and n_steps=1, got replay={cfg.replay.name}, n_steps={cfg.n_steps}")
 
 
 def register_configs() -> None:

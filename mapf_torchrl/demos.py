@@ -203,11 +203,12 @@ def _bar(cfg, total: int, initial: int):
                 file=sys.stderr)
 
 
-def load_demos(path, cfg, batch_size: int, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer, TensorDict | None, dict]:
-    """The demonstrations in ``path``: a replay buffer of ``batch_size`` samples (decoded), held-out ones, the manifest.
+def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer, TensorDict | None, dict]:
+    """The demonstrations in ``path``: a replay buffer (``sample(k)`` decodes), the held-out ones, the manifest.
 
     ``holdout``: the fraction of transitions kept out of the buffer (the last ones, so whole instances but at most
-    one), returned decoded for an accuracy; ``None`` at 0.
+    one), returned decoded for an accuracy; ``None`` at 0. Rewards come scaled by ``reward_scale``, as the
+    learner sees those it collects.
 
     Raises:
         ValueError: ``path`` holds no manifest or no transitions, or was made with another observation, reward,
@@ -226,13 +227,15 @@ def load_demos(path, cfg, batch_size: int, holdout: float = 0.0) -> tuple[Tensor
     if not shards:
         raise ValueError(f"demos.path={path}: its manifest lists no transitions")
     data = torch.cat(shards)
+    for key in [k for k in data.keys(True, True) if (k if isinstance(k, str) else k[-1]) == "reward"]:
+        data.set(key, data.get(key) * cfg.reward_scale)  # as the learner sees the rewards it collects
     held = int(round(holdout * len(data)))
     if held >= len(data):
         raise ValueError(f"demos.holdout={holdout} leaves none of the {len(data)} demonstrations to learn from")
     env = B.make_env(cfg, num_envs=1)
     codec = compact_observations(env, [tuple(k) if isinstance(k, list) else k for k in manifest["keys"]])
     rb = TensorDictReplayBuffer(storage=TensorStorage(data[: len(data) - held]), sampler=RandomSampler(),
-                                batch_size=batch_size, transform=codec)
+                                transform=codec)
     kept = data[len(data) - held:] if held else None
     if kept is not None and codec is not None:
         kept = codec(kept.clone())

@@ -27,7 +27,7 @@ from .checkpoint import (REPLAY_DIR, episode_state, load_checkpoint, rng_state, 
                          set_rng_state)
 from .config import TrainConfig, validate
 from .demos import load_demos
-from .pretrain import PRETRAINERS
+from .pretrain import PRETRAINERS, bc_accuracy
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors, run_dir_of
 from .evaluation import OptimumCache, evaluate
 from .plots import save_learning_curve
@@ -82,8 +82,11 @@ def train(cfg, run_dir: Path) -> dict:
         write_text_atomic(run_dir / "config.yaml", OmegaConf.to_yaml(cfg))  # what resume= reads back
     logger = B.make_logger(cfg, run_dir, resumed_at=counters["frames"] if ckpt is not None else None)
     B.set_curriculum(cfg, env, counters["frames"])  # before the collector's first reset draws instances
+    demos = holdout = None
+    if cfg.demos.path is not None:
+        demos, holdout, _ = load_demos(cfg.demos.path, cfg, cfg.demos.holdout)
+        learner.demos, learner.demo_ratio = demos, demo_ratio(cfg, counters["frames"])
     if ckpt is None and PRETRAINERS[cfg.pretrain.name] is not None:
-        demos, holdout, manifest = load_demos(cfg.demos.path, cfg, cfg.pretrain.batch_size, cfg.demos.holdout)
         stats = PRETRAINERS[cfg.pretrain.name](cfg, learner, demos, holdout, logger)
         counters.update(pretrain_steps=stats["steps"], pretrain_s=stats["seconds"], demo_transitions=len(demos),
                         wall_time_s=stats["seconds"])
@@ -106,8 +109,12 @@ def train(cfg, run_dir: Path) -> dict:
                       **scalar_metrics(metrics)})
         for k in ("success_rate", "soc_ratio", "sum_of_costs", "makespan", "collisions_per_episode", "isr"):
             logger.log_scalar(f"eval/{k}", metrics[k], step=counters["frames"])
+        if holdout is not None:  # how often the greedy actions are the planner's, on demonstrations held out
+            logger.log_scalar("eval/demo_accuracy", bc_accuracy(learner.actor, holdout), step=counters["frames"])
         return metrics
 
+    if counters.get("pretrain_steps") and not curve:
+        run_eval()  # the cloned policy, before any RL: the curve's first point
     # Every reward key is scaled: the team "reward" and, in the factored mode, ("agents", "reward").
     train_env = lambda: TransformedEnv(  # noqa: E731
         env, Compose(RewardSum(), RewardScaling(0.0, cfg.reward_scale, in_keys=list(env.reward_keys))))
@@ -134,6 +141,9 @@ def train(cfg, run_dir: Path) -> dict:
                 losses = torch.stack([learner.update() for _ in range(cfg.updates_per_batch)])
                 counters["updates"] += cfg.updates_per_batch
                 logger.log_scalar("train/loss", float(losses.mean()), step=counters["frames"])
+                for k, v in learner.terms.items():  # DQfD's TD, margin and L2 terms (of the last update)
+                    logger.log_scalar(f"train/{k}", float(v), step=counters["frames"])
+            learner.demo_ratio = demo_ratio(cfg, counters["frames"])
             collector.update_policy_weights_()
             counters["wall_time_s"] = time.perf_counter() - start
             step, eps = counters["frames"], float(learner.explore.eps)
@@ -174,6 +184,15 @@ def train(cfg, run_dir: Path) -> dict:
     _, rollout = evaluate(learner.actor, gif_env, 1, optimum, loop_break=cfg.loop_break,
                           loop_escape=cfg.loop_escape)
     return finish(cfg, run_dir, metrics, counters, curve, rollout, gif_env)
+
+
+def demo_ratio(cfg, frames: int) -> float:
+    """DQfD's share of demonstrations in a batch after ``frames``: ``demos.ratio``, decaying linearly to
+    ``demos.ratio_final`` over ``demos.decay_frames``."""
+    d = cfg.demos
+    if d.ratio_final is None or d.decay_frames == 0:
+        return d.ratio if d.ratio_final is None or frames < d.decay_frames else d.ratio_final
+    return d.ratio + min(1.0, frames / d.decay_frames) * (d.ratio_final - d.ratio)
 
 
 def whole_batches(cfg) -> int:

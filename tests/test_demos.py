@@ -66,9 +66,9 @@ def test_load_decodes_what_the_env_emitted(fov_demos):
     from mapf_torchrl import builders as B
     from mapf_torchrl.demos import draw_instances
 
-    rb, held, _ = load_demos(out, cfg, batch_size=4, holdout=0.25)
+    rb, held, _ = load_demos(out, cfg, holdout=0.25)
     assert len(rb) + len(held) == manifest["transitions"]
-    sample = rb.sample()
+    sample = rb.sample(4)
     assert sample["agents", "observation"].dtype == torch.float32 and ("agents", "observation_distance") not in \
         sample.keys(True)
     # The first shard's transitions, replayed again here, equal the stored ones after decoding.
@@ -80,7 +80,8 @@ def test_load_decodes_what_the_env_emitted(fov_demos):
     stored = rb.storage._storage[: len(fresh)]
     decoded = rb._transform(stored.clone())
     for key in keys:
-        assert torch.equal(decoded[key], fresh[key]), key
+        scale = cfg.reward_scale if key[-1] == "reward" else 1  # the rewards as the learner sees them
+        assert torch.equal(decoded[key], fresh[key] * scale), key
 
 
 def test_resume_appends_where_it_stopped_and_is_deterministic(fov_demos, tmp_path):
@@ -95,8 +96,8 @@ def test_resume_appends_where_it_stopped_and_is_deterministic(fov_demos, tmp_pat
     again = build(demos_cfg(copy, *cfg_overrides()), copy)
     assert [s["hashes"] for s in again["shards"]] == [s["hashes"] for s in manifest["shards"]]
     assert again["transitions"] == manifest["transitions"]
-    a, _, _ = load_demos(out, cfg, 4)
-    b, _, _ = load_demos(copy, cfg, 4)
+    a, _, _ = load_demos(out, cfg)
+    b, _, _ = load_demos(copy, cfg)
     assert (a.storage._storage == b.storage._storage).all()
     with pytest.raises(ValueError, match="another seed"):
         build(demos_cfg(copy, *cfg_overrides(), "seed=1"), copy)
@@ -119,7 +120,7 @@ def test_bc_clones_the_expert_on_a_fixed_instance(tmp_path):
                         "pretrain.batch_size=16", "pretrain.log_interval=300")
     torch.manual_seed(0)
     learner = get_algo(cfg).build(B.make_env(cfg, num_envs=1))
-    demos, held, manifest = load_demos(out, cfg, 16)
+    demos, held, manifest = load_demos(out, cfg)
     assert held is None and len(demos) == manifest["transitions"] > 0
     logged = {}
 
@@ -134,16 +135,40 @@ def test_bc_clones_the_expert_on_a_fixed_instance(tmp_path):
     assert stats["accuracy"] == logged["pretrain/accuracy"] == 1.0
 
 
-def test_train_with_bc_then_rl_smoke(fov_demos, tmp_path):
+def test_margin_term_by_hand():
+    from mapf_torchrl.algorithms.dqfd import margin_term
+
+    q = torch.tensor([[2.0, 1.0, 0.0], [2.0, 1.5, 0.0], [1.0, 2.0, 0.0]])
+    expert = torch.tensor([0, 0, 0])
+    # Expert ahead by 1.0 >= 0.8: zero; ahead by 0.5: 1.5 + 0.8 - 2.0 = 0.3; behind by 1.0: 2.0 + 0.8 - 1.0 = 1.8.
+    assert torch.allclose(margin_term(q, expert, 0.8), torch.tensor([0.0, 0.3, 1.8]))
+    assert torch.equal(margin_term(q, expert, 0.0), torch.tensor([0.0, 0.0, 1.0]))
+
+
+def test_train_with_bc_then_dqfd_smoke(fov_demos, tmp_path):
+    """demos, then pretrain=bc, then RL with demonstrations in every batch and the large-margin term."""
     cfg, out, _ = fov_demos
     from mapf_torchrl.train import train
 
     result = train(compose_train("experiment=random_mixed", "env.num_agents=3", "env.height=10", "env.width=10",
                                  "pretrain=bc", f"demos.path={out}", "pretrain.steps=4", "pretrain.log_interval=2",
-                                 *tiny("total_frames=512", "env.num_envs=16", "gif=false", "model.comm_rounds=1")),
+                                 "demos.ratio=0.5", "demos.ratio_final=0.25", "demos.decay_frames=512",
+                                 *tiny("total_frames=1024", "env.num_envs=16", "gif=false", "model.comm_rounds=1")),
                    tmp_path)
     assert result["pretrain_steps"] == 4 and result["demo_transitions"] > 0 and result["pretrain_s"] > 0
-    assert (tmp_path / "logs").is_dir()
+    assert [p["frames"] for p in result["curve"]][0] == 0, "the cloned policy is evaluated before RL"
+    scalars = tmp_path / "logs" / "metrics" / "scalars"
+    margin = [float(line.split(",")[1]) for line in (scalars / "train" / "loss_margin.csv").read_text().split()]
+    assert margin and all(m >= 0 for m in margin) and any(m > 0 for m in margin)
+    assert (scalars / "eval" / "demo_accuracy.csv").is_file() and (scalars / "pretrain" / "accuracy.csv").is_file()
+
+
+def test_demo_ratio_decays_linearly():
+    from mapf_torchrl.train import demo_ratio
+
+    cfg = compose_train("demos.ratio=0.5", "demos.ratio_final=0.1", "demos.decay_frames=1000")
+    assert [round(demo_ratio(cfg, f), 6) for f in (0, 500, 1000, 5000)] == [0.5, 0.3, 0.1, 0.1]
+    assert demo_ratio(compose_train("demos.ratio=0.5"), 10**6) == 0.5
 
 
 @pytest.mark.parametrize("args,needle", [
@@ -167,5 +192,11 @@ def test_training_on_demos_that_do_not_fit_is_an_error(fov_demos, tmp_path):
         validate(compose_train("pretrain=bc", f"demos.path={tmp_path / 'nowhere'}"))
     with pytest.raises(ValueError, match=r"^pretrain=bc learns from demonstrations: give demos.path"):
         validate(compose_train("pretrain=bc"))
+    with pytest.raises(ValueError, match=r"^demos.ratio=1.5: must be in \[0, 1\]"):
+        validate(compose_train(f"demos.path={out}", "demos.ratio=1.5"))
+    with pytest.raises(ValueError, match=r"^demos.ratio=0.25 samples demonstrations: give demos.path"):
+        validate(compose_train("demos.ratio=0.25"))
+    with pytest.raises(ValueError, match=r"needs replay=uniform and n_steps=1, got replay=prioritized"):
+        validate(compose_train(f"demos.path={out}", "demos.ratio=0.25", "replay=prioritized"))
     with pytest.raises(ValueError, match=r"was made with observation=fov \(this run: distance\)"):
-        load_demos(out, compose_train("experiment=random_10x10", "algo=iql"), 4)
+        load_demos(out, compose_train("experiment=random_10x10", "algo=iql"))

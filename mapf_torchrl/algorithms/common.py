@@ -27,6 +27,7 @@ from ..comm import make_comm_actor
 from ..models import make_agent_qnet, make_qnet, model_kwargs
 from ..envs.observations import MAX_COMPACT_AGENTS, get_observation
 from ..samplers import CompactFov, CompactObservations, make_replay
+from .dqfd import DEMO_KEY, LargeMarginLoss
 
 #: ``target_update.name`` → ``(loss, target_update config) -> TargetNetUpdater``.
 TARGET_UPDATERS = {
@@ -158,7 +159,11 @@ class Algorithm:
         keys, multistep = self.replay_keys(loss, actor), None
         if cfg.n_steps > 1:  # n-step returns: the discount of each transition's bootstrap goes with it
             keys, multistep = keys + ("steps_to_next_obs",), MultiStep(cfg.gamma, cfg.n_steps)
-        return Learner(actor, self.make_exploration(env), loss, make_target_updater(cfg, loss),
+        target = make_target_updater(cfg, loss)
+        d = cfg.demos
+        if d.ratio > 0:
+            loss = LargeMarginLoss(loss, actor, d.margin, d.margin_weight, d.l2)
+        return Learner(actor, self.make_exploration(env), loss, target,
                        torch.optim.Adam(loss.parameters(), lr=cfg.lr),
                        make_replay(cfg.replay, env.device, compact_observations(env, keys)), keys,
                        multistep=multistep, max_grad_norm=cfg.max_grad_norm,
@@ -190,6 +195,9 @@ class Learner:
     multistep: MultiStep | None = None  #: n-step returns, applied to each collected batch
     max_grad_norm: float | None = None
     prioritized: bool = False
+    demos: object = None  #: DQfD: a buffer of demonstrations mixed into each sample (``demo_ratio`` of it)
+    demo_ratio: float = 0.0
+    terms: dict = dataclasses.field(default_factory=dict)  #: the last update's loss terms besides ``loss``
 
     @property
     def policy(self) -> TensorDictSequential:
@@ -205,7 +213,15 @@ class Learner:
     def update(self) -> torch.Tensor:
         """One optimizer step on a replay sample, then one target-updater step; returns the loss."""
         sample = self.replay.sample()
-        loss = self.loss(sample)["loss"]
+        if self.demos is not None and self.demo_ratio > 0:
+            k = int(round(self.demo_ratio * len(sample)))
+            own, demos = sample[: len(sample) - k].select(*self.replay_keys), self.demos.sample(k)
+            sample = torch.cat([own.set(DEMO_KEY, torch.zeros(len(own), dtype=torch.bool, device=own.device)),
+                                demos.select(*self.replay_keys).set(DEMO_KEY, torch.ones(k, dtype=torch.bool,
+                                                                                          device=own.device))])
+        out = self.loss(sample)
+        loss = out["loss"]
+        self.terms = {k: v for k, v in out.items() if k != "loss" and k.startswith("loss_")}
         self.optim.zero_grad(set_to_none=True)
         loss.backward()
         if self.max_grad_norm:
