@@ -4,6 +4,7 @@ For each agent count a random map (density 0.1, about 4 free cells per agent), b
 
     python benchmarks/comm_cost.py                    # n = 8, 64, 256
     python benchmarks/comm_cost.py --agents 8 32 --reps 50
+    python benchmarks/comm_cost.py --json benchmarks/results/comm_cost.json   # RESULTS.md's table
 
 Prints a markdown table of CPU milliseconds (``time.process_time``, so other processes on a busy
 machine inflate it less than wall time) per call.
@@ -36,6 +37,7 @@ def main(argv=None) -> None:
     p.add_argument("--agents", type=int, nargs="+", default=[8, 64, 256])
     p.add_argument("--reps", type=int, default=20)
     p.add_argument("--radius", type=int, default=5)
+    p.add_argument("--json", metavar="OUT", help="also write the rows to this JSON file (atomically)")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -44,6 +46,7 @@ def main(argv=None) -> None:
             for r, c in ((0, 32), (2, 32), (2, 16))}
     print("| n | map | fov views | " + " | ".join(nets) + " | PIBT shield |")
     print("|---" * (4 + len(nets)) + "|")
+    rows = []
     for n in args.agents:
         side = max(8, math.ceil(math.sqrt(4 * n / 0.9)))
         blocked = torch.rand(1, side, side) < 0.1
@@ -60,6 +63,14 @@ def main(argv=None) -> None:
         q = torch.randn(1, n, 5)
         row.append(f"{cpu_ms(lambda: pibt_actions(q, starts, blocked), args.reps):.2f}")
         print("| " + " | ".join(row) + " |", flush=True)
+        rows.append({"agents": n, "map": f"{side}x{side}", "views_ms": float(row[2]),
+                     "nets_ms": dict(zip(nets, map(float, row[3:-1]))), "pibt_ms": float(row[-1])})
+    if args.json:
+        from mapf_torchrl.utils import provenance, write_json_atomic
+
+        write_json_atomic(args.json, {**provenance(), "radius": args.radius, "reps": args.reps,
+                                      "parameters": {k: sum(p.numel() for p in net.parameters())
+                                                     for k, net in nets.items()}, "rows": rows})
 
 
 if __name__ == "__main__":

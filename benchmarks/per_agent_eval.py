@@ -4,7 +4,8 @@ A per-agent network (``observation=fov model=comm``, or the ``cnn``) plays any a
 ``--episodes`` held-out instances (the ``eval`` part of ``--env``'s stream, ``--seed``) at each ``--agents``,
 as its pure greedy policy and through ``shield=pibt``; the no-learning rule (``ShortestPathPolicy``,
 independent, and through the same shield) plays the same instances. One CBS cache serves every row, so each
-instance is solved once (``--cbs-time-limit``; LaCAM's plan where CBS runs out, counted in ``optimal solved``)::
+instance is solved once (``--cbs-time-limit``; LaCAM's plan where CBS runs out, counted in ``optimal solved``),
+and the plans persist in the benchmark's plan cache, so a second call plans nothing::
 
     python benchmarks/per_agent_eval.py RUN_DIR [RUN_DIR ...] --agents 2 3 4 8 \\
         --out benchmarks/results/per_agent_random_10x10.json
@@ -45,6 +46,7 @@ def run() -> None:
     from mapf_torchrl import builders as B
     from mapf_torchrl.cli import compose_config
     from mapf_torchrl.evaluation import OptimumCache, evaluate
+    from mapf_torchrl.planners import default_cache_dir
     from mapf_torchrl.policies import ShortestPathPolicy
     from mapf_torchrl.runs import load_run
     from mapf_torchrl.utils import provenance, write_json_atomic
@@ -54,7 +56,7 @@ def run() -> None:
     for path, r in zip(args.runs, runs):
         if r.algo.action_mode != "factored":
             raise ValueError(f"{path} is algo={r.cfg.algo.name}: only per-agent runs play another agent count")
-    rows, optimum = [], OptimumCache(args.cbs_time_limit, "lacam")
+    rows, optimum = [], OptimumCache(args.cbs_time_limit, "lacam", cache_dir=default_cache_dir())
 
     def measure(n: int, label: str, policy, env, shield: str | None, extra: dict) -> None:
         start = time.perf_counter()

@@ -58,12 +58,13 @@ def run() -> None:
     from mapf_torchrl import builders as B
     from mapf_torchrl.cli import compose_config
     from mapf_torchrl.evaluation import OptimumCache, evaluate
+    from mapf_torchrl.planners import default_cache_dir
     from mapf_torchrl.policies import JOINT_VALUE_KEY, ShortestPathPolicy
     from mapf_torchrl.runs import load_run
     from mapf_torchrl.utils import provenance, write_json_atomic
 
     torch.set_num_threads(1)
-    rows, optimum = [], OptimumCache()
+    rows, optimum = [], OptimumCache(cache_dir=default_cache_dir())  # the plan cache: a rerun plans nothing
 
     def measure(n: int, label: str, policy, env, loop_break: bool, escape: str = "value") -> None:
         start = time.perf_counter()

@@ -21,10 +21,8 @@ Plans are cached on disk by instance hash (``cache_dir``), so reruns are free, a
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -45,7 +43,8 @@ from .envs.instances import InstancePool
 from .envs.pogema import POGEMA_SETS, BenchmarkInstance, load_instances, pogema_benchmark, published_results
 from .evaluation import greedy_rollout
 from .metrics import pogema_metrics
-from .planners import Plan, chain_plans, exhaustive_fits, path_costs, plan_to_actions, solve
+from .planners import (Plan, cached_plan_path, chain_plans, default_cache_dir, exhaustive_fits, path_costs,
+                       plan_to_actions, solve)
 from .plots import save_figure
 from .policies import LOOP_BREAK_MAX_AGENTS, ShortestPathPolicy
 from .utils import json_safe, provenance, write_text_atomic
@@ -112,18 +111,6 @@ def check_suite(cfg) -> None:
         raise ValueError(f"suite={cfg.suite}: neither a POGEMA set ({', '.join(POGEMA_SETS)}) nor an instance file")
 
 
-def plan_cache_key(inst) -> str:
-    """The plan cache's file name of an instance: a sha256 of its map, starts and goals (stable across runs)."""
-    h = hashlib.sha256()
-    for part in (np.asarray(inst.grid.shape), inst.grid.astype(np.uint8), inst.starts, inst.goals):
-        h.update(np.ascontiguousarray(part, dtype=np.int64 if part.dtype != np.uint8 else np.uint8).tobytes())
-    return h.hexdigest()[:32]
-
-
-def default_cache_dir() -> Path:
-    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "mapf_torchrl" / "plans"
-
-
 def _solve(inst, algorithm: str, time_limit: float, max_steps: int, max_configurations: int) -> dict:
     plan = solve(inst.grid, inst.starts, inst.goals, algorithm, time_limit, max_steps=max_steps,
                  max_configurations=max_configurations)
@@ -135,9 +122,7 @@ def plans(instances, algorithm: str, cfg, max_steps: int) -> list[Plan]:
     from joblib import Parallel, delayed
 
     folder = Path(cfg.cache_dir) if cfg.cache_dir else default_cache_dir()
-    limit = f"{max_steps}steps" if algorithm == "exhaustive" else f"{cfg.planner_time_limit:g}s"
-    folder = folder / f"{algorithm}-{limit}"
-    paths = [folder / f"{plan_cache_key(i)}.json" for i in instances]
+    paths = [cached_plan_path(folder, i, algorithm, cfg.planner_time_limit, max_steps) for i in instances]
     missing = [k for k, p in enumerate(paths) if not p.is_file()]
     if missing:
         jobs = (delayed(_solve)(instances[k], algorithm, cfg.planner_time_limit, max_steps,

@@ -7,18 +7,23 @@ reference plan of each (:class:`OptimumCache`). The policies it plays besides a 
 
 from __future__ import annotations
 
+import dataclasses
+import json
+
 import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import step_mdp
 
+from .envs.grid import Instance
 from .envs.mapf_env import MAPFEnv
 from .metrics import episode_metrics
-from .planners import reference_plan, suboptimal_solvers
+from .planners import Plan, cached_plan_path, chain_plans, solve, suboptimal_solvers
 from .policies import LoopBreaker
 from .reporting import summarize_rows
 from .shield import make_shield
+from .utils import write_text_atomic
 
 
 def greedy_rollout(
@@ -84,23 +89,39 @@ class OptimumCache:
     The reference is the CBS optimum. Where CBS runs out of ``time_limit`` and ``fallback``
     names a pymapf solver (``"lacam"``), that solver's plan, found within ``fallback_time_limit``,
     is the reference instead: its :attr:`~mapf_torchrl.planners.Plan.algorithm` says which,
-    and the metrics count both. The chain is :func:`~mapf_torchrl.planners.reference_plan`'s,
+    and the metrics count both. The chain is :func:`~mapf_torchrl.planners.chain_plans`'s,
     which the benchmark's references share (no fallback where CBS proved there is no plan).
+    With ``cache_dir`` the plans also persist on disk, in the benchmark's plan cache
+    (:func:`~mapf_torchrl.planners.cached_plan_path`), so another evaluation of the same instances plans nothing.
     """
 
-    def __init__(self, time_limit: float = 10.0, fallback: str | None = None, fallback_time_limit: float = 10.0):
+    def __init__(self, time_limit: float = 10.0, fallback: str | None = None, fallback_time_limit: float = 10.0,
+                 cache_dir=None):
         if fallback is not None and fallback.lower() not in suboptimal_solvers():
             raise ValueError(f"reference_fallback={fallback!r}: choose a pymapf solver other than CBS, "
                              f"one of {suboptimal_solvers()}, or null")
         self.time_limit, self.fallback, self.fallback_time_limit = time_limit, fallback, fallback_time_limit
+        self.cache_dir = cache_dir
         self._cache = {}
+
+    def _solve(self, inst: Instance, algorithm: str, time_limit: float) -> Plan:
+        if self.cache_dir is None:
+            return solve(inst.grid, inst.starts, inst.goals, algorithm, time_limit)
+        path = cached_plan_path(self.cache_dir, inst, algorithm, time_limit, max_steps=0)
+        if path.is_file():
+            return Plan(**json.loads(path.read_text()))
+        plan = solve(inst.grid, inst.starts, inst.goals, algorithm, time_limit)
+        write_text_atomic(path, json.dumps(dataclasses.asdict(plan)))
+        return plan
 
     def __call__(self, grid, starts, goals):
         key = (grid.tobytes(), grid.shape, starts.tobytes(), goals.tobytes())
         if key not in self._cache:
+            inst = Instance(grid, starts, goals)
             chain = ("cbs",) if self.fallback is None else ("cbs", self.fallback)
-            self._cache[key] = reference_plan(grid, starts, goals, chain,
-                                              time_limit=(self.time_limit, self.fallback_time_limit)[: len(chain)])
+            limits = (self.time_limit, self.fallback_time_limit)
+            self._cache[key] = chain_plans([chain], lambda items, algorithm, step: [
+                self._solve(inst, algorithm, limits[step])])[0]
         return self._cache[key]
 
 

@@ -46,6 +46,19 @@ def test_reference_falls_back_to_lacam_where_cbs_times_out():
     assert OptimumCache(10.0, fallback="lacam")(grid, starts, goals).algorithm == "cbs"  # CBS first where it finishes
 
 
+def test_reference_plans_persist_in_the_plan_cache(tmp_path, monkeypatch):
+    """With cache_dir, a second OptimumCache (another evaluation) reads the plans the first one wrote."""
+    import mapf_torchrl.evaluation as E
+
+    grid, starts, goals = crowded_instance(n=4, size=8)
+    first = OptimumCache(1e-6, fallback="lacam", cache_dir=tmp_path)(grid, starts, goals)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cbs-1e-06s", "lacam-10s"]  # the benchmark's layout
+    monkeypatch.setattr(E, "solve", lambda *a, **k: pytest.fail("planned again"))
+    again = OptimumCache(1e-6, fallback="lacam", cache_dir=tmp_path)(grid, starts, goals)
+    assert (again.status, again.algorithm, again.sum_of_costs) == (first.status, first.algorithm, first.sum_of_costs)
+    assert again.paths == [[list(c) for c in p] for p in first.paths]
+
+
 def test_metrics_count_each_reference():
     row = dict(success=True, isr=1.0, soc=12, makespan=6, collisions=0, density=0.0)
     rows = [{**row, "opt_soc": 10, "opt_makespan": 5, "reference": "cbs"},

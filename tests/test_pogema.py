@@ -13,7 +13,8 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs.utils import check_env_specs
 
-from mapf_torchrl.benchmark import BenchmarkConfig, PlanPolicy, plan_cache_key, run_benchmark
+from mapf_torchrl.benchmark import BenchmarkConfig, PlanPolicy, run_benchmark
+from mapf_torchrl.planners import plan_cache_key
 from mapf_torchrl.envs import MAPFEnv, resolve_moves
 from mapf_torchrl.envs import pogema as pg
 from mapf_torchrl.envs.dynamics import encode_joint_action

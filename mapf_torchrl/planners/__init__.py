@@ -17,7 +17,8 @@ from .exact import EXHAUSTIVE_MAX_AGENTS, exhaustive_fits, exhaustive_optimal, j
 from .plan import (STATUSES, Plan, PlanningError, PlanningWarning, path_costs, plan_to_actions, plan_to_joint_actions,
                    validate_plan)
 from .pymapf import DEFAULT_CBS_EXPANSIONS, solve_optimal, solve_suboptimal, suboptimal_solvers
-from .reference import chain_plans, goes_on, reference_plan, solve
+from .reference import (cached_plan_path, chain_plans, default_cache_dir, goes_on, plan_cache_key, reference_plan,
+                        solve)
 
 __all__ = [
     "DEFAULT_CBS_EXPANSIONS",
@@ -26,12 +27,15 @@ __all__ = [
     "Plan",
     "PlanningError",
     "PlanningWarning",
+    "cached_plan_path",
     "chain_plans",
+    "default_cache_dir",
     "exhaustive_fits",
     "exhaustive_optimal",
     "goes_on",
     "joint_configurations",
     "path_costs",
+    "plan_cache_key",
     "plan_to_actions",
     "plan_to_joint_actions",
     "reference_plan",

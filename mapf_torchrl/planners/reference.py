@@ -4,13 +4,19 @@ The one home of "try CBS, fall back": :func:`reference_plan` serves one instance
 :class:`~mapf_torchrl.evaluation.OptimumCache`: CBS, then the ``reference_fallback``), :func:`chain_plans`
 a whole set, one planner at a time (the POGEMA protocol's ``reference=auto`` of
 :mod:`mapf_torchrl.benchmark`: the exact search, CBS or LaCAM, then LaCAM, through its disk cache and
-worker processes). :func:`solve` runs any planner by name.
+worker processes). :func:`solve` runs any planner by name; :func:`cached_plan_path` is where the plan cache
+that both share keeps a plan (by instance hash, planner and limit).
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
 import warnings
+from pathlib import Path
 from typing import Callable, Sequence
+
+import numpy as np
 
 from .exact import exhaustive_optimal
 from .plan import Plan
@@ -32,6 +38,25 @@ def solve(grid, starts, goals, algorithm: str, time_limit: float | None = 10.0, 
         if algorithm == "exhaustive":
             return exhaustive_optimal(grid, starts, goals, max_steps=max_steps, max_configurations=max_configurations)
         return solve_suboptimal(grid, starts, goals, algorithm=algorithm, time_limit=time_limit)
+
+
+def default_cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/mapf_torchrl/plans`` (``~/.cache/…``): the plan cache of the benchmark and the evaluations."""
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "mapf_torchrl" / "plans"
+
+
+def plan_cache_key(inst) -> str:
+    """The plan cache's file name of an instance: a sha256 of its map, starts and goals (stable across runs)."""
+    h = hashlib.sha256()
+    for part in (np.asarray(inst.grid.shape), inst.grid.astype(np.uint8), inst.starts, inst.goals):
+        h.update(np.ascontiguousarray(part, dtype=np.int64 if part.dtype != np.uint8 else np.uint8).tobytes())
+    return h.hexdigest()[:32]
+
+
+def cached_plan_path(folder, inst, algorithm: str, time_limit: float | None, max_steps: int) -> Path:
+    """Where the cache in ``folder`` keeps ``algorithm``'s plan of ``inst`` (the exact search's by ``max_steps``)."""
+    limit = f"{max_steps}steps" if algorithm == "exhaustive" else f"{time_limit:g}s"
+    return Path(folder) / f"{algorithm}-{limit}" / f"{plan_cache_key(inst)}.json"
 
 
 def goes_on(plan: Plan | None) -> bool:
