@@ -76,6 +76,7 @@ def command(result: dict) -> str:
     cfg = result["config"]
     args = [f"suite={cfg['suite']}", f"policy={cfg['policy']}"]
     args += ["loop_break=true"] if cfg["loop_break"] else []
+    args += [f"shield={cfg['shield']}"] if cfg.get("shield") else []
     return "python -m mapf_torchrl.benchmark " + " ".join(args)
 
 
@@ -196,6 +197,47 @@ def shortest_path_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+def per_agent_table() -> str:
+    """README: per-agent runs on held-out random 10×10 at several agent counts, pure and shielded (``per_agent_eval.py``)."""
+    data = read_result("per_agent_random_10x10.json")
+    policies = list(dict.fromkeys(r["policy"] for r in data["rows"]))
+    rows = {(r["agents"], r["policy"], r["shield"]): r for r in data["rows"]}
+    trained = {r["policy"]: r for r in data["rows"] if r.get("run")}
+    lines = [f"{measured(data)}: {data['args']['episodes']} held-out instances per agent count (seed "
+             f"{data['args']['seed']}), success / SOC over the CBS optimum, pure greedy policy; in brackets through "
+             "`shield=pibt`, a hybrid reported apart:", "",
+             "| agents | " + " | ".join(policies) + " |", "|---|" + "---|" * len(policies)]
+
+    def pair(row: dict | None) -> str:
+        if row is None:
+            return "–"
+        soc = "–" if row["soc_ratio"] is None else f"{row['soc_ratio']:.3f}"
+        return f"{row['success_rate']:.3f} / {soc}"
+
+    for n in sorted({r["agents"] for r in data["rows"]}):
+        cells = [f"{pair(rows.get((n, p, None)))} ({pair(rows.get((n, p, 'pibt')))})" for p in policies]
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    if trained:
+        lines += ["", "Trained: " + "; ".join(
+            f"{p}: {r['model']}" + (f", {r['comm_rounds']} rounds" if r["comm_rounds"] is not None else "")
+            + f", {r['train_frames']:,} frames in {r['train_seconds'] / 60:.0f} min" for p, r in trained.items()) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def comm_cost_table() -> str:
+    """RESULTS.md: CPU ms per env step of the fov views, CommQNet and the PIBT shield against n (``comm_cost.py``)."""
+    data = read_result("comm_cost.json")
+    nets = list(data["parameters"])
+    lines = [f"{measured(data)}: CPU milliseconds per call (one thread, batch 1, mean of {data['reps']}), "
+             f"radius {data['radius']}:", "",
+             "| agents | map | fov views | " + " | ".join(f"`CommQNet` {k} ({data['parameters'][k]:,} parameters)"
+                                                  for k in nets) + " | PIBT shield |",
+             "|---:|---|---:|" + "---:|" * len(nets) + "---:|"]
+    lines += [f"| {r['agents']} | {r['map']} | {r['views_ms']:.2f} | " + " | ".join(
+        f"{r['nets_ms'][k]:.2f}" for k in nets) + f" | {r['pibt_ms']:.2f} |" for r in data["rows"]]
+    return "\n".join(lines) + "\n"
+
+
 def update_cost_table() -> str:
     """README: parameters and ms per update of the joint ``dqn`` against the per-agent ``vdn`` (``update_cost.py``)."""
     data = read_result("update_cost.json")
@@ -237,6 +279,8 @@ TABLES = {
     "throughput:table": (README, throughput_table),
     "shortest-path:table": (README, shortest_path_table),
     "update-cost:table": (README, update_cost_table),
+    "per-agent:table": (README, per_agent_table),
+    "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "replay-memory:table": (RESULTS_MD, replay_memory_table),
 }
 

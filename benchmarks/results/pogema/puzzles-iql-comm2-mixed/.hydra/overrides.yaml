@@ -1,0 +1,4 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-comm2-mixed
+- workers=1
+- progress=false

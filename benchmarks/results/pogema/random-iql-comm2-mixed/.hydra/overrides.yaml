@@ -1,0 +1,4 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql-comm2-mixed
+- workers=1
+- progress=false
