@@ -45,6 +45,12 @@ def read_result(name: str) -> dict:
     return json.loads(path.read_text())
 
 
+def read_path(path: Path) -> str:
+    """A committed file a renderer reads besides the results JSON (recorded like :func:`read_result`'s)."""
+    READ.add(path)
+    return path.read_text()
+
+
 def command_line(data: dict) -> str:
     """The results file's command as run from the checkout (``provenance()`` records the script's bare name)."""
     command = data["command"]
@@ -217,10 +223,16 @@ def per_agent_table() -> str:
     for n in sorted({r["agents"] for r in data["rows"]}):
         cells = [f"{pair(rows.get((n, p, None)))} ({pair(rows.get((n, p, 'pibt')))})" for p in policies]
         lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    def how(policy: str, r: dict) -> str:
+        run = json.loads(read_path(ROOT / next(d for d in data["args"]["runs"] if Path(d).name == r["run"])
+                                   / "eval.json"))
+        bc = (f"BC {run['pretrain_steps']:,} steps on {run['demo_transitions']:,} demonstrations, then "
+              if run.get("pretrain_steps") else "")
+        rounds = f", {r['comm_rounds']} rounds" if r["comm_rounds"] is not None else ""
+        return f"{policy}: {r['model']}{rounds}, {bc}{r['train_frames']:,} frames, {r['train_seconds'] / 60:.0f} min"
+
     if trained:
-        lines += ["", "Trained: " + "; ".join(
-            f"{p}: {r['model']}" + (f", {r['comm_rounds']} rounds" if r["comm_rounds"] is not None else "")
-            + f", {r['train_frames']:,} frames in {r['train_seconds'] / 60:.0f} min" for p, r in trained.items()) + "."]
+        lines += ["", "Trained: " + "; ".join(how(p, r) for p, r in trained.items()) + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -260,6 +272,24 @@ def update_cost_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+def update_cost_comm_table() -> str:
+    """RESULTS.md: ms per update of the per-agent algos with ``observation=fov model=comm`` against n."""
+    data = read_result("update_cost_comm.json")
+    algos = list(dict.fromkeys(r["algo"] for r in data["rows"]))
+    rows = {(r["algo"], r["agents"]): r for r in data["rows"]}
+    load = ", ".join(f"{x:.2f}" for x in data["load_average_at_start"])
+    lines = [f"{measured(data)}: random 10×10, batch {data['rows'][0]['batch_size']}, {data['threads']} thread(s), "
+             f"mean of {data['updates']} updates; load average {load} at the start"
+             f"{' (other jobs shared the 2 cores, so the times are pessimistic)' if data['load_average_at_start'][0] > 1.5 else ''}:",
+             "", "| agents | " + " | ".join(f"`{a}` ms / update | `{a}` peak RSS MiB" for a in algos) + " |",
+             "|---:|" + "---:|---:|" * len(algos)]
+    for n in sorted({n for _, n in rows}):
+        cells = [f"{rows[(a, n)]['ms_per_update']:.1f} | {rows[(a, n)]['peak_rss_mib']:.0f}" if (a, n) in rows
+                 else "– | –" for a in algos]
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def replay_memory_table() -> str:
     """RESULTS.md: replay bytes per transition, float32 against the uint8 codec (``replay_memory.py``)."""
     data = read_result("replay_memory.json")
@@ -281,6 +311,7 @@ TABLES = {
     "update-cost:table": (README, update_cost_table),
     "per-agent:table": (README, per_agent_table),
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
+    "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),
     "replay-memory:table": (RESULTS_MD, replay_memory_table),
 }
 

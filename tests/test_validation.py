@@ -20,16 +20,17 @@ from mapf_torchrl.config import (
     EnvConfig, Each, OneOf, Optional_, Range, TrainConfig, checked_fields, validate,
 )
 from mapf_torchrl.benchmark import BenchmarkConfig
+from mapf_torchrl.demos import DemosBuildConfig
 from mapf_torchrl.evaluate import EvaluateConfig, run_evaluation
 
-SCHEMAS = (TrainConfig, EvaluateConfig, BenchmarkConfig)
+SCHEMAS = (TrainConfig, EvaluateConfig, BenchmarkConfig, DemosBuildConfig)
 
 #: (schema, dotted key, field, type) of every field that declares a range, in both schemas.
 RANGED = [(s, key, f, hint) for s in SCHEMAS for key, f, hint in checked_fields(s) if f.metadata.get("check")]
 
 #: Fields free of a declared range: booleans (their type says it all) and free text checked where it is read.
 UNRANGED = {"env.map", "env.scens", "env.rows", "env.path", "logger.project", "resume", "run_dir",
-            "suite", "policy", "cache_dir"}
+            "suite", "policy", "cache_dir", "demos.path", "out"}
 
 
 def _base_type(hint):

@@ -1,0 +1,5 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-bc-mixed
+- shield=pibt
+- workers=1
+- progress=false

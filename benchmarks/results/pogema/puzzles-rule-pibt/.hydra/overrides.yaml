@@ -1,0 +1,5 @@
+- suite=puzzles
+- policy=rule
+- shield=pibt
+- workers=1
+- progress=false

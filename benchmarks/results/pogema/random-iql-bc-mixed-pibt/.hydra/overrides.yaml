@@ -1,0 +1,5 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql-bc-mixed
+- shield=pibt
+- workers=1
+- progress=false

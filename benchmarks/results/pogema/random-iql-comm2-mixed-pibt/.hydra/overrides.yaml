@@ -1,0 +1,5 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql-comm2-mixed
+- shield=pibt
+- workers=1
+- progress=false

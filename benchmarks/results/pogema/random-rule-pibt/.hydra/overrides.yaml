@@ -1,0 +1,5 @@
+- suite=random
+- policy=rule
+- shield=pibt
+- workers=1
+- progress=false
