@@ -121,7 +121,7 @@ def replay_plans(cfg, instances: list[Instance], chunk_plans: list, keys) -> Ten
     from .envs.instances import InstancePool
     from .evaluation import greedy_rollout
 
-    env = B.make_env(cfg, num_envs=len(instances), seed=0, source=InstancePool(instances, sequential=True))
+    env = B.make_env(cfg, num_envs=len(instances), seed=0, source=InstancePool(instances, sequential=True, pad=True))
     rollout, final = greedy_rollout(PlanPolicy(plan_actions(chunk_plans, env.num_agents), env.factored), env)
     for b, plan in enumerate(chunk_plans):
         soc = int(final["arrival_step"][b].sum())

@@ -84,7 +84,12 @@ def train(cfg, run_dir: Path) -> dict:
     B.set_curriculum(cfg, env, counters["frames"])  # before the collector's first reset draws instances
     demos = holdout = None
     if cfg.demos.path is not None:
-        demos, holdout, _ = load_demos(cfg.demos.path, cfg, cfg.demos.holdout)
+        demos, holdout, manifest = load_demos(cfg.demos.path, cfg, cfg.demos.holdout)
+        missing = [k for k in learner.replay_keys if list(k if isinstance(k, tuple) else (k,)) not in
+                   [list(m) if isinstance(m, list) else [m] for m in manifest["keys"]]]
+        if cfg.demos.ratio > 0 and missing:
+            raise ValueError(f"demos.path={cfg.demos.path} lacks {missing}, which algo={cfg.algo.name}'s loss reads: "
+                             "make the demonstrations with the run's algo")
         learner.demos, learner.demo_ratio = demos, demo_ratio(cfg, counters["frames"])
     if ckpt is None and PRETRAINERS[cfg.pretrain.name] is not None:
         stats = PRETRAINERS[cfg.pretrain.name](cfg, learner, demos, holdout, logger)

@@ -198,5 +198,10 @@ def test_training_on_demos_that_do_not_fit_is_an_error(fov_demos, tmp_path):
         validate(compose_train("demos.ratio=0.25"))
     with pytest.raises(ValueError, match=r"needs replay=uniform and n_steps=1, got replay=prioritized"):
         validate(compose_train(f"demos.path={out}", "demos.ratio=0.25", "replay=prioritized"))
+    from mapf_torchrl.train import train
+
+    with pytest.raises(ValueError, match=r"lacks \[\('next', 'reward'\)\], which algo=vdn's loss reads"):
+        train(compose_train("experiment=random_mixed", "algo=vdn", "env.num_agents=3", "env.height=10",
+                            "env.width=10", f"demos.path={out}", "demos.ratio=0.25", *tiny("gif=false")), tmp_path)
     with pytest.raises(ValueError, match=r"was made with observation=fov \(this run: distance\)"):
         load_demos(out, compose_train("experiment=random_10x10", "algo=iql"))
