@@ -41,7 +41,7 @@ def test_sampling_follows_priorities_and_updates():
                                        ("algo=iql", "observation=fov", "model=comm")],
                          ids=["seed", "channels", "distance_per_agent", "fov"])
 def test_replay_stores_observations_compactly_and_samples_them_exactly(overrides):
-    """Planes and seed codes go in as uint8 and come out equal to what was collected; fov stays float32."""
+    """Planes and seed codes go in as uint8, fov windows as int8 planes (CompactFov); all come out as collected."""
     from mapf_torchrl import builders as B
     from mapf_torchrl.algorithms import get_algo
     from mapf_torchrl.cli import compose_config
@@ -54,7 +54,7 @@ def test_replay_stores_observations_compactly_and_samples_them_exactly(overrides
     stored = learner.replay.storage._storage
     obs_keys = [k for k in learner.replay_keys if "observation" in (k if isinstance(k, tuple) else (k,))]
     assert obs_keys
-    want = torch.float32 if "observation=fov" in overrides else torch.uint8
+    want = torch.int8 if "observation=fov" in overrides else torch.uint8
     assert all(stored[k].dtype == want for k in obs_keys)
     sample = learner.replay.sample()
     collected = td.reshape(-1)[sample["index"]]
