@@ -85,8 +85,8 @@ def train(cfg, run_dir: Path) -> dict:
     demos = holdout = None
     if cfg.demos.path is not None:
         demos, holdout, manifest = load_demos(cfg.demos.path, cfg, cfg.demos.holdout)
-        missing = [k for k in learner.replay_keys if list(k if isinstance(k, tuple) else (k,)) not in
-                   [list(m) if isinstance(m, list) else [m] for m in manifest["keys"]]]
+        stored = {tuple(k) if isinstance(k, list) else k for k in manifest["keys"]}  # JSON lists back to keys
+        missing = [k for k in learner.replay_keys if k not in stored]
         if cfg.demos.ratio > 0 and missing:
             raise ValueError(f"demos.path={cfg.demos.path} lacks {missing}, which algo={cfg.algo.name}'s loss reads: "
                              "make the demonstrations with the run's algo")
