@@ -1,4 +1,4 @@
-# python -m mapf_torchrl.evaluate run_dir=<training run dir> [episodes=N] [env=<option>] [density=D] [seed=S]
+# python -m mapf_torchrl.evaluate run_dir=<training run dir>|policy=pretrained [episodes=N] [env=<option>] [density=D] [seed=S]
 #   [loop_break=true [loop_escape=value|distance|handover]]
 # Every key is typed and documented by EvaluateConfig in mapf_torchrl/evaluate.py.
 defaults:
@@ -8,6 +8,6 @@ defaults:
 
 hydra:
   run:
-    dir: ${run_dir}/evaluate/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${mapf_evaluate_root:}/${now:%Y-%m-%d_%H-%M-%S}  # <run_dir>/evaluate, or outputs/evaluate/pretrained
   job:
     chdir: false

@@ -1,4 +1,4 @@
-"""``python -m mapf_torchrl.benchmark suite=<set or file> policy=<run dir>|rule|cbs|lacam [agents=[2,3,4]] …``.
+"""``python -m mapf_torchrl.benchmark suite=<set or file> policy=<run dir>|pretrained|rule|cbs|lacam [agents=[2,3,4]] …``.
 
 The POGEMA protocol on a whole instance set: every instance of every asked agent count is played once
 under POGEMA's collision rule, for the set's step limit (128 steps; 256 on movingai), and scored with
@@ -12,7 +12,7 @@ SoC over a reference plan's on the instances both solve. Writes into its Hydra r
 * ``csr_vs_agents.png`` / ``soc_vs_agents.png``: one line per algorithm, log-scale agent axis.
 
 Policies: a training run dir (its greedy actor; a per-agent network plays any map size and agent count,
-the joint dqn only its own), ``rule`` (:class:`~mapf_torchrl.policies.ShortestPathPolicy`, joint where
+the joint dqn only its own), ``pretrained`` (the per-agent model shipped in the package), ``rule`` (:class:`~mapf_torchrl.policies.ShortestPathPolicy`, joint where
 5ⁿ allows, else independent), or a planner (``cbs``, ``lacam``) whose plan is replayed through the env.
 Plans are cached on disk by instance hash (``cache_dir``), so reruns are free, and planned in parallel
 (``workers``).
@@ -66,7 +66,7 @@ class BenchmarkConfig:
     """
 
     suite: str = MISSING  #: a POGEMA set (puzzles, random, mazes, warehouse, movingai) or a JSON file of instances
-    policy: str = MISSING  #: a training run dir, rule, cbs or lacam
+    policy: str = MISSING  #: a training run dir, pretrained (the model shipped in the package), rule, cbs or lacam
     #: agent counts to play
     agents: Optional[list[int]] = ranged(None, optional(each(COUNT), "for all of the suite's"))
     loop_break: bool = False  #: never re-enter a visited joint configuration (LoopBreaker; at most 5 agents)
@@ -207,11 +207,11 @@ def check_policy(cfg, agent_counts):
                          "plays a planner's conflict-free plan")
     if cfg.policy in ("rule", *PLANNERS):
         return None
-    if not Path(cfg.policy).is_dir():
-        raise ValueError(f"policy={cfg.policy}: not rule, cbs, lacam nor a training run directory")
-    from .runs import load_run
+    from .runs import load_run, policy_dir
 
-    run = load_run(cfg.policy, key="policy")
+    if not policy_dir(cfg.policy).is_dir():
+        raise ValueError(f"policy={cfg.policy}: not rule, cbs, lacam, pretrained nor a training run directory")
+    run = load_run(policy_dir(cfg.policy), key="policy")
     others = sorted(n for n in set(agent_counts) if not run.algo.serves(n))
     if others:
         raise ValueError(f"policy={cfg.policy} is a {run.cfg.algo.name} network for {run.cfg.env.num_agents} "
@@ -404,7 +404,7 @@ def run_benchmark(cfg: DictConfig, out_dir: Path) -> dict:
     summary = summarize(rows)
     published = published_summary(name, rows) if is_set else {}
     label = {"rule": "rule", "cbs": "cbs (pymapf)", "lacam": "lacam (pymapf)"}.get(cfg.policy) or \
-        f"{run.cfg.algo.name} {Path(cfg.policy).name}"
+        f"{run.cfg.algo.name} {Path(cfg.policy).name}"  # "iql pretrained" for the shipped model
     label += " + loop_break" if cfg.loop_break else ""
     label += f" + {cfg.shield} shield" if cfg.shield else ""
     result = {**provenance(), "suite": name, "policy": cfg.policy, "label": label, "max_steps": max_steps, "collisions": collisions,
@@ -428,7 +428,7 @@ def precheck(cfg: DictConfig) -> None:
     for key in ("suite", "policy"):
         if OmegaConf.is_missing(cfg, key) or not str(cfg[key]).strip():
             raise ValueError(f"{key}=<…> is required: suite=<{'|'.join(POGEMA_SETS)}|file> "
-                             "policy=<run dir|rule|cbs|lacam>")
+                             "policy=<run dir|pretrained|rule|cbs|lacam>")
     check_suite(cfg)
     check_policy(cfg, list(cfg.agents) if cfg.agents is not None else [])
 

@@ -1,10 +1,10 @@
-"""``python -m mapf_torchrl.evaluate run_dir=<dir> [episodes=N] [env=<option>] [density=D] [seed=S] [loop_break=true]``.
+"""``python -m mapf_torchrl.evaluate run_dir=<dir>|policy=pretrained [episodes=N] [env=<option>] [density=D] [seed=S] …``.
 
-Reloads a run's checkpoint (``torch.load(..., weights_only=True)``), runs the
+Reloads a run's checkpoint (or, with ``policy=pretrained``, the per-agent model shipped in the package) (``torch.load(..., weights_only=True)``), runs the
 greedy policy on ``episodes`` held-out episodes, each compared with its CBS
 optimum, and writes ``eval.json`` (with per-density and per-optimal-makespan
 tables), ``breakdown.md``, ``rollout.gif`` and ``soc_ratio_hist.png`` into
-``<run_dir>/evaluate/<timestamp>/``. Random instances come from the ``eval`` part
+``<run_dir>/evaluate/<timestamp>/`` (``outputs/evaluate/pretrained/<timestamp>/`` for the shipped model). Random instances come from the ``eval`` part
 of their stream, never seen in training; ``seed=`` picks another stream of it,
 ``env=`` another env option (same agent count), ``density=`` another obstacle density;
 ``loop_break=true`` plays the greedy policy that never re-enters a visited joint configuration
@@ -22,7 +22,7 @@ from typing import Optional
 import hydra
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from . import builders as B
 from .checkpoint import CHECKPOINT
@@ -32,7 +32,7 @@ from .evaluation import OptimumCache, evaluate
 from .plots import save_ratio_histogram
 from .reporting import breakdown, breakdown_markdown, reference_note, scalar_metrics
 from .render import render_rollout_gif
-from .runs import load_run
+from .runs import PRETRAINED, load_run, policy_dir
 from .utils import json_safe, write_text_atomic
 
 
@@ -43,7 +43,9 @@ class EvaluateConfig(PlayConfig):
     The observation, model and reward come from the run itself.
     """
 
-    run_dir: str = MISSING  #: a training run directory holding checkpoint.pt and config.yaml
+    run_dir: Optional[str] = None  #: a training run directory holding checkpoint.pt and config.yaml
+    #: pretrained: the model shipped in the package (mapf_torchrl/data/pretrained); a run dir reads as run_dir=
+    policy: Optional[str] = None
     episodes: int = ranged(100, COUNT)
     env: Optional[EnvConfig] = None  #: another env option than the run's (``env=random_10x10``)
     #: another obstacle density for random instances
@@ -64,6 +66,29 @@ def _one_executor(cfg) -> None:
         raise ValueError(f"loop_break=true and shield={cfg.shield} both choose the executed action: pick one")
 
 
+@cross_check(EvaluateConfig)
+def _one_policy(cfg) -> None:
+    if cfg.run_dir is not None and cfg.policy is not None:
+        raise ValueError(f"run_dir={cfg.run_dir} and policy={cfg.policy} both name the policy: pass one")
+
+
+def policy_source(cfg) -> tuple[Path, str]:
+    """The run directory to evaluate and the option that named it (for the error messages)."""
+    if cfg.run_dir is None and cfg.policy is None:
+        raise ValueError("run_dir=<training run dir> (or policy=pretrained, the shipped model) is required")
+    return (Path(cfg.run_dir), "run_dir") if cfg.run_dir is not None else (policy_dir(cfg.policy), "policy")
+
+
+def output_root(*, _root_) -> str:
+    """Where the ``<timestamp>`` folders go: ``<run dir>/evaluate``, or ``outputs/evaluate/pretrained``."""
+    if _root_.get("run_dir") is None and _root_.get("policy") == PRETRAINED:
+        return f"outputs/evaluate/{PRETRAINED}"
+    return f"{_root_.get('run_dir') or _root_.get('policy')}/evaluate"
+
+
+OmegaConf.register_new_resolver("mapf_evaluate_root", output_root, replace=True)
+
+
 def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
     """Evaluate the run ``cfg.run_dir`` and write the results into ``out_dir``; returns them.
 
@@ -72,10 +97,11 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
             missing or corrupt checkpoint, or an env the run's network cannot serve.
     """
     validate(cfg, EvaluateConfig)
-    run = load_run(cfg.run_dir, key="run_dir")
+    run_dir, key = policy_source(cfg)
+    run = load_run(run_dir, key=key)
     if cfg.shield is not None and run.algo.action_mode != "factored":
         raise ValueError(f"shield={cfg.shield} orders each agent's own moves by its Q-values: it needs a per-agent "
-                         f"policy (iql, vdn, qmix); {cfg.run_dir} is algo={run.cfg.algo.name}")
+                         f"policy (iql, vdn, qmix); {key}={cfg[key]} is algo={run.cfg.algo.name}")
     env_cfg = run.cfg.env if cfg.env is None else cfg.env
     if cfg.density is not None:
         if env_cfg.kind != "random":
@@ -88,7 +114,7 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
     metrics, rollout = evaluate(actor, env, cfg.episodes, OptimumCache(cfg.cbs_time_limit, cfg.reference_fallback),
                                loop_break=cfg.loop_break, loop_escape=cfg.loop_escape, shield=cfg.shield)
     tables = breakdown(metrics["rows"])
-    result = {**scalar_metrics(metrics), "run_dir": str(cfg.run_dir), "algo": run.cfg.algo.name,
+    result = {**scalar_metrics(metrics), "run_dir": str(run_dir), "policy": cfg.policy, "algo": run.cfg.algo.name,
               "env": OmegaConf.to_container(env_cfg),
               "observation": run.cfg.observation.name, "model": run.cfg.model.name, "seed": seed,
               "loop_break": cfg.loop_break, "loop_escape": cfg.loop_escape if cfg.loop_break else None,
@@ -109,15 +135,13 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
 
 
 def check_run_dir(cfg: DictConfig) -> None:
-    """Before Hydra creates ``<run_dir>/evaluate/…``: ``run_dir`` given, with a checkpoint; every value in range."""
-    if OmegaConf.is_missing(cfg, "run_dir"):
-        raise ValueError("run_dir=<training run dir> is required")
-    run_dir = Path(cfg.run_dir)
-    if not run_dir.is_dir():
-        raise ValueError(f"run_dir={run_dir}: no such run directory")
-    if not (run_dir / CHECKPOINT).is_file():
-        raise ValueError(f"run_dir={run_dir}: it has no {CHECKPOINT}")
+    """Before Hydra creates ``<run_dir>/evaluate/…``: one policy given, with a checkpoint; every value in range."""
     validate(cfg, EvaluateConfig)
+    run_dir, key = policy_source(cfg)
+    if not run_dir.is_dir():
+        raise ValueError(f"{key}={cfg[key]}: no such run directory" + (" (or pretrained)" if key == "policy" else ""))
+    if not (run_dir / CHECKPOINT).is_file():
+        raise ValueError(f"{key}={cfg[key]}: it has no {CHECKPOINT}")
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="evaluate")

@@ -18,8 +18,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from . import builders as B
 from .algorithms import Algorithm, get_algo
-from .checkpoint import load_checkpoint
+from .checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
 from .config import TrainConfig
+from .utils import write_text_atomic
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,3 +94,36 @@ def load_run(run_dir: str | Path, key: str = "run_dir") -> Run:
     ckpt = load_checkpoint(run_dir, key=key)
     cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), ckpt["config"])
     return Run(Path(run_dir), cfg, ckpt, key)
+
+
+#: The per-agent model shipped in the package: ``policy=pretrained`` in ``evaluate`` and ``benchmark``.
+#: Its MODEL.md says how it was trained and what it measured.
+PRETRAINED = "pretrained"
+PRETRAINED_DIR = Path(__file__).resolve().parent / "data" / "pretrained"
+
+#: What a run's checkpoint keeps when it is exported to play (:func:`export_run`): no optimizer, replay or RNG.
+PLAY_KEYS = ("actor", "config", "counters", "curve")
+
+
+def policy_dir(policy: str | Path) -> Path:
+    """The run directory a ``policy=`` names: the shipped model for ``pretrained``, else the directory itself."""
+    return PRETRAINED_DIR if str(policy) == PRETRAINED else Path(policy)
+
+
+def export_run(run_dir: str | Path, out_dir: str | Path, key: str = "run_dir") -> Path:
+    """Write what playing a run needs (its actor's weights, config, counters, curve) into ``out_dir``.
+
+    ``out_dir/checkpoint.pt`` loads with :func:`load_run` like the run itself, at about a quarter of
+    its size; ``out_dir/config.yaml`` is the run's composed config. Both are written atomically.
+
+    Raises:
+        ValueError: ``run_dir`` is no run (:func:`load_run`), or ``out_dir`` is ``run_dir`` itself.
+    """
+    run = load_run(run_dir, key=key)
+    out = Path(out_dir)
+    if out.resolve() == run.run_dir.resolve():
+        raise ValueError(f"{key}={run_dir}: export it into another directory, not over the run itself")
+    out.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(out, {k: run.checkpoint[k] for k in PLAY_KEYS if k in run.checkpoint})
+    write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(run.checkpoint["config"]))
+    return out / CHECKPOINT

@@ -21,7 +21,7 @@ from mapf_torchrl.envs.dynamics import encode_joint_action
 from mapf_torchrl.envs.instances import InstancePool
 from mapf_torchrl.metrics import pogema_metrics
 
-from conftest import compose_train, run_cli, tiny
+from conftest import compose_train, run_cli
 
 FIXTURE = Path(__file__).parent / "data" / "pogema_episodes.json"
 UP, DOWN, RIGHT, LEFT, STAY = range(5)
@@ -275,23 +275,11 @@ def test_plan_policy_plays_actions_then_stays():
     assert td["positions"][:, 0].tolist() == [[0, 2], [0, 1]]
 
 
-def test_benchmark_cli_with_a_per_agent_run(tmp_path):
-    run = tmp_path / "run"
-    run_cli("train", "env=tiny_4x4", "algo=iql", *tiny("total_frames=512", "frames_per_batch=256",
-                                                            "eval_episodes=1", "eval_interval=1000000"),
-            f"hydra.run.dir={run}", "gif=false", cwd=tmp_path)
-    proc = run_cli("benchmark", "suite=puzzles", f"policy={run}", "agents=[2]", "reference=none", "progress=false",
-                   f"hydra.run.dir={tmp_path / 'bm'}", cwd=tmp_path)
-    result = json.loads((tmp_path / "bm" / "benchmark.json").read_text())
-    assert len(result["rows"]) == 150 and result["summary"][0]["num_agents"] == 2
-    assert "SCRIMP" in result["published"] and "150 instances" in proc.stdout
-
-
 @pytest.mark.parametrize("args, message", [
     (["suite=nope", "policy=rule"], r"suite=nope: neither a POGEMA set \(puzzles, random"),
     (["suite=puzzles", "policy=rule", "agents=[5]"], r"no 5-agent instances; its agent counts are 2, 3, 4"),
     (["suite=puzzles", "policy=RUNDIR"], r"policy=RUNDIR: it has no checkpoint.pt"),
-    (["suite=puzzles", "policy=nothing_here"], r"policy=nothing_here: not rule, cbs, lacam nor a training run"),
+    (["suite=puzzles", "policy=nothing_here"], r"policy=nothing_here: not rule, cbs, lacam, pretrained nor a training run"),
     (["suite=puzzles"], r"policy=<…> is required"),
     (["suite=BADFILE", "policy=rule"], r"instance file .* is not JSON"),
 ])

@@ -1,0 +1,90 @@
+"""The per-agent model shipped in the package (``policy=pretrained``) and the export that made it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from hydra import compose, initialize_config_dir
+
+from conftest import run_cli
+from mapf_torchrl.cli import CONFIG_DIR, compose_config
+from mapf_torchrl.evaluate import check_run_dir, run_evaluation
+from mapf_torchrl.runs import PLAY_KEYS, PRETRAINED_DIR, export_run, load_run, policy_dir
+
+ROOT = Path(__file__).resolve().parent.parent
+#: The committed run the package's model was exported from (its MODEL.md says how it was trained).
+SHIPPED_FROM = ROOT / "benchmarks" / "results" / "pogema" / "runs" / "iql-bc-mixed"
+#: Its committed POGEMA result (the README's row), played before the export.
+SHIPPED_PUZZLES = ROOT / "benchmarks" / "results" / "pogema" / "puzzles-iql-bc-mixed" / "benchmark.json"
+
+
+def test_shipped_model_is_the_committed_run_with_only_what_playing_needs():
+    assert policy_dir("pretrained") == PRETRAINED_DIR and policy_dir("some/run") == Path("some/run")
+    shipped, source = load_run(PRETRAINED_DIR), load_run(SHIPPED_FROM)
+    assert set(shipped.checkpoint) == set(PLAY_KEYS)
+    assert (PRETRAINED_DIR / "checkpoint.pt").stat().st_size <= 5e6
+    assert (PRETRAINED_DIR / "MODEL.md").is_file() and (PRETRAINED_DIR / "config.yaml").is_file()
+    assert shipped.algo.action_mode == "factored"  # a per-agent network: any map size, any agent count
+    assert (shipped.cfg.observation.name, shipped.cfg.model.name) == ("fov", "comm")
+    assert shipped.checkpoint["actor"].keys() == source.checkpoint["actor"].keys()
+    for name, weight in shipped.checkpoint["actor"].items():
+        assert torch.equal(weight, source.checkpoint["actor"][name]), name
+
+
+def test_export_round_trip_and_refusals(tmp_path):
+    path = export_run(SHIPPED_FROM, tmp_path / "model")
+    exported = load_run(tmp_path / "model")
+    assert path.is_file() and set(exported.checkpoint) == set(PLAY_KEYS)
+    assert OmegaConf.load(tmp_path / "model" / "config.yaml") == OmegaConf.create(exported.checkpoint["config"])
+    with pytest.raises(ValueError, match="not over the run itself"):
+        export_run(tmp_path / "model", tmp_path / "model")
+    with pytest.raises(ValueError, match="no such run directory"):
+        export_run(tmp_path / "nothing", tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_pretrained_plays_the_committed_puzzle_rows(tmp_path):
+    """The shipped weights replay the README's POGEMA row instance for instance (2-agent puzzles)."""
+    run_cli("benchmark", "suite=puzzles", "policy=pretrained", "agents=[2]", "reference=none", "progress=false",
+            f"hydra.run.dir={tmp_path / 'bm'}", cwd=tmp_path)
+    rows = json.loads((tmp_path / "bm" / "benchmark.json").read_text())["rows"]
+    committed = [r for r in json.loads(SHIPPED_PUZZLES.read_text())["rows"] if r["num_agents"] == 2]
+    assert len(rows) == len(committed) == 150
+    key = ("map_name", "seed", "CSR", "ISR", "SoC", "makespan")
+    assert [tuple(r[k] for k in key) for r in rows] == [tuple(r[k] for k in key) for r in committed]
+
+
+def test_evaluate_pretrained_on_another_env_writes_outside_the_package(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cfg = compose_config("policy=pretrained", "env=random_10x10", "env.num_agents=3", "episodes=4", "batch=4",
+                         "gif=false", config_name="evaluate")
+    check_run_dir(cfg)
+    result = run_evaluation(cfg, tmp_path / "out")
+    assert result["policy"] == "pretrained" and result["run_dir"] == str(PRETRAINED_DIR)
+    assert result["env"]["num_agents"] == 3 and result["episodes"] == 4
+    assert (tmp_path / "out" / "eval.json").is_file()
+    assert not (PRETRAINED_DIR / "evaluate").exists()
+
+
+@pytest.mark.parametrize("overrides, root", [(["policy=pretrained"], "outputs/evaluate/pretrained"),
+                                             (["run_dir=runs/a"], "runs/a/evaluate"),
+                                             (["policy=runs/a"], "runs/a/evaluate")])
+def test_evaluate_output_dir(overrides, root):
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("evaluate", overrides=overrides, return_hydra_config=True)
+    assert str(Path(cfg.hydra.run.dir).parent) == root
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["policy=pretrained", "run_dir=somewhere"], "both name the policy: pass one"),
+    ([], r"run_dir=<training run dir> \(or policy=pretrained, the shipped model\) is required"),
+    (["policy=no_such_model"], r"policy=no_such_model: no such run directory \(or pretrained\)"),
+])
+def test_evaluate_policy_errors(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        check_run_dir(compose_config(*overrides, config_name="evaluate"))
