@@ -12,7 +12,7 @@ SoC over a reference plan's on the instances both solve. Writes into its Hydra r
 * ``csr_vs_agents.png`` / ``soc_vs_agents.png``: one line per algorithm, log-scale agent axis.
 
 Policies: a training run dir (its greedy actor; a per-agent network plays any map size and agent count,
-the joint dqn only its own), ``pretrained`` (the per-agent model shipped in the package), ``rule`` (:class:`~mapf_torchrl.policies.ShortestPathPolicy`, joint where
+the joint dqn only its own agent count, each map walled in inside its training map size), ``pretrained`` (the per-agent model shipped in the package), ``rule`` (:class:`~mapf_torchrl.policies.ShortestPathPolicy`, joint where
 5ⁿ allows, else independent), or a planner (``cbs``, ``lacam``) whose plan is replayed through the env.
 Plans are cached on disk by instance hash (``cache_dir``), so reruns are free, and planned in parallel
 (``workers``).
@@ -39,6 +39,7 @@ from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
 from .config import COUNT, DEVICE, at_least, each, greater_than, one_of, optional, ranged, registry, validate
 from .envs import MAPFEnv
 from .envs.dynamics import encode_joint_action
+from .envs.grid import walled
 from .envs.instances import InstancePool
 from .envs.pogema import POGEMA_SETS, BenchmarkInstance, load_instances, pogema_benchmark, published_results
 from .evaluation import greedy_rollout
@@ -234,6 +235,8 @@ def make_protocol_env(instances, cfg, max_steps: int, collisions: str, run=None)
         return MAPFEnv(source=source, batch_size=(batch,), max_steps=max_steps, collisions=collisions,
                        action_mode=mode, observation="seed" if mode == "joint" else "distance", device=device, seed=0)
     c = run.cfg
+    if run.algo.action_mode == "joint":  # tied to its map size: each map in a wall ring, as in training
+        source = InstancePool([walled(i, c.env.height, c.env.width) for i in instances], sequential=True)
     return MAPFEnv(source=source, batch_size=(batch,), max_steps=max_steps, collisions=collisions,
                    action_mode=run.algo.action_mode, observation=c.observation.name, fov_radius=c.env.fov_radius,
                    action_mask=c.env.action_mask, heuristic=c.heuristic.name, gamma=c.gamma, device=device, seed=0,
@@ -262,8 +265,8 @@ def play(cfg, instances, max_steps: int, collisions: str, run=None) -> list[dict
         rollout, final = greedy_rollout(policy, env, loop_break=cfg.loop_break and n <= LOOP_BREAK_MAX_AGENTS,
                                         keep_steps=False, loop_escape=cfg.loop_escape, shield=cfg.shield)
         first = rollout[:, 0]
-        for b, inst in enumerate(chunk):
-            # The pool hands instances out in order: check that this element holds its own.
+        for b, inst in enumerate(env.source.instances[start: start + B]):
+            # The pool hands instances out in order (walled in for a joint run): check that this element holds its own.
             if not np.array_equal(first["positions"][b].cpu().numpy(), inst.starts):
                 raise RuntimeError(f"batch element {b} does not hold instance {start + b}")
         m = {k: v.cpu() for k, v in pogema_metrics(final).items()}

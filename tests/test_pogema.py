@@ -14,10 +14,11 @@ from omegaconf import OmegaConf
 from torchrl.envs.utils import check_env_specs
 
 from mapf_torchrl.benchmark import BenchmarkConfig, PlanPolicy, run_benchmark
-from mapf_torchrl.planners import plan_cache_key
+from mapf_torchrl.planners import plan_cache_key, solve_optimal
 from mapf_torchrl.envs import MAPFEnv, resolve_moves
 from mapf_torchrl.envs import pogema as pg
 from mapf_torchrl.envs.dynamics import encode_joint_action
+from mapf_torchrl.envs.grid import walled
 from mapf_torchrl.envs.instances import InstancePool
 from mapf_torchrl.metrics import pogema_metrics
 
@@ -303,3 +304,26 @@ def test_joint_dqn_plays_only_its_own_agent_count(trained_run, tmp_path):
                    f"hydra.run.dir={tmp_path / 'out'}", cwd=tmp_path, check=False)
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert "is a dqn network for 2 agents; it cannot play 3 agents (pass agents=[2])" in proc.stderr
+
+
+def test_walled_frames_a_map_without_changing_its_plans():
+    inst = pg.pogema_benchmark("puzzles", num_agents=2)[3]  # CBS solves it at once
+    framed = walled(inst, 8, 8)
+    assert framed.shape == (8, 8) and (framed.map_name, framed.seed) == (inst.map_name, inst.seed)
+    assert framed.grid[0].all() and framed.grid[:, 0].all() and framed.grid[6:].all() and framed.grid[:, 6:].all()
+    assert np.array_equal(framed.grid[1:6, 1:6], inst.grid) and np.array_equal(framed.starts, inst.starts + 1)
+    plans = [solve_optimal(i.grid, i.starts, i.goals, 10.0) for i in (inst, framed)]
+    assert plans[0].solved and plans[0].sum_of_costs == plans[1].sum_of_costs
+    with pytest.raises(ValueError, match="inside its wall ring is 7x7, larger than 6x8"):
+        walled(inst, 6, 8)
+
+
+def test_joint_dqn_plays_puzzles_inside_its_training_frame(trained_run, tmp_path):
+    """The run's dqn reads 10x10 maps: each 5x5 puzzle is walled in and padded to them, not refused."""
+    two = pg.pogema_benchmark("puzzles", num_agents=2)[3:5]
+    path = tmp_path / "suite.json"
+    path.write_text(json.dumps([{"map_name": i.map_name, "seed": i.seed, "grid": i.grid.astype(int).tolist(),
+                                 "starts": i.starts.tolist(), "goals": i.goals.tolist()} for i in two]))
+    rows = run_benchmark(_cfg(tmp_path, suite=str(path), policy=str(trained_run.run_dir), reference="none"),
+                         tmp_path / "dqn")["rows"]
+    assert [r["map_name"] for r in rows] == [i.map_name for i in two] and all(r["SoC"] >= 2 for r in rows)

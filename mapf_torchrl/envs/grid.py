@@ -37,6 +37,24 @@ class Instance:
         return tuple(self.grid.shape)
 
 
+def walled(instance: Instance, height: int, width: int) -> Instance:
+    """``instance`` inside a ring of blocks, in the top-left corner of a ``height × width`` grid (the rest blocks).
+
+    The frame of the random generator's mixed sizes (``min_size``), which a network tied to one map size
+    (the joint ``dqn``) was trained in; positions shift by one cell, costs do not change. Other fields of
+    the instance (a benchmark instance's map name and seed) are kept.
+
+    Raises:
+        ValueError: the instance with its ring is larger than ``height × width``.
+    """
+    h, w = instance.shape
+    if h + 2 > height or w + 2 > width:
+        raise ValueError(f"a {h}x{w} map inside its wall ring is {h + 2}x{w + 2}, larger than {height}x{width}")
+    grid = np.ones((height, width), dtype=bool)
+    grid[1: h + 1, 1: w + 1] = instance.grid
+    return dataclasses.replace(instance, grid=grid, starts=instance.starts + 1, goals=instance.goals + 1)
+
+
 def as_grid(grid) -> np.ndarray:
     """A 0/1 array-like (nested lists or array) to a (H, W) bool array; ``ValueError`` if ragged or not 0/1."""
     if isinstance(grid, (np.ndarray, torch.Tensor)):
