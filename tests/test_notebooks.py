@@ -3,8 +3,9 @@
 Each notebook is executed with nbclient in a fresh kernel on this interpreter (a kernelspec
 written for the test, so an installed ``python3`` kernel of another environment is never
 picked), on CPU, with the kernel's working directory and ``TMPDIR`` in pytest's temporary
-directory: the notebooks train (or sweep) from scratch there and leave nothing behind.
-Together they take about two minutes on a 2-core CPU.
+directory: the notebooks train (or sweep) from scratch there and leave nothing behind. ``MAPF_NOTEBOOK_QUICK``
+shortens their trainings to a smoke run (every cell still runs; the policies barely learn), so that
+together they take about a minute on a 2-core CPU.
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ def execute(name: str, workdir: Path, kernel_dir: Path) -> nbformat.NotebookNode
     km = AsyncKernelManager(kernel_name=KERNEL_NAME, kernel_spec_manager=specs)
     client = NotebookClient(nb, km=km, timeout=CELL_TIMEOUT_S, resources={"metadata": {"path": str(workdir)}})
     env = {k: v for k, v in os.environ.items() if k not in UNSET}
-    env.update(TMPDIR=str(workdir), PYTHONUNBUFFERED="1", CUDA_VISIBLE_DEVICES="")
+    env.update(TMPDIR=str(workdir), PYTHONUNBUFFERED="1", CUDA_VISIBLE_DEVICES="", MAPF_NOTEBOOK_QUICK="1")
     client.execute(env=env)
     return nb
 
