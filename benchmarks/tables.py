@@ -96,14 +96,27 @@ def cell(entry: dict | None, ratio: bool = True) -> str:
     return text
 
 
+#: A run named ``…-n3`` is one member of a family of networks, one per agent count (the joint dqn):
+#: the compact tables show the family as one row, each agent count from its own network.
+FAMILY = re.compile(r"-n\d+\b")
+
+
+def families(results: list[dict]) -> dict[str, dict[int, dict]]:
+    """``{row label: {agent count: summary}}``, the ``-n<k>`` members of a family merged into one row."""
+    rows: dict[str, dict[int, dict]] = {}
+    for r in results:
+        label = FAMILY.sub("-n*", r["label"])
+        rows.setdefault(label, {}).update({s["num_agents"]: s for s in r["summary"]})
+    return rows
+
+
 def compact_table(suite: str, results: list[dict], published_names=README_PUBLISHED) -> list[str]:
     """Rows: our runs, then published algorithms; columns: agent counts; cell: CSR (SoC over the reference)."""
     counts = sorted({s["num_agents"] for r in results for s in r["summary"]})
     lines = [f"| `{suite}` | " + " | ".join(f"{n} agents" for n in counts) + " |",
              "|---|" + "---|" * len(counts)]
-    for r in results:
-        by_n = {s["num_agents"]: s for s in r["summary"]}
-        lines.append(f"| **{r['label']}** | " + " | ".join(cell(by_n.get(n)) for n in counts) + " |")
+    for label, by_n in families(results).items():
+        lines.append(f"| **{label}** | " + " | ".join(cell(by_n.get(n)) for n in counts) + " |")
     published = results[0]["published"]
     for name in published_names or sorted(published):
         if name in published:

@@ -88,7 +88,8 @@ def test_resume_appends_where_it_stopped_and_is_deterministic(fov_demos, tmp_pat
     cfg, out, manifest = fov_demos
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
-    cut = {**manifest, "shards": manifest["shards"][:1]}  # as if stopped after the first shard
+    # as if stopped after the first shard, by a process that listed the keys in another order
+    cut = {**manifest, "shards": manifest["shards"][:1], "keys": manifest["keys"][::-1]}
     cut.update({k: cut["shards"][0][k] for k in ("transitions", "solved")},
                skipped=8 - cut["shards"][0]["solved"], planner_seconds=cut["shards"][0]["planner_seconds"])
     (copy / MANIFEST).write_text(json.dumps(cut))
@@ -101,6 +102,18 @@ def test_resume_appends_where_it_stopped_and_is_deterministic(fov_demos, tmp_pat
     assert (a.storage._storage == b.storage._storage).all()
     with pytest.raises(ValueError, match="another seed"):
         build(demos_cfg(copy, *cfg_overrides(), "seed=1"), copy)
+
+
+@pytest.mark.parametrize("algo", ["dqn", "iql", "vdn", "qmix"])
+def test_replay_keys_come_in_one_order(algo):
+    """Sorted, not the loss's set order, which string hashing changes from one process to the next."""
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.algorithms import get_algo
+    from mapf_torchrl.algorithms.common import key_order
+
+    cfg = compose_train(f"algo={algo}")
+    keys = get_algo(cfg).build(B.make_env(cfg, num_envs=2)).replay_keys
+    assert keys == key_order(keys) and len(set(keys)) == len(keys)
 
 
 def cfg_overrides():

@@ -44,6 +44,12 @@ def make_target_updater(cfg, loss):
     return TARGET_UPDATERS[c.name](loss, c)
 
 
+def key_order(keys) -> tuple:
+    """``keys`` without repeats, sorted: the loss's in_keys come in set order, which changes from process to
+    process (string hashing), and the replay layout and the demonstrations' manifest must not."""
+    return tuple(sorted(dict.fromkeys(keys), key=lambda k: (k,) if isinstance(k, str) else k))
+
+
 class Algorithm:
     """One ``algo`` option, built on a composed training config ``cfg``.
 
@@ -149,7 +155,7 @@ class Algorithm:
         """
         made = {unravel_key(k) for k in actor.out_keys} - {unravel_key(loss.tensor_keys.action)}
         keys = (unravel_key(k) for k in loss.in_keys)
-        return tuple(dict.fromkeys(k for k in keys if k not in made and not (k[0] == "next" and k[1:] in made)))
+        return key_order(k for k in keys if k not in made and not (k[0] == "next" and k[1:] in made))
 
     def build(self, env: EnvBase) -> "Learner":
         """Actor, exploration, loss, target updater, Adam and the replay buffer, on ``env``'s device."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 from tensordict import TensorDictBase
 from torchrl.objectives import DQNLoss
 
-from .common import Algorithm
+from .common import Algorithm, key_order
 
 
 class IndependentDQNLoss(DQNLoss):
@@ -56,4 +56,4 @@ class IQL(Algorithm):
     def replay_keys(self, loss, actor):
         # The per-agent done keys are made from the shared ones at loss time: store those.
         shared = {("next", *k): ("next", v) for k, v in loss.shared_done_keys.items()}
-        return tuple(dict.fromkeys(shared.get(k, k) for k in super().replay_keys(loss, actor)))
+        return key_order(shared.get(k, k) for k in super().replay_keys(loss, actor))
