@@ -1,11 +1,11 @@
-"""``python -m mapf_torchrl.evaluate run_dir=<dir>|policy=pretrained [episodes=N] [env=<option>] [density=D] [seed=S] …``.
+"""``python -m mapf_torchrl.evaluate run_dir=<dir>|policy=pretrained [episodes=N] [env=<option>] [seed=S] …``.
 
-Reloads a run's checkpoint (or, with ``policy=pretrained``, the per-agent model shipped in the package) (``torch.load(..., weights_only=True)``), runs the
-greedy policy on ``episodes`` held-out episodes, each compared with its CBS
-optimum, and writes ``eval.json`` (with per-density and per-optimal-makespan
-tables), ``breakdown.md``, ``rollout.gif`` and ``soc_ratio_hist.png`` into
-``<run_dir>/evaluate/<timestamp>/`` (``outputs/evaluate/pretrained/<timestamp>/`` for the shipped model). Random instances come from the ``eval`` part
-of their stream, never seen in training; ``seed=`` picks another stream of it,
+Reloads a run's checkpoint (``torch.load(..., weights_only=True)``), or with ``policy=pretrained`` the
+per-agent model shipped in the package, runs the greedy policy on ``episodes`` held-out episodes, each
+compared with its CBS optimum, and writes ``eval.json`` (with per-density and per-optimal-makespan tables),
+``breakdown.md``, ``rollout.gif`` and ``soc_ratio_hist.png`` into ``<run_dir>/evaluate/<timestamp>/``
+(``outputs/evaluate/pretrained/<timestamp>/`` for the shipped model). Random instances come from the ``eval``
+part of their stream, never seen in training; ``seed=`` picks another stream of it,
 ``env=`` another env option (same agent count), ``density=`` another obstacle density;
 ``loop_break=true`` plays the greedy policy that never re-enters a visited joint configuration
 (:class:`~mapf_torchrl.policies.LoopBreaker`; ``loop_escape=distance`` leaves a loop towards the goals);

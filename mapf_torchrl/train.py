@@ -62,6 +62,9 @@ def train(cfg, run_dir: Path) -> dict:
     device = B.resolve_device(cfg.device)
     ckpt = load_checkpoint(cfg.resume) if cfg.resume else None
     total = whole_batches(cfg)
+    if ckpt is not None and "optim" not in ckpt:
+        raise ValueError(f"resume={cfg.resume}: an exported model (actor weights only, runs.export_run) is not a "
+                         "run to continue; evaluate or benchmark it with policy=<dir>")
     if ckpt is not None:
         check_resume_total(cfg, total, ckpt["counters"]["frames"])
     torch.set_num_threads(cfg.threads)

@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 
 from hydra import compose, initialize_config_dir
 
-from conftest import run_cli
+from conftest import compose_train, run_cli
 from mapf_torchrl.cli import CONFIG_DIR, compose_config
 from mapf_torchrl.evaluate import check_run_dir, run_evaluation
 from mapf_torchrl.runs import PLAY_KEYS, PRETRAINED_DIR, export_run, load_run, policy_dir
@@ -34,6 +34,15 @@ def test_shipped_model_is_the_committed_run_with_only_what_playing_needs():
     assert shipped.checkpoint["actor"].keys() == source.checkpoint["actor"].keys()
     for name, weight in shipped.checkpoint["actor"].items():
         assert torch.equal(weight, source.checkpoint["actor"][name]), name
+
+
+def test_an_exported_model_is_not_resumed(tmp_path):
+    from mapf_torchrl.train import train
+
+    before = sorted(p.name for p in PRETRAINED_DIR.iterdir())
+    with pytest.raises(ValueError, match="an exported model .* is not a run to continue"):
+        train(compose_train(f"resume={PRETRAINED_DIR}"), PRETRAINED_DIR)
+    assert sorted(p.name for p in PRETRAINED_DIR.iterdir()) == before
 
 
 def test_export_round_trip_and_refusals(tmp_path):
