@@ -102,12 +102,15 @@ FAMILY = re.compile(r"-n\d+\b")
 
 
 def families(results: list[dict]) -> dict[str, dict[int, dict]]:
-    """``{row label: {agent count: summary}}``, the ``-n<k>`` members of a family merged into one row."""
+    """``{row label: {agent count: summary}}``, the ``-n<k>`` members of a family merged into one row
+    (labelled ``…-n2/3/4``)."""
     rows: dict[str, dict[int, dict]] = {}
+    members: dict[str, list[str]] = {}
     for r in results:
-        label = FAMILY.sub("-n*", r["label"])
-        rows.setdefault(label, {}).update({s["num_agents"]: s for s in r["summary"]})
-    return rows
+        family = FAMILY.sub("-n*", r["label"])
+        rows.setdefault(family, {}).update({s["num_agents"]: s for s in r["summary"]})
+        members.setdefault(family, []).extend(m.group()[2:] for m in FAMILY.finditer(r["label"]))
+    return {family.replace("-n*", "-n" + "/".join(members[family])): by_n for family, by_n in rows.items()}
 
 
 def compact_table(suite: str, results: list[dict], published_names=README_PUBLISHED) -> list[str]:
@@ -117,11 +120,13 @@ def compact_table(suite: str, results: list[dict], published_names=README_PUBLIS
              "|---|" + "---|" * len(counts)]
     for label, by_n in families(results).items():
         lines.append(f"| **{label}** | " + " | ".join(cell(by_n.get(n)) for n in counts) + " |")
-    published = results[0]["published"]
+    published: dict[str, dict[int, dict]] = {}  # each result holds the published rows of its own agent counts
+    for r in results:
+        for name, summary in r["published"].items():
+            published.setdefault(name, {}).update({s["num_agents"]: s for s in summary})
     for name in published_names or sorted(published):
         if name in published:
-            by_n = {s["num_agents"]: s for s in published[name]}
-            lines.append(f"| {name} (published) | " + " | ".join(cell(by_n.get(n)) for n in counts) + " |")
+            lines.append(f"| {name} (published) | " + " | ".join(cell(published[name].get(n)) for n in counts) + " |")
     return lines
 
 

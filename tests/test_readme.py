@@ -58,3 +58,17 @@ def test_every_table_marker_has_a_renderer_and_its_results_file_is_committed():
     tracked = set(listed.stdout.split())
     untracked = [p.relative_to(ROOT).as_posix() for p in tables.READ if p.relative_to(ROOT).as_posix() not in tracked]
     assert tables.READ and not untracked, f"results files the tables read are not committed: {untracked}"
+
+
+def test_a_family_of_joint_runs_is_one_row_with_each_count_from_its_own_network():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("tables", ROOT / "benchmarks" / "tables.py")
+    tables = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tables)
+    results = [{"label": f"dqn bc-n{n}{tail}", "summary": [{"num_agents": n, "CSR": n / 10}]}
+               for tail in ("", " + loop_break") for n in (3, 2)]
+    results.append({"label": "iql bc-mixed", "summary": [{"num_agents": 2, "CSR": 0.5}, {"num_agents": 3, "CSR": 0.4}]})
+    rows = tables.families(results)
+    assert list(rows) == ["dqn bc-n3/2", "dqn bc-n3/2 + loop_break", "iql bc-mixed"]
+    assert {n: s["CSR"] for n, s in rows["dqn bc-n3/2"].items()} == {3: 0.3, 2: 0.2}

@@ -1,0 +1,6 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/dqn-bc-small-n3
+- agents=[3]
+- loop_break=true
+- workers=2
+- progress=false

@@ -1,0 +1,5 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/dqn-bc-small-n3
+- agents=[3]
+- workers=2
+- progress=false

@@ -1,0 +1,6 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/dqn-bc-small-n4
+- agents=[4]
+- loop_break=true
+- workers=2
+- progress=false

@@ -1,0 +1,5 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/dqn-bc-small-n4
+- agents=[4]
+- workers=2
+- progress=false

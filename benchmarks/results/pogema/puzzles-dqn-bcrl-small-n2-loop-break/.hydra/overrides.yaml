@@ -1,0 +1,6 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/dqn-bcrl-small-n2
+- agents=[2]
+- loop_break=true
+- workers=2
+- progress=false

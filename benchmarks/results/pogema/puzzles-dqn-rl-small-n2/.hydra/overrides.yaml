@@ -1,0 +1,5 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/dqn-rl-small-n2
+- agents=[2]
+- workers=2
+- progress=false
