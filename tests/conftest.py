@@ -91,6 +91,30 @@ def run_cli(module: str, *args: str, cwd: Path, timeout: float = 300, check: boo
     return proc
 
 
+def refused_in_process(module: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
+    """``python -m mapf_torchrl.<module> args…`` run in this process, for input refused before Hydra starts a job.
+
+    The same ``main()`` a subprocess would run (override and range checks, the entry point's precheck), without
+    the seconds of a fresh interpreter importing torch; ``run_cli`` keeps one real subprocess per command.
+    The command must exit (``SystemExit``): input that reaches a Hydra job fails the test instead.
+    """
+    import contextlib
+    import importlib
+    import io
+
+    main = importlib.import_module(f"mapf_torchrl.{module}").main
+    out, err, argv, here = io.StringIO(), io.StringIO(), sys.argv, Path.cwd()
+    try:
+        os.chdir(cwd)
+        sys.argv = [f"mapf_torchrl.{module}", *args]
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), pytest.raises(SystemExit) as exit_:
+            main()
+    finally:
+        sys.argv = argv
+        os.chdir(here)
+    return subprocess.CompletedProcess(sys.argv, exit_.value.code, out.getvalue(), err.getvalue())
+
+
 def popen_cli(module: str, *args: str, cwd: Path, stdout, stderr) -> subprocess.Popen:
     """Start ``python -m mapf_torchrl.<module> args…`` without waiting (for the signal tests)."""
     return subprocess.Popen(

@@ -8,7 +8,7 @@ import shutil
 import pytest
 import torch
 
-from conftest import compose_train, run_cli, tiny
+from conftest import compose_train, refused_in_process, run_cli, tiny
 from mapf_torchrl.cli import compose_config
 from mapf_torchrl.demos import MANIFEST, build, load_demos, plan_chunk, replay_plans
 
@@ -190,7 +190,9 @@ def test_demo_ratio_decays_linearly():
     (["env=pogema", "env.set=puzzles", "out={tmp}/d"], "never from the benchmark's"),
 ])
 def test_demos_bad_input_is_one_error_line(args, needle, tmp_path):
-    proc = run_cli("demos", *[a.format(tmp=tmp_path) for a in args], cwd=tmp_path, check=False)
+    args = [a.format(tmp=tmp_path) for a in args]
+    proc = run_cli("demos", *args, cwd=tmp_path, check=False) if "instances=2" in args else \
+        refused_in_process("demos", *args, cwd=tmp_path)  # refused before Hydra: the first case runs the real CLI
     errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
     assert proc.returncode != 0 and len(errors) == 1 and needle in errors[0], proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import run_cli, tiny
+from conftest import refused_in_process, run_cli, tiny
 from mapf_torchrl import compare as C
 from mapf_torchrl.evaluation import OptimumCache
 from mapf_torchrl.planners import Plan, chain_plans, reference_plan, validate_plan
@@ -173,7 +173,10 @@ def test_evaluate_bad_input_is_one_error_line(trained_run, tmp_path, case):
     else:
         args, needles = [], ("run_dir",)
     before = evaluate_dirs(trained_run.run_dir)
-    proc = run_cli("evaluate", *args, cwd=tmp_path, check=False)
+    if case in ("missing_run_dir", "no_run_dir", "zero_episodes", "density_out_of_range"):  # before Hydra
+        proc = refused_in_process("evaluate", *args, cwd=tmp_path)
+    else:
+        proc = run_cli("evaluate", *args, cwd=tmp_path, check=False)
     assert proc.returncode != 0
     assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
     errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]

@@ -22,7 +22,7 @@ from mapf_torchrl.envs.grid import walled
 from mapf_torchrl.envs.instances import InstancePool
 from mapf_torchrl.metrics import pogema_metrics
 
-from conftest import compose_train, run_cli
+from conftest import compose_train, refused_in_process, run_cli
 
 FIXTURE = Path(__file__).parent / "data" / "pogema_episodes.json"
 UP, DOWN, RIGHT, LEFT, STAY = range(5)
@@ -290,7 +290,9 @@ def test_benchmark_bad_input_is_one_line(tmp_path, args, message):
     args = [a.replace("RUNDIR", str(tmp_path / "empty_run")).replace("BADFILE", str(tmp_path / "bad.json"))
             for a in args]
     message = message.replace("RUNDIR", str(tmp_path / "empty_run"))
-    proc = run_cli("benchmark", *args, f"hydra.run.dir={tmp_path / 'out'}", cwd=tmp_path, check=False)
+    # refused before Hydra starts: in this process, but for the first case (the real command line once)
+    cli = (lambda *a, cwd: run_cli(*a, cwd=cwd, check=False)) if args[0] == "suite=nope" else refused_in_process
+    proc = cli("benchmark", *args, f"hydra.run.dir={tmp_path / 'out'}", cwd=tmp_path)
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr

@@ -15,7 +15,7 @@ import pytest
 import torch
 import yaml
 
-from conftest import TRAINED_RUN_ARGS, compose_train, popen_cli, run_cli, tiny
+from conftest import TRAINED_RUN_ARGS, compose_train, popen_cli, refused_in_process, run_cli, tiny
 from mapf_torchrl import builders as B
 from mapf_torchrl.config import TrainConfig
 from mapf_torchrl.train import train
@@ -223,6 +223,8 @@ BAD_TRAIN = {
 
 #: The cases rejected by the declared ranges: no Hydra run dir at all.
 RANGE_CASES = ("gamma_above_one", "fov_with_the_joint_dqn")
+#: Refused before Hydra starts a job (overrides, ranges): run in-process; the others run the real command line.
+BEFORE_HYDRA = ("unknown_group_option", "unknown_key", "wrong_type", *RANGE_CASES)
 
 #: More of what ``validate`` rejects, in-process: the command line prints the same message after ``error:``
 #: (the cases above show that path once for a range and once for a cross check).
@@ -263,14 +265,16 @@ def bad_train_runs(trained_run, tmp_path_factory):
     corrupt = _corrupt_run(trained_run, root)
     corrupt_bytes = (corrupt / "checkpoint.pt").read_bytes()
 
-    def one(case: str):
+    def one(case: str, cli=lambda *a, cwd: run_cli(*a, cwd=cwd, check=False)):
         cwd = root / case
         cwd.mkdir()
         args = [a.format(tmp=cwd, corrupt=corrupt) for a in BAD_TRAIN[case][0]]
-        return cwd, run_cli("train", *tiny(*args), f"hydra.run.dir={cwd / 'run'}", cwd=cwd, check=False)
+        return cwd, cli("train", *tiny(*args), f"hydra.run.dir={cwd / 'run'}", cwd=cwd)
 
+    others = [c for c in BAD_TRAIN if c not in BEFORE_HYDRA]
     with ThreadPoolExecutor(max_workers=2) as pool:
-        runs = dict(zip(BAD_TRAIN, pool.map(one, BAD_TRAIN)))
+        runs = dict(zip(others, pool.map(one, others)))
+    runs.update({case: one(case, refused_in_process) for case in BEFORE_HYDRA})
     return runs, corrupt, corrupt_bytes
 
 
