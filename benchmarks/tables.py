@@ -83,6 +83,8 @@ def command(result: dict) -> str:
     args = [f"suite={cfg['suite']}", f"policy={cfg['policy']}"]
     args += ["loop_break=true"] if cfg["loop_break"] else []
     args += [f"shield={cfg['shield']}"] if cfg.get("shield") else []
+    args += [f"agents=[{','.join(map(str, cfg['agents']))}]"] if cfg.get("agents") else []
+    args += [f"reference={cfg['reference']}"] if cfg.get("reference", "auto") != "auto" else []
     return "python -m mapf_torchrl.benchmark " + " ".join(args)
 
 

@@ -1,0 +1,5 @@
+- suite=mazes
+- policy=benchmarks/results/pogema/runs/iql-bc-mixed
+- shield=pibt
+- reference=none
+- progress=false
