@@ -12,8 +12,9 @@ SoC over a reference plan's on the instances both solve. Writes into its Hydra r
 * ``csr_vs_agents.png`` / ``soc_vs_agents.png``: one line per algorithm, log-scale agent axis.
 
 Policies: a training run dir (its greedy actor; a per-agent network plays any map size and agent count,
-the joint dqn only its own agent count, each map walled in inside its training map size), ``pretrained`` (the per-agent model shipped in the package), ``rule`` (:class:`~mapf_torchrl.policies.ShortestPathPolicy`, joint where
-5ⁿ allows, else independent), or a planner (``cbs``, ``lacam``) whose plan is replayed through the env.
+the joint dqn only its own agent count, each map walled in inside its training map size), ``pretrained``
+(the per-agent model shipped in the package), ``rule`` (:class:`~mapf_torchrl.policies.ShortestPathPolicy`,
+joint where 5ⁿ allows, else independent), or a planner (``cbs``, ``lacam``) whose plan is replayed through the env.
 Plans are cached on disk by instance hash (``cache_dir``), so reruns are free, and planned in parallel
 (``workers``).
 """
@@ -210,9 +211,10 @@ def check_policy(cfg, agent_counts):
         return None
     from .runs import load_run, policy_dir
 
-    if not policy_dir(cfg.policy).is_dir():
+    run_dir = policy_dir(cfg.policy)
+    if not run_dir.is_dir():
         raise ValueError(f"policy={cfg.policy}: not rule, cbs, lacam, pretrained nor a training run directory")
-    run = load_run(policy_dir(cfg.policy), key="policy")
+    run = load_run(run_dir, key="policy")
     others = sorted(n for n in set(agent_counts) if not run.algo.serves(n))
     if others:
         raise ValueError(f"policy={cfg.policy} is a {run.cfg.algo.name} network for {run.cfg.env.num_agents} "
@@ -228,6 +230,8 @@ def make_protocol_env(instances, cfg, max_steps: int, collisions: str, run=None)
     """A batched env that plays ``instances`` in order (padded to one size), with the run's settings if any."""
     n = instances[0].num_agents
     batch = min(cfg.batch, len(instances))
+    if run is not None and run.algo.action_mode == "joint":  # tied to its map size: each map walled in, as trained
+        instances = [walled(i, run.cfg.env.height, run.cfg.env.width) for i in instances]
     source = InstancePool(instances, sequential=True, pad=True)
     device = torch.device(cfg.device)
     if run is None:  # rule and planners: joint where 5ⁿ is small enough for the joint rule (and unshielded)
@@ -235,8 +239,6 @@ def make_protocol_env(instances, cfg, max_steps: int, collisions: str, run=None)
         return MAPFEnv(source=source, batch_size=(batch,), max_steps=max_steps, collisions=collisions,
                        action_mode=mode, observation="seed" if mode == "joint" else "distance", device=device, seed=0)
     c = run.cfg
-    if run.algo.action_mode == "joint":  # tied to its map size: each map in a wall ring, as in training
-        source = InstancePool([walled(i, c.env.height, c.env.width) for i in instances], sequential=True)
     return MAPFEnv(source=source, batch_size=(batch,), max_steps=max_steps, collisions=collisions,
                    action_mode=run.algo.action_mode, observation=c.observation.name, fov_radius=c.env.fov_radius,
                    action_mask=c.env.action_mask, heuristic=c.heuristic.name, gamma=c.gamma, device=device, seed=0,

@@ -150,10 +150,10 @@ def build(cfg, out: Path) -> dict:
     path = out / MANIFEST
     if path.is_file():
         done = json.loads(path.read_text())
-        # keys as a set: manifests before replay_keys was sorted hold them in a process's set order
-        same = {"keys": lambda a, b: sorted(map(str, a or [])) == sorted(map(str, b))}
+        if sorted(map(str, done.get("keys") or [])) == sorted(map(str, manifest["keys"])):
+            done["keys"] = manifest["keys"]  # in another order: manifests before replay_keys was sorted
         mismatch = [k for k in ("format", "planner", "seed", "env", "config", "keys", "chunk")
-                    if not same.get(k, lambda a, b: a == b)(done.get(k), manifest[k])]
+                    if done.get(k) != manifest[k]]
         if mismatch:
             raise ValueError(f"out={out} holds demonstrations of another {', '.join(mismatch)}: "
                              "resume with the same settings, or choose another out=")

@@ -112,7 +112,7 @@ def refused_in_process(module: str, *args: str, cwd: Path) -> subprocess.Complet
     finally:
         sys.argv = argv
         os.chdir(here)
-    return subprocess.CompletedProcess(sys.argv, exit_.value.code, out.getvalue(), err.getvalue())
+    return subprocess.CompletedProcess([module, *args], exit_.value.code, out.getvalue(), err.getvalue())
 
 
 def popen_cli(module: str, *args: str, cwd: Path, stdout, stderr) -> subprocess.Popen:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import gzip
 import json
 import shutil
@@ -228,6 +229,15 @@ def test_pogema_metrics_count_unsolved_agents_at_the_episode_length():
     assert m["makespan"].tolist() == [5, 128, 2]
 
 
+def suite_file(tmp_path, instances, *records) -> Path:
+    """An instance file (``suite=<file>``) holding ``instances`` and then the raw ``records``."""
+    path = tmp_path / "suite.json"
+    path.write_text(json.dumps([{"map_name": i.map_name, "seed": i.seed, "grid": i.grid.astype(int).tolist(),
+                                 "starts": i.starts.tolist(), "goals": i.goals.tolist()} for i in instances]
+                               + list(records)))
+    return path
+
+
 def _cfg(tmp_path, **kw):
     base = OmegaConf.structured(BenchmarkConfig)
     return OmegaConf.merge(base, {"cache_dir": str(tmp_path / "cache"), "progress": False, **kw})
@@ -236,9 +246,7 @@ def _cfg(tmp_path, **kw):
 def test_protocol_on_two_puzzles_and_a_corridor(tmp_path):
     two = pg.pogema_benchmark("puzzles", num_agents=2)[3:5]  # puzzle-00, seeds 3 and 4: CBS solves them at once
     corridor = _record([[0, 0, 0, 0]], [[0, 0], [0, 3]], [[0, 3], [0, 0]], "corridor")
-    path = tmp_path / "suite.json"
-    path.write_text(json.dumps([{"map_name": i.map_name, "seed": i.seed, "grid": i.grid.astype(int).tolist(),
-                                 "starts": i.starts.tolist(), "goals": i.goals.tolist()} for i in two] + [corridor]))
+    path = suite_file(tmp_path, two, corridor)
     lacam = {(r["map_name"], r["seed"]): r for r in pg.published_results("puzzles")["LaCAM"] if r["num_agents"] == 2}
 
     out = run_benchmark(_cfg(tmp_path, suite=str(path), policy="cbs", max_steps=16), tmp_path / "cbs")
@@ -291,7 +299,7 @@ def test_benchmark_bad_input_is_one_line(tmp_path, args, message):
             for a in args]
     message = message.replace("RUNDIR", str(tmp_path / "empty_run"))
     # refused before Hydra starts: in this process, but for the first case (the real command line once)
-    cli = (lambda *a, cwd: run_cli(*a, cwd=cwd, check=False)) if args[0] == "suite=nope" else refused_in_process
+    cli = functools.partial(run_cli, check=False) if args[0] == "suite=nope" else refused_in_process
     proc = cli("benchmark", *args, f"hydra.run.dir={tmp_path / 'out'}", cwd=tmp_path)
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -323,9 +331,7 @@ def test_walled_frames_a_map_without_changing_its_plans():
 def test_joint_dqn_plays_puzzles_inside_its_training_frame(trained_run, tmp_path):
     """The run's dqn reads 10x10 maps: each 5x5 puzzle is walled in and padded to them, not refused."""
     two = pg.pogema_benchmark("puzzles", num_agents=2)[3:5]
-    path = tmp_path / "suite.json"
-    path.write_text(json.dumps([{"map_name": i.map_name, "seed": i.seed, "grid": i.grid.astype(int).tolist(),
-                                 "starts": i.starts.tolist(), "goals": i.goals.tolist()} for i in two]))
+    path = suite_file(tmp_path, two)
     rows = run_benchmark(_cfg(tmp_path, suite=str(path), policy=str(trained_run.run_dir), reference="none"),
                          tmp_path / "dqn")["rows"]
     assert [r["map_name"] for r in rows] == [i.map_name for i in two] and all(r["SoC"] >= 2 for r in rows)

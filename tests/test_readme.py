@@ -13,6 +13,16 @@ def ci_commands() -> list[str]:
     return [line for line in lines if line and not line.startswith("#") and ("pip install -e" in line or "pytest" in line)]
 
 
+def load_tables():
+    """``benchmarks/tables.py`` as a module (it is a script, not part of the package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("tables", ROOT / "benchmarks" / "tables.py")
+    tables = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tables)
+    return tables
+
+
 def test_ci_has_install_and_test_commands():
     commands = ci_commands()
     assert any("pip install -e" in c for c in commands), ".ci/run installs the package"
@@ -38,13 +48,10 @@ def test_tables_match_the_committed_results():
 def test_every_table_marker_has_a_renderer_and_its_results_file_is_committed():
     """Each <!-- name --> … <!-- /name --> block in README.md / RESULTS.md is one of benchmarks/tables.py's
     TABLES, and every results file it reads is tracked by git (not ignored scratch output)."""
-    import importlib.util
     import re
     import subprocess
 
-    spec = importlib.util.spec_from_file_location("tables", ROOT / "benchmarks" / "tables.py")
-    tables = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tables)
+    tables = load_tables()
     for path in (ROOT / "README.md", ROOT / "benchmarks" / "RESULTS.md"):
         names = re.findall(r"<!-- /([\w:-]+) -->", path.read_text())
         assert names, path
@@ -61,11 +68,7 @@ def test_every_table_marker_has_a_renderer_and_its_results_file_is_committed():
 
 
 def test_a_family_of_joint_runs_is_one_row_with_each_count_from_its_own_network():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("tables", ROOT / "benchmarks" / "tables.py")
-    tables = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tables)
+    tables = load_tables()
     results = [{"label": f"dqn bc-n{n}{tail}", "summary": [{"num_agents": n, "CSR": n / 10}]}
                for tail in ("", " + loop_break") for n in (3, 2)]
     results.append({"label": "iql bc-mixed", "summary": [{"num_agents": 2, "CSR": 0.5}, {"num_agents": 3, "CSR": 0.4}]})

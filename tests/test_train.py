@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import shutil
@@ -265,7 +266,7 @@ def bad_train_runs(trained_run, tmp_path_factory):
     corrupt = _corrupt_run(trained_run, root)
     corrupt_bytes = (corrupt / "checkpoint.pt").read_bytes()
 
-    def one(case: str, cli=lambda *a, cwd: run_cli(*a, cwd=cwd, check=False)):
+    def one(case: str, cli=functools.partial(run_cli, check=False)):
         cwd = root / case
         cwd.mkdir()
         args = [a.format(tmp=cwd, corrupt=corrupt) for a in BAD_TRAIN[case][0]]
