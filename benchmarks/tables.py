@@ -322,6 +322,25 @@ def replay_memory_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+def compile_cost_table() -> str:
+    """README: the training loop with ``compile=false`` against ``compile=true`` (``compile_cost.py``)."""
+    data = read_result("compile_cost.json")
+    load = ", ".join(f"{x:.2f}" for x in data["load_average_at_start"])
+    lines = [f"{measured(data)}: {data['threads']} torch threads, {data['batches']} batches of the training loop, "
+             f"steady = median of the batches after the first {data['skip']}; load average {load} at the start:", "",
+             "| run | `compile` | first batch s (compiling) | ms / update | update speed-up | ms / collected batch "
+             "| steady frames/s | steady speed-up | frames/s over the batches |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    off = {r["run"]: r for r in data["rows"] if not r["compile"]}
+    for r in data["rows"]:
+        base = off[r["run"]]
+        up, fps = base["ms_per_update"] / r["ms_per_update"], r["steady_frames_per_s"] / base["steady_frames_per_s"]
+        lines.append(f"| `{' '.join(r['overrides']) or 'defaults (seed_2)'}` | {r['mode'] or 'off'} "
+                     f"| {r['first_batch_s']:.1f} | {r['ms_per_update']:.1f} | {up:.2f}× | {r['ms_per_collected_batch']:.0f} "
+                     f"| {r['steady_frames_per_s']:,.0f} | {fps:.2f}× | {r['frames_per_s_all_batches']:,.0f} |")
+    return "\n".join(lines) + "\n"
+
+
 #: Marker name: (the file it is in, its renderer).
 TABLES = {
     "pogema:table": (README, lambda: pogema_readme(load_runs())),
@@ -329,6 +348,7 @@ TABLES = {
     "throughput:table": (README, throughput_table),
     "shortest-path:table": (README, shortest_path_table),
     "update-cost:table": (README, update_cost_table),
+    "compile-cost:table": (README, compile_cost_table),
     "per-agent:table": (README, per_agent_table),
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import torch
 from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.envs import Compose, RewardScaling, RewardSum, TransformedEnv
 from torchrl.record.loggers import TensorboardLogger, get_logger
 
 from .algorithms import get_algo
@@ -120,6 +121,15 @@ def make_env(cfg, *, num_envs: int | None = None, seed: int | None = None, devic
     )
 
 
+def make_train_env(cfg, env: MAPFEnv) -> TransformedEnv:
+    """``env`` as the collector steps it: episode returns summed (raw), every reward key scaled by ``reward_scale``.
+
+    Every reward key: the team ``"reward"`` and, in the factored mode, ``("agents", "reward")``.
+    """
+    return TransformedEnv(env, Compose(RewardSum(), RewardScaling(0.0, cfg.reward_scale,
+                                                                  in_keys=list(env.reward_keys))))
+
+
 def set_curriculum(cfg, env: MAPFEnv, frames: int) -> None:
     """Density of the curriculum after ``frames`` training frames (linear ramp; a no-op when off)."""
     c = cfg.env
@@ -132,10 +142,24 @@ def set_curriculum(cfg, env: MAPFEnv, frames: int) -> None:
 # no InitTracker (TorchRL 0.14 warns that it would add one from 0.15).
 
 
+def compile_mode(cfg) -> str | None:
+    """``torch.compile``'s mode under ``cfg.compile`` (``None``: not compiled): TorchRL's sota dqn's default."""
+    c = cfg.compile
+    return (c.mode or ("default" if c.cudagraphs else "reduce-overhead")) if c.enabled else None
+
+
+def compile_kwargs(cfg) -> dict:
+    """The collector's ``compile_policy`` / ``cudagraph_policy`` for ``cfg.compile``."""
+    mode = compile_mode(cfg)
+    return {"compile_policy": {"mode": mode} if mode else False,
+            "cudagraph_policy": {"warmup": 10} if cfg.compile.cudagraphs else False}
+
+
 def _make_single(make_env_fn, policy, frames, random_frames, cfg, device):
     return Collector(
         make_env_fn(), policy, frames_per_batch=cfg.frames_per_batch, total_frames=frames,
         init_random_frames=random_frames, device=device, auto_register_policy_transforms=False,
+        **compile_kwargs(cfg),
     )
 
 
@@ -143,7 +167,7 @@ def _make_multisync(make_env_fn, policy, frames, random_frames, cfg, device):
     collector = MultiSyncCollector(
         [make_env_fn] * cfg.collector.num_workers, policy, frames_per_batch=cfg.frames_per_batch,
         total_frames=frames, init_random_frames=random_frames, device=device,
-        auto_register_policy_transforms=False,
+        auto_register_policy_transforms=False, **compile_kwargs(cfg),
     )
     collector.set_seed(cfg.seed)  # distinct seeds per worker, or their random instances would repeat
     return collector

@@ -22,13 +22,26 @@ def _config_dir() -> Path:
 CONFIG_DIR = _config_dir()
 
 
+#: overrides short for a value inside a node: ``compile=true`` is ``compile.enabled=true`` (sweeps too).
+SHORTHANDS = {"compile": "compile.enabled", "cudagraphs": "compile.cudagraphs"}
+
+
+def expand_shorthands(overrides) -> list[str]:
+    """``overrides`` with every :data:`SHORTHANDS` name spelled out (``compile=true,false`` → ``compile.enabled=…``)."""
+    out = []
+    for arg in overrides:
+        name, eq, value = arg.partition("=")
+        out.append(f"{SHORTHANDS[name]}={value}" if eq and name in SHORTHANDS else arg)
+    return out
+
+
 def compose_config(*overrides: str, config_name: str = "config"):
     """The composed config of ``python -m mapf_torchrl.train <overrides>`` (or of ``config_name``), outside Hydra's app.
 
     For scripts and notebooks: ``compose_config("experiment=random_10x10", "algo=iql")``.
     """
     with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose(config_name, overrides=list(overrides))
+        return compose(config_name, overrides=expand_shorthands(overrides))
 
 
 def training_option(name: str) -> str:
@@ -99,6 +112,7 @@ def hydra_main_with_clean_errors(hydra_main, config_name: str, precheck=None) ->
     ``precheck(cfg)`` may raise ``ValueError`` on the composed config before Hydra
     creates any output directory.
     """
+    sys.argv[1:] = expand_shorthands(sys.argv[1:])
     cfg = check_overrides(config_name, sys.argv[1:])
     try:
         if precheck is not None and cfg is not None:

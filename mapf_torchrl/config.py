@@ -336,6 +336,26 @@ class DemosConfig:
     l2: float = ranged(1e-5, at_least(0))  #: DQfD: of the squared network weights
 
 
+#: ``torch.compile`` modes (``compile.mode``)
+COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
+
+
+@dataclasses.dataclass
+class CompileConfig:
+    """``compile=true``: ``torch.compile`` the collector's policy and the update step, as TorchRL's sota dqn does.
+
+    ``compile=…`` and ``cudagraphs=…`` on the command line are short for ``compile.enabled=…`` and
+    ``compile.cudagraphs=…``. Off by default: on the 2-core CPU it compiles for longer than the
+    updates it speeds up save in a short run (README, "Throughput against learning speed").
+    """
+
+    enabled: bool = False
+    #: torch.compile's mode; null: reduce-overhead, or default under cudagraphs (TorchRL's choice)
+    mode: Optional[str] = ranged(None, optional(one_of(*COMPILE_MODES), "for TorchRL's choice"))
+    #: tensordict's CudaGraphModule around the update and the policy (device=cuda only)
+    cudagraphs: bool = False
+
+
 @dataclasses.dataclass
 class PretrainConfig:
     """``pretrain=bc``: cross-entropy of the Q-values (as logits) against the expert's actions, before any RL."""
@@ -397,6 +417,7 @@ class TrainConfig(PlayConfig):
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     demos: DemosConfig = field(default_factory=DemosConfig)
+    compile: CompileConfig = field(default_factory=CompileConfig)
 
     seed: int = ranged(0, SEED)
     #: torch CPU threads (2 fill the 2-core reference machine; 1 per job when two run side by side)
@@ -573,6 +594,17 @@ def _mixed_random_maps_fit(cfg) -> None:
     if e.min_density is not None and (e.min_density > e.density or e.curriculum_frames > 0):
         raise ValueError(f"env.min_density={e.min_density}: must be <= env.density={e.density}, without a "
                          "density curriculum (env.curriculum_frames=0)")
+
+
+@cross_check(TrainConfig)
+def _cudagraphs_on_cuda(cfg) -> None:
+    if cfg.compile.cudagraphs:
+        import torch
+
+        on_cuda = cfg.device.startswith("cuda") or (cfg.device == "auto" and torch.cuda.is_available())
+        if not on_cuda:
+            raise ValueError(f"cudagraphs=true captures CUDA graphs: it needs a CUDA device, got device={cfg.device}"
+                             + ("" if torch.cuda.is_available() else " and no GPU here"))
 
 
 @cross_check(TrainConfig)

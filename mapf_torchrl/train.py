@@ -19,7 +19,6 @@ from hydra.core.hydra_config import HydraConfig
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
-from torchrl.envs import Compose, RewardScaling, RewardSum, TransformedEnv
 
 from . import builders as B
 from .algorithms import get_algo
@@ -72,6 +71,7 @@ def train(cfg, run_dir: Path) -> dict:
     env = B.make_env(cfg, device=device)
     eval_env = B.make_env(cfg, num_envs=cfg.eval_episodes, seed=cfg.env.eval_seed, device=device, split="eval")
     learner, optimum = get_algo(cfg).build(env), OptimumCache(cfg.cbs_time_limit, cfg.reference_fallback)
+    learner.compile(B.compile_mode(cfg), cfg.compile.cudagraphs)
     counters = {"frames": 0, "updates": 0, "train_episodes": 0, "wall_time_s": 0.0}
     curve: list[dict] = []
     if ckpt is not None:
@@ -123,9 +123,7 @@ def train(cfg, run_dir: Path) -> dict:
 
     if counters.get("pretrain_steps") and not curve:
         run_eval()  # the cloned policy, before any RL: the curve's first point
-    # Every reward key is scaled: the team "reward" and, in the factored mode, ("agents", "reward").
-    train_env = lambda: TransformedEnv(  # noqa: E731
-        env, Compose(RewardSum(), RewardScaling(0.0, cfg.reward_scale, in_keys=list(env.reward_keys))))
+    train_env = lambda: B.make_train_env(cfg, env)  # noqa: E731
     # TorchRL reads a total <= 0 as "no end": a run with nothing left to collect builds no collector.
     remaining = total - counters["frames"]
     collector = B.make_collector(cfg, train_env, learner.policy, remaining,

@@ -15,13 +15,13 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from mapf_torchrl.cli import CONFIG_DIR
+from mapf_torchrl.cli import CONFIG_DIR, expand_shorthands
 
 
 def compose_train(*overrides: str, **kwargs):
     """The training config composed as ``python -m mapf_torchrl.train <overrides>`` would (no run)."""
     with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose("config", overrides=list(overrides), **kwargs)
+        return compose("config", overrides=expand_shorthands(overrides), **kwargs)
 
 
 #: A training that takes a few seconds: 4 batches of 512 frames, 1 update each, 2 evaluations.
@@ -91,28 +91,47 @@ def run_cli(module: str, *args: str, cwd: Path, timeout: float = 300, check: boo
     return proc
 
 
-def refused_in_process(module: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
-    """``python -m mapf_torchrl.<module> args…`` run in this process, for input refused before Hydra starts a job.
+def run_in_process(module: str, *args: str, cwd: Path, check: bool = True) -> subprocess.CompletedProcess:
+    """``python -m mapf_torchrl.<module> args…`` run by the same ``main()`` in this process, in ``cwd``.
 
-    The same ``main()`` a subprocess would run (override and range checks, the entry point's precheck), without
-    the seconds of a fresh interpreter importing torch; ``run_cli`` keeps one real subprocess per command.
-    The command must exit (``SystemExit``): input that reaches a Hydra job fails the test instead.
+    Without the seconds of a fresh interpreter importing torch (most of a tiny run's time);
+    :func:`run_cli` keeps real subprocesses for what needs one (the shipped entry points, signals,
+    multirun launchers). The return code is ``main()``'s ``SystemExit`` code, 0 when it returns.
+    The torch thread count a run sets is restored after it.
     """
     import contextlib
     import importlib
     import io
 
+    import torch
+
     main = importlib.import_module(f"mapf_torchrl.{module}").main
-    out, err, argv, here = io.StringIO(), io.StringIO(), sys.argv, Path.cwd()
+    out, err, argv, here, threads = io.StringIO(), io.StringIO(), sys.argv, Path.cwd(), torch.get_num_threads()
+    code = 0
     try:
         os.chdir(cwd)
         sys.argv = [f"mapf_torchrl.{module}", *args]
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), pytest.raises(SystemExit) as exit_:
-            main()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                main()
+            except SystemExit as exit_:
+                code = exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 1)
     finally:
         sys.argv = argv
         os.chdir(here)
-    return subprocess.CompletedProcess([module, *args], exit_.value.code, out.getvalue(), err.getvalue())
+        torch.set_num_threads(threads)
+    proc = subprocess.CompletedProcess([module, *args], code, out.getvalue(), err.getvalue())
+    if check and code != 0:
+        pytest.fail(f"mapf_torchrl.{module} {' '.join(args)} exited {code} (in process)\n"
+                    f"--- stdout ---\n{proc.stdout[-3000:]}\n--- stderr ---\n{proc.stderr[-3000:]}")
+    return proc
+
+
+def refused_in_process(module: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
+    """:func:`run_in_process` for input that must be refused (a non-zero exit, or the test fails)."""
+    proc = run_in_process(module, *args, cwd=cwd, check=False)
+    assert proc.returncode != 0, f"mapf_torchrl.{module} {' '.join(args)} was not refused:\n{proc.stdout[-2000:]}"
+    return proc
 
 
 def popen_cli(module: str, *args: str, cwd: Path, stdout, stderr) -> subprocess.Popen:

@@ -151,13 +151,13 @@ def test_fov_comm_trains_and_evaluates_shielded(tmp_path):
     ``evaluate shield=pibt`` plays it through the shield. iql and vdn build and update in test_options."""
     import json
 
-    from conftest import compose_train, run_cli, tiny
+    from conftest import compose_train, run_in_process, tiny
     from mapf_torchrl.train import train
 
     train(compose_train("algo=qmix", "observation=fov", "model=comm", "env=tiny_4x4",
                         *tiny("total_frames=1024", "gif=false", "model.comm_rounds=1")), tmp_path)
     assert json.loads((tmp_path / "eval.json").read_text())["frames"] == 1024
-    proc = run_cli("evaluate", f"run_dir={tmp_path}", "episodes=2", "gif=false", "shield=pibt", cwd=tmp_path)
+    proc = run_in_process("evaluate", f"run_dir={tmp_path}", "episodes=2", "gif=false", "shield=pibt", cwd=tmp_path)
     out = proc.stdout.strip().splitlines()[-1].split("|")[-1].strip()
     result = json.loads((Path(out) / "eval.json").read_text())
     assert result["shield"] == "pibt" and result["collisions_per_episode"] == 0

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import refused_in_process, run_cli, tiny
+from conftest import refused_in_process, run_cli, run_in_process, tiny
 from mapf_torchrl import compare as C
 from mapf_torchrl.evaluation import OptimumCache
 from mapf_torchrl.planners import Plan, chain_plans, reference_plan, validate_plan
@@ -127,7 +127,7 @@ def test_unknown_reference_fallback_is_a_value_error():
 )
 def test_evaluate_reloads_the_checkpoint_and_writes_its_files(trained_run, tmp_path, args, seed, env_kind):
     run = trained_run.run_dir
-    proc = run_cli("evaluate", f"run_dir={run}", *args, cwd=tmp_path)
+    proc = run_in_process("evaluate", f"run_dir={run}", *args, cwd=tmp_path)
     assert "Traceback" not in proc.stderr
     summary = proc.stdout.strip().splitlines()[-1]
     out = Path(summary.split("|")[-1].strip())  # the summary line ends with the output dir
@@ -176,7 +176,7 @@ def test_evaluate_bad_input_is_one_error_line(trained_run, tmp_path, case):
     if case in ("missing_run_dir", "no_run_dir", "zero_episodes", "density_out_of_range"):  # before Hydra
         proc = refused_in_process("evaluate", *args, cwd=tmp_path)
     else:
-        proc = run_cli("evaluate", *args, cwd=tmp_path, check=False)
+        proc = run_in_process("evaluate", *args, cwd=tmp_path, check=False)
     assert proc.returncode != 0
     assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
     errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]

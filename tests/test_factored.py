@@ -10,7 +10,7 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import check_env_specs
 from torchrl.modules.models.multiagent import QMixer, VDNMixer
 
-from conftest import compose_train, run_cli, tiny
+from conftest import compose_train, run_in_process, tiny
 from mapf_torchrl import builders as B
 from mapf_torchrl.algorithms import get_algo, make_target_updater
 from mapf_torchrl.envs import MAPFEnv, encode_joint_action, seed_instance
@@ -229,11 +229,11 @@ def test_incompatible_algo_settings_are_one_clear_error(overrides, needle):
 @pytest.mark.parametrize("algo", ("dqn", *FACTORED_ALGOS))
 def test_train_smoke_per_algo(algo, tmp_path):
     run_dir = tmp_path / "run"
-    run_cli("train", f"algo={algo}", "env=tiny_4x4", *tiny("gif=true"), f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    run_in_process("train", f"algo={algo}", "env=tiny_4x4", *tiny("gif=true"), f"hydra.run.dir={run_dir}", cwd=tmp_path)
     for name in ("eval.json", "learning_curve.png", "rollout.gif", "checkpoint.pt"):
         assert (run_dir / name).is_file(), name
     result = json.loads((run_dir / "eval.json").read_text())
     assert result["algo"] == algo and result["frames"] == 2048 and 0.0 <= result["success_rate"] <= 1.0
     if algo == "vdn":  # the shared per-agent network, trained on 2 agents on 6x6, evaluated on 3 agents on 10x10
-        proc = run_cli("evaluate", f"run_dir={run_dir}", "env=seed_3", "episodes=2", "gif=false", cwd=tmp_path)
+        proc = run_in_process("evaluate", f"run_dir={run_dir}", "env=seed_3", "episodes=2", "gif=false", cwd=tmp_path)
         assert proc.stdout.strip().splitlines()[-1].startswith("evaluated 2 episodes")

@@ -9,7 +9,7 @@ import torch
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import check_env_specs
 
-from conftest import compose_train, run_cli, tiny
+from conftest import compose_train, run_in_process, tiny
 from mapf_torchrl import builders as B
 from mapf_torchrl.algorithms import get_algo
 from mapf_torchrl.envs import MAPFEnv
@@ -252,13 +252,13 @@ def test_plane_models_reject_the_seed_encoding():
 )
 def test_training_smoke_runs(args, tmp_path):
     run_dir = tmp_path / "run"
-    proc = run_cli("train", *args, *tiny("gif=false"), f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    proc = run_in_process("train", *args, *tiny("gif=false"), f"hydra.run.dir={run_dir}", cwd=tmp_path)
     result = json.loads((run_dir / "eval.json").read_text())
     assert result["frames"] == 2048 and 0.0 <= result["success_rate"] <= 1.0
     assert "done:" in proc.stdout
 
 
 def test_curriculum_needs_random_instances(tmp_path):
-    proc = run_cli("train", "env=seed_2", "env.curriculum_frames=100", *tiny(), cwd=tmp_path, check=False)
+    proc = run_in_process("train", "env=seed_2", "env.curriculum_frames=100", *tiny(), cwd=tmp_path, check=False)
     errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
     assert proc.returncode != 0 and len(errors) == 1 and "curriculum" in errors[0]

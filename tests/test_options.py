@@ -11,7 +11,6 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 from torchrl.data import TensorDictReplayBuffer
-from torchrl.envs import Compose, RewardScaling, RewardSum, TransformedEnv
 
 from conftest import OPTION_NEEDS, compose_train, tiny
 from mapf_torchrl import builders as B
@@ -31,10 +30,7 @@ def one_update(cfg, run_dir: Path) -> None:
     """What one iteration of the training loop does: collect a batch, extend the buffer, one update, log."""
     env = B.make_env(cfg, device=CPU)
     learner = get_algo(cfg).build(env)
-    make_env = lambda: TransformedEnv(  # noqa: E731
-        env, Compose(RewardSum(), RewardScaling(0.0, cfg.reward_scale, in_keys=list(env.reward_keys))))
-    collector = B.make_collector(cfg, make_env, learner.policy, cfg.frames_per_batch,
-                                 CPU)
+    collector = B.make_collector(cfg, lambda: B.make_train_env(cfg, env), learner.policy, cfg.frames_per_batch, CPU)
     try:
         batch = next(iter(collector))
     finally:

@@ -23,7 +23,7 @@ from mapf_torchrl.envs.grid import walled
 from mapf_torchrl.envs.instances import InstancePool
 from mapf_torchrl.metrics import pogema_metrics
 
-from conftest import compose_train, refused_in_process, run_cli
+from conftest import compose_train, refused_in_process, run_cli, run_in_process
 
 FIXTURE = Path(__file__).parent / "data" / "pogema_episodes.json"
 UP, DOWN, RIGHT, LEFT, STAY = range(5)
@@ -310,8 +310,8 @@ def test_benchmark_bad_input_is_one_line(tmp_path, args, message):
 
 
 def test_joint_dqn_plays_only_its_own_agent_count(trained_run, tmp_path):
-    proc = run_cli("benchmark", "suite=puzzles", f"policy={trained_run.run_dir}", "agents=[3]",
-                   f"hydra.run.dir={tmp_path / 'out'}", cwd=tmp_path, check=False)
+    proc = run_in_process("benchmark", "suite=puzzles", f"policy={trained_run.run_dir}", "agents=[3]",
+                          f"hydra.run.dir={tmp_path / 'out'}", cwd=tmp_path, check=False)
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert "is a dqn network for 2 agents; it cannot play 3 agents (pass agents=[2])" in proc.stderr
 

@@ -16,7 +16,7 @@ import pytest
 import torch
 import yaml
 
-from conftest import TRAINED_RUN_ARGS, compose_train, popen_cli, refused_in_process, run_cli, tiny
+from conftest import TRAINED_RUN_ARGS, compose_train, popen_cli, refused_in_process, run_cli, run_in_process, tiny
 from mapf_torchrl import builders as B
 from mapf_torchrl.config import TrainConfig
 from mapf_torchrl.train import train
@@ -90,7 +90,7 @@ def test_run_writes_its_files_into_the_hydra_run_dir(trained_run):
 
 
 def test_same_seed_same_config_gives_identical_metrics(trained_run, tmp_path):
-    run_cli("train", *TRAINED_RUN_ARGS, f"hydra.run.dir={tmp_path / 'again'}", cwd=tmp_path)
+    run_in_process("train", *TRAINED_RUN_ARGS, f"hydra.run.dir={tmp_path / 'again'}", cwd=tmp_path)
     a, b = trained_run.run_dir, tmp_path / "again"
     for group in ("train", "eval"):
         names = sorted(p.name for p in (scalars(a) / group).glob("*.csv"))
@@ -167,7 +167,7 @@ def test_sigint_then_resume_continues_counters_and_csvs_to_exactly_total_frames(
 
     # Not a multiple of frames_per_batch=512: the run rounds up to the next batch, F + 1024.
     total = frames + 1000
-    proc = run_cli("train", f"resume={run_dir}", f"total_frames={total}",
+    proc = run_in_process("train", f"resume={run_dir}", f"total_frames={total}",
                    f"hydra.run.dir={tmp_path / 'resume_hydra'}", cwd=tmp_path)
     assert_no_traceback(proc.stderr)
     expected = frames + 1024
@@ -245,6 +245,7 @@ BAD_CONFIG = {
     "zero_eval_interval": (["eval_interval=0"], ("eval_interval=0", "null for no periodic evaluation")),
     "plus_key": (["+foo=1"], ("foo: not a key of this config",)),
     "value_the_model_does_not_read": (["model.channels=[8]"], ("model.channels=[8]", "model=mlp does not read it")),
+    "unknown_compile_mode": (["compile=true", "compile.mode=fastest"], ("compile.mode=fastest", "max-autotune")),
 }
 
 
@@ -305,8 +306,8 @@ def test_resume_below_the_frames_done_is_an_error_and_leaves_the_run_as_it_was(t
     shutil.copytree(trained_run.run_dir, run_dir)  # a copy: the shared run must survive a regression here
     before = _run_files(run_dir)
     assert "checkpoint.pt" in before and "eval.json" in before and any(k.endswith(".csv") for k in before)
-    proc = run_cli("train", f"resume={run_dir}", "total_frames=1024", f"hydra.run.dir={tmp_path / 'hydra'}",
-                   cwd=tmp_path, check=False, timeout=120)
+    proc = run_in_process("train", f"resume={run_dir}", "total_frames=1024", f"hydra.run.dir={tmp_path / 'hydra'}",
+                          cwd=tmp_path, check=False)
     assert proc.returncode != 0
     assert_no_traceback(proc.stderr)
     errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
@@ -318,8 +319,8 @@ def test_resume_with_the_frames_done_ends_at_once(trained_run, tmp_path):
     run_dir = tmp_path / "finished"
     shutil.copytree(trained_run.run_dir, run_dir)
     loss = (scalars(run_dir) / "train" / "loss.csv").read_text()
-    proc = run_cli("train", f"resume={run_dir}", "total_frames=2048", f"hydra.run.dir={tmp_path / 'hydra'}",
-                   cwd=tmp_path, timeout=120)
+    proc = run_in_process("train", f"resume={run_dir}", "total_frames=2048", f"hydra.run.dir={tmp_path / 'hydra'}",
+                          cwd=tmp_path)
     assert proc.stdout.strip().splitlines()[-1].startswith("done: 2048 frames")
     assert json.loads((run_dir / "eval.json").read_text())["frames"] == 2048
     assert (scalars(run_dir) / "train" / "loss.csv").read_text() == loss, "no batch was collected"
@@ -378,7 +379,7 @@ def _learning_args() -> list[str]:
 
 def test_learns_tiny_4x4_within_a_frame_budget(tmp_path):
     run_dir = tmp_path / "run"
-    run_cli("train", *_learning_args(), f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    run_in_process("train", *_learning_args(), f"hydra.run.dir={run_dir}", cwd=tmp_path)
     result = json.loads((run_dir / "eval.json").read_text())
     assert result["success_rate"] == 1.0, f"greedy policy did not solve tiny_4x4 in 81920 frames: {result['curve']}"
     assert result["frames"] < 81920, "stop_on_success stops at the first solved evaluation"
@@ -432,8 +433,8 @@ def _stopped_and_resumed(tmp_path: Path, *extra: str) -> tuple[Path, Path]:
         run_dir.mkdir()
         train(compose_train(*RESUME_ARGS, *extra, f"total_frames={total}"), run_dir)
     assert (half / "replay_buffer").is_dir(), "replay.save=true writes the buffer beside the checkpoint"
-    run_cli("train", f"resume={half}", "total_frames=2048", f"hydra.run.dir={tmp_path / 'resume_hydra'}",
-            cwd=tmp_path)
+    run_in_process("train", f"resume={half}", "total_frames=2048", f"hydra.run.dir={tmp_path / 'resume_hydra'}",
+                   cwd=tmp_path)
     return full, half
 
 

@@ -170,7 +170,7 @@ class Algorithm:
         if d.ratio > 0:
             loss = LargeMarginLoss(loss, actor, d.margin, d.margin_weight, d.l2)
         return Learner(actor, self.make_exploration(env), loss, target,
-                       torch.optim.Adam(loss.parameters(), lr=cfg.lr),
+                       torch.optim.Adam(loss.parameters(), lr=cfg.lr, capturable=cfg.compile.cudagraphs),
                        make_replay(cfg.replay, env.device, compact_observations(env, keys)), keys,
                        multistep=multistep, max_grad_norm=cfg.max_grad_norm,
                        prioritized=cfg.replay.name == "prioritized")
@@ -218,6 +218,16 @@ class Learner:
 
     def update(self) -> torch.Tensor:
         """One optimizer step on a replay sample, then one target-updater step; returns the loss."""
+        sample = self.sample()
+        out = self.optimize(sample)
+        self.terms = {k: v for k, v in out.items() if k != "loss" and k.startswith("loss_")}
+        self.target.step()
+        if self.prioritized:
+            self.replay.update_tensordict_priority(sample)
+        return out["loss"]
+
+    def sample(self) -> TensorDictBase:
+        """A replay batch; with DQfD, its last ``demo_ratio`` of it replaced by demonstrations (flagged)."""
         sample = self.replay.sample()
         if self.demos is not None and self.demo_ratio > 0:
             k = int(round(self.demo_ratio * len(sample)))
@@ -225,18 +235,32 @@ class Learner:
             sample = torch.cat([own.set(DEMO_KEY, torch.zeros(len(own), dtype=torch.bool, device=own.device)),
                                 demos.select(*self.replay_keys).set(DEMO_KEY, torch.ones(k, dtype=torch.bool,
                                                                                           device=own.device))])
+        return sample
+
+    def optimize(self, sample: TensorDictBase) -> TensorDictBase:
+        """The loss on ``sample``, its gradient (clipped) and one Adam step; returns the loss terms, detached.
+
+        The part ``compile=true`` compiles (:meth:`compile`): tensors in, tensors out, no Python state.
+        """
         out = self.loss(sample)
-        loss = out["loss"]
-        self.terms = {k: v for k, v in out.items() if k != "loss" and k.startswith("loss_")}
         self.optim.zero_grad(set_to_none=True)
-        loss.backward()
+        out["loss"].backward()
         if self.max_grad_norm:
             torch.nn.utils.clip_grad_norm_(self.loss.parameters(), self.max_grad_norm)
         self.optim.step()
-        self.target.step()
-        if self.prioritized:
-            self.replay.update_tensordict_priority(sample)
-        return loss.detach()
+        return out.detach()
+
+    def compile(self, mode: str | None, cudagraphs: bool = False) -> None:
+        """``torch.compile`` :meth:`optimize` in ``mode`` (``None``: not), as TorchRL's sota dqn does its update.
+
+        ``cudagraphs``: then capture it in tensordict's ``CudaGraphModule`` (CUDA only).
+        """
+        if mode is not None:
+            self.optimize = torch.compile(self.optimize, mode=mode)
+        if cudagraphs:
+            from tensordict.nn import CudaGraphModule
+
+            self.optimize = CudaGraphModule(self.optimize, warmup=50)
 
     def state_dict(self) -> dict:
         # HardUpdate counts updates since its last copy in a plain attribute, outside every state_dict.
