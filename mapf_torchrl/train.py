@@ -72,7 +72,7 @@ def train(cfg, run_dir: Path) -> dict:
     eval_env = B.make_env(cfg, num_envs=cfg.eval_episodes, seed=cfg.env.eval_seed, device=device, split="eval")
     learner, optimum = get_algo(cfg).build(env), OptimumCache(cfg.cbs_time_limit, cfg.reference_fallback)
     learner.compile(B.compile_mode(cfg), cfg.compile.cudagraphs)
-    counters = {"frames": 0, "updates": 0, "train_episodes": 0, "wall_time_s": 0.0}
+    counters = {"frames": 0, "updates": 0, "train_episodes": 0, "wall_time_s": 0.0, "eval_s": 0.0}
     curve: list[dict] = []
     if ckpt is not None:
         learner.load_state_dict(ckpt)
@@ -110,11 +110,15 @@ def train(cfg, run_dir: Path) -> dict:
 
     def run_eval():
         # The same held-out instances every time (reseeded), so the curve compares like with like.
+        tick = time.perf_counter()
         metrics, _ = evaluate(learner.actor, eval_env, cfg.eval_episodes, optimum, seed=cfg.env.eval_seed,
                               loop_break=cfg.loop_break, keep_rollout=False,
                               loop_escape=cfg.loop_escape)
+        # eval_s: the wall time the evaluations took (inside wall_time_s; logged, in eval.json)
+        counters["eval_s"] = counters.get("eval_s", 0.0) + time.perf_counter() - tick
         curve.append({"frames": counters["frames"], "wall_time_s": counters["wall_time_s"],
                       **scalar_metrics(metrics)})
+        logger.log_scalar("time/eval_s", counters["eval_s"], step=counters["frames"])
         for k in ("success_rate", "soc_ratio", "sum_of_costs", "makespan", "collisions_per_episode", "isr"):
             logger.log_scalar(f"eval/{k}", metrics[k], step=counters["frames"])
         if holdout is not None:  # how often the greedy actions are the planner's, on demonstrations held out

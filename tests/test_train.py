@@ -23,7 +23,7 @@ from mapf_torchrl.train import train
 
 EVAL_KEYS = ("success_rate", "sum_of_costs", "optimal_sum_of_costs", "soc_ratio", "makespan",
              "collisions_per_episode", "frames", "wall_time_s")
-WALL_TIME_KEYS = {"wall_time_s"}
+WALL_TIME_KEYS = {"wall_time_s", "eval_s"}
 
 
 def scalars(run_dir: Path) -> Path:
