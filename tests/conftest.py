@@ -24,6 +24,11 @@ def compose_train(*overrides: str, **kwargs):
         return compose("config", overrides=expand_shorthands(overrides), **kwargs)
 
 
+if os.environ.get("PYTEST_XDIST_WORKER"):  # -n auto: one worker per core, so one torch thread per worker
+    import torch
+
+    torch.set_num_threads(1)
+
 #: A training that takes a few seconds: 4 batches of 512 frames, 1 update each, 2 evaluations.
 #: Short episodes (env.max_steps=16) so that episodes end and the train/return metrics appear.
 TINY = (
@@ -40,6 +45,7 @@ TINY = (
     "stop_on_success=false",
     "progress=false",
     "device=cpu",
+    "threads=1",  # one per xdist worker: two workers with two threads each fight over the 2 cores
 )
 
 

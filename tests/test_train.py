@@ -372,6 +372,7 @@ def _learning_args() -> list[str]:
         "max_grad_norm=10.0", "init_random_frames=0", "frames_per_batch=512", "updates_per_batch=8",
         "total_frames=81920", "eval_interval=2048", "eval_episodes=2", "stop_on_success=true",
         "stop_soc_ratio=100", "checkpoint_interval=1000000", "seed=0", "progress=false", "gif=false", "device=cpu",
+        "threads=1",
     ]
     args += [f"{'.'.join(k)}={v}" for k, v in OPTIONAL_PINS.items() if _has_field(k)]
     return args
