@@ -159,15 +159,6 @@ def validate_instance(grid, starts, goals) -> Instance:
 # --------------------------------------------------------------------------- batched torch helpers
 
 
-def _shift_min(d: torch.Tensor) -> torch.Tensor:
-    """Minimum over the 4 neighbours of every cell of ``d`` (..., H, W), padding with UNREACHABLE."""
-    p = F.pad(d, (1, 1, 1, 1), value=UNREACHABLE)
-    return torch.minimum(
-        torch.minimum(p[..., :-2, 1:-1], p[..., 2:, 1:-1]),
-        torch.minimum(p[..., 1:-1, :-2], p[..., 1:-1, 2:]),
-    )
-
-
 def bfs_distances(blocked: torch.Tensor, sources: torch.Tensor) -> torch.Tensor:
     """Batched BFS distance fields.
 
@@ -181,15 +172,21 @@ def bfs_distances(blocked: torch.Tensor, sources: torch.Tensor) -> torch.Tensor:
     B, k, _ = sources.shape
     H, W = blocked.shape[-2:]
     free = ~blocked.unsqueeze(1).expand(B, k, H, W)
-    d = torch.full((B, k, H * W), UNREACHABLE, dtype=torch.long, device=blocked.device)
+    # int32 and one padded buffer written in place: 6x faster than int64 with a fresh pad per sweep
+    # (a chunk of 1,024 random 24x24 maps with 8 agents: 20.6 s -> 3.3 s on one core).
+    d = torch.full((B, k, H * W), UNREACHABLE, dtype=torch.int32, device=blocked.device)
     d.scatter_(2, (sources[..., 0] * W + sources[..., 1]).unsqueeze(-1), 0)
     d = d.view(B, k, H, W)
+    padded = torch.full((B, k, H + 2, W + 2), UNREACHABLE, dtype=torch.int32, device=blocked.device)
     for _ in range(H * W):
-        nd = torch.where(free, torch.minimum(d, _shift_min(d) + 1), d)
+        padded[..., 1:-1, 1:-1] = d
+        near = torch.minimum(torch.minimum(padded[..., :-2, 1:-1], padded[..., 2:, 1:-1]),
+                             torch.minimum(padded[..., 1:-1, :-2], padded[..., 1:-1, 2:]))
+        nd = torch.where(free, torch.minimum(d, near + 1), d)
         if torch.equal(nd, d):
             break
         d = nd
-    return d
+    return d.long()
 
 
 def largest_component(free: torch.Tensor) -> torch.Tensor:
