@@ -19,6 +19,7 @@ Usage::
     python benchmarks/env_throughput.py --skip-pogema --batch-sizes 1024 8192 --agents 2
     python benchmarks/env_throughput.py --json benchmarks/results/env_throughput.json   # the README's table
     python benchmarks/env_throughput.py --skip-pogema --agents 2 4 --collisions classic pogema   # both rules
+    python benchmarks/env_throughput.py --skip-pogema --batch-sizes 1024 --agents 2 --warmup 2000 --profile
 
 Each number is the best of ``--repeats`` timed runs of ``--steps`` calls after
 ``--warmup`` untimed ones. ``--threads`` sets torch's CPU threads (default 1, as
@@ -50,8 +51,11 @@ POGEMA_VERSION = "1.4.0"
 
 
 def mapf_throughput(batch: int, agents: int, steps: int, warmup: int, repeats: int, device: str,
-                    collisions: str = "classic") -> float:
-    """Best agent-steps/s of MAPFEnv on the seed instance with random actions and auto-reset."""
+                    collisions: str = "classic", profile: bool = False) -> float:
+    """Best agent-steps/s of MAPFEnv on the seed instance with random actions and auto-reset.
+
+    ``profile``: print cProfile's top entries (by cumulative time) of one more timed run to stderr.
+    """
     inst = seed_instance(agents)
     env = MAPFEnv(inst.grid, inst.starts, inst.goals, batch_size=(batch,), device=device, seed=0,
                   collisions=collisions)
@@ -69,6 +73,15 @@ def mapf_throughput(batch: int, agents: int, steps: int, warmup: int, repeats: i
             torch.cuda.synchronize()
 
     run(warmup)
+    if profile:
+        import cProfile
+        import pstats
+
+        with cProfile.Profile() as prof:
+            run(steps)
+        print(f"--- B={batch} n={agents} {collisions}: {steps} calls of step_and_maybe_reset after {warmup} warm-up",
+              file=sys.stderr)
+        pstats.Stats(prof, stream=sys.stderr).sort_stats("cumulative").print_stats(20)
     best = float("inf")
     for _ in range(repeats):
         start = time.perf_counter()
@@ -140,6 +153,8 @@ def main() -> None:
     parser.add_argument("--collisions", nargs="+", default=["classic"], choices=["classic", "pogema"],
                         help="MAPFEnv's conflict rules to measure (each row names its rule)")
     parser.add_argument("--json", metavar="OUT", help="also write the results to this JSON file (atomically)")
+    parser.add_argument("--profile", action="store_true",
+                        help="print where MAPFEnv's calls spend their time (cProfile, to stderr)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     args.batch_sizes = [b for group in args.batch_sizes for b in group]
@@ -167,7 +182,8 @@ def main() -> None:
         for batch in args.batch_sizes:
             for n in args.agents:
                 for rule in args.collisions:
-                    ours = mapf_throughput(batch, n, args.steps, args.warmup, args.repeats, device, rule)
+                    ours = mapf_throughput(batch, n, args.steps, args.warmup, args.repeats, device, rule,
+                                           profile=args.profile)
                     theirs = pogema[n]["agent_steps_per_s"] if n in pogema else None
                     rows.append(
                         {
