@@ -5,6 +5,7 @@ CUDA-only paths are checked here, by hand on a machine with a GPU::
 
     python benchmarks/gpu_smoke.py                 # exit 0 and "no CUDA device; nothing to check" without a GPU
     python benchmarks/gpu_smoke.py --instances 20000
+    python benchmarks/gpu_smoke.py --compile       # also a compile=true cudagraphs=true training batch
 
 Agreement: for many random instances (random 10x10 grids and crowded open grids, 2 to 8 agents)
 and uniform random actions, :func:`~mapf_torchrl.envs.dynamics.resolve_framed_moves` gives the same
@@ -86,19 +87,24 @@ def check_env(device: torch.device, batch: int, steps: int) -> dict:
     return {"env_steps": batch * steps, "episodes_done": finished}
 
 
-def check_training(device: torch.device) -> dict:
-    """One batch of training (one update) and the final greedy evaluation, with and without loop_break, on ``device``."""
+def check_training(device: torch.device, compiled: bool = False) -> dict:
+    """One batch of training (one update) and the final greedy evaluation, with and without loop_break, on ``device``.
+
+    ``compiled``: also once with ``compile=true`` (and ``cudagraphs=true`` on CUDA).
+    """
     overrides = ["experiment=random_10x10", f"device={device.type}", "total_frames=512", "frames_per_batch=512",
                  "env.num_envs=64", "env.max_steps=16", "updates_per_batch=1", "replay.memory_capacity=1024",
                  "replay.batch_size=64", "eval_episodes=8", "eval_interval=512", "checkpoint_interval=1000000",
                  "stop_on_success=false", "progress=false", "gif=false", "time_limit_s=null"]
+    modes = {"greedy": ["loop_break=false"], "loop_break": ["loop_break=true"]}
+    if compiled:
+        modes["compiled"] = ["compile=true"] + (["cudagraphs=true"] if device.type == "cuda" else [])
     out = {}
-    for loop_break in (False, True):
-        cfg = compose_config(*overrides, f"loop_break={str(loop_break).lower()}")
+    for mode, extra in modes.items():
+        cfg = compose_config(*overrides, *extra)
         with tempfile.TemporaryDirectory() as run_dir:
             result = train(cfg, Path(run_dir))
-        out["loop_break" if loop_break else "greedy"] = {
-            k: result[k] for k in ("frames", "updates", "success_rate", "soc_ratio", "collisions_per_episode")}
+        out[mode] = {k: result[k] for k in ("frames", "updates", "success_rate", "soc_ratio", "collisions_per_episode")}
     return out
 
 
@@ -107,6 +113,8 @@ def main(argv=None) -> int:
     parser.add_argument("--device", default="cuda", help="the device checked against the CPU (default cuda)")
     parser.add_argument("--instances", type=int, default=4096, help="random instances per case")
     parser.add_argument("--steps", type=int, default=16, help="random-action steps per instance")
+    parser.add_argument("--compile", action="store_true",
+                        help="also train with compile=true (and cudagraphs=true on CUDA): about a minute more")
     args = parser.parse_args(argv)
     device = torch.device(args.device)
     if device.type == "cuda" and not torch.cuda.is_available():
@@ -123,7 +131,7 @@ def main(argv=None) -> int:
               f"({time.perf_counter() - start:.1f}s)")
         e = check_env(device, batch=256, steps=32)
         print(f"env: {e['env_steps']:,} env-steps on {device}, {e['episodes_done']:,} done flags, moves as on cpu")
-        for mode, r in check_training(device).items():
+        for mode, r in check_training(device, args.compile).items():
             print(f"train+evaluate ({mode}) on {device}: {r['frames']} frames, {r['updates']} update(s), "
                   f"success {r['success_rate']:.3f}, SOC ratio {r['soc_ratio']:.3f}, "
                   f"collisions/ep {r['collisions_per_episode']:.2f}")
