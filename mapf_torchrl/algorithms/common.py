@@ -240,7 +240,7 @@ class Learner:
     def optimize(self, sample: TensorDictBase) -> TensorDictBase:
         """The loss on ``sample``, its gradient (clipped) and one Adam step; returns the loss terms, detached.
 
-        The part ``compile=true`` compiles (:meth:`compile`): tensors in, tensors out, no Python state.
+        The part ``compile=true`` compiles (:meth:`compile`): no sampling, target-network step or priority update.
         """
         out = self.loss(sample)
         self.optim.zero_grad(set_to_none=True)
