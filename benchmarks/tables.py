@@ -223,9 +223,9 @@ def shortest_path_table() -> str:
     return "\n".join(lines) + "\n"
 
 
-def per_agent_table() -> str:
-    """README: per-agent runs on held-out random 10×10 at several agent counts, pure and shielded (``per_agent_eval.py``)."""
-    data = read_result("per_agent_random_10x10.json")
+def per_agent_table(name: str = "per_agent_random_10x10.json") -> str:
+    """Per-agent runs on held-out random 10×10 at several agent counts, pure and shielded (``per_agent_eval.py``)."""
+    data = read_result(name)
     policies = list(dict.fromkeys(r["policy"] for r in data["rows"]))
     rows = {(r["agents"], r["policy"], r["shield"]): r for r in data["rows"]}
     trained = {r["policy"]: r for r in data["rows"] if r.get("run")}
@@ -350,6 +350,7 @@ TABLES = {
     "update-cost:table": (README, update_cost_table),
     "compile-cost:table": (README, compile_cost_table),
     "per-agent:table": (README, per_agent_table),
+    "per-agent-mixers:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_mixers.json")),
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),
     "replay-memory:table": (RESULTS_MD, replay_memory_table),
