@@ -601,8 +601,9 @@ def _cudagraphs_on_cuda(cfg) -> None:
     if cfg.compile.cudagraphs:
         import torch
 
-        on_cuda = cfg.device.startswith("cuda") or (cfg.device == "auto" and torch.cuda.is_available())
-        if not on_cuda:
+        from .builders import resolve_device  # auto → CUDA where present; a CUDA device without a GPU is its error
+
+        if resolve_device(cfg.device).type != "cuda":
             raise ValueError(f"cudagraphs=true captures CUDA graphs: it needs a CUDA device, got device={cfg.device}"
                              + ("" if torch.cuda.is_available() else " and no GPU here"))
 
