@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs import EnvBase
 from torchrl.envs.utils import check_env_specs, step_mdp
 
 from mapf_torchrl.envs import (
@@ -447,6 +448,42 @@ def test_step_and_maybe_reset_auto_resets_done_elements_only():
     assert td["step_count"].tolist() == [[0], [1]]
     assert td["done"].tolist() == [[False], [False]]
     assert td["reached"].tolist() == [[False], [False]]
+
+
+class TorchRLMerge(MAPFEnv):
+    """MAPFEnv with TorchRL's own partial-reset merge (a ``torch.where`` per key) instead of its override."""
+
+    _reset_proc_data = EnvBase._reset_proc_data
+
+
+@pytest.mark.parametrize("kwargs", [
+    {},
+    {"action_mask": True, "heuristic": "potential"},
+    {"action_mode": "factored", "observation": "distance"},
+    {"action_mode": "factored", "observation": "fov", "fov_radius": 2, "action_mask": True},
+])
+def test_auto_reset_without_the_merge_gives_torchrls_merge(kwargs):
+    """The auto-reset writes the reset elements itself; every key ends as TorchRL's merge would have it."""
+    ours, merged = (cls(source=RandomInstances(6, 6, 3, 0.2, chunk=16), batch_size=(6,), seed=3, max_steps=5,
+                        **kwargs) for cls in (MAPFEnv, TorchRLMerge))
+    td_ours, td_merged = ours.reset(), merged.reset()
+    g, kept, partial = torch.Generator().manual_seed(0), [], 0
+    for t in range(24):
+        if t == 2:  # a partial reset by hand (the input's data kept) puts the episodes out of step
+            mask = torch.tensor([True, False, True, False, False, True]).unsqueeze(-1)
+            td_ours, td_merged = ours.reset(td_ours.set("_reset", mask)), merged.reset(td_merged.set("_reset", mask))
+        action = torch.randint(5, (6, 3), generator=g) if ours.factored else torch.randint(5**3, (6,), generator=g)
+        td_ours.set(ours.action_key, action), td_merged.set(merged.action_key, action.clone())
+        out_ours, out_merged = ours.step(td_ours), merged.step(td_merged)
+        kept.append((out_ours, out_ours.clone()))  # cloned before the reset
+        td_ours, td_merged = ours.maybe_reset(step_mdp(out_ours)), merged.maybe_reset(step_mdp(out_merged))
+        for a, b in ((out_ours, out_merged), (td_ours, td_merged)):
+            assert set(a.keys(True, True)) == set(b.keys(True, True))
+            assert_td_equal(a, b)
+        partial += 0 < int(out_ours["next", "done"].sum()) < 6
+    assert partial >= 4  # from then on the auto-resets are partial
+    for handed_out, copy in kept:  # out of place: no later reset wrote into an earlier output
+        assert_td_equal(handed_out, copy)
 
 
 def test_rollout_with_auto_reset_cycles_episodes():

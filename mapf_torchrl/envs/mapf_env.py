@@ -27,7 +27,7 @@ from .instances import InstancePool, InstanceSource, RandomInstances, movingai_p
 from .observations import (  # noqa: F401  (AGENT, BLOCK, FREE, GOAL re-exported)
     AGENT, BLOCK, DEFAULT_FOV_RADIUS, FOV_SCALARS, FREE, GOAL, FovObservation, get_observation,
 )
-from .rewards import RewardConfig, ShapingInputs, get_heuristic, no_shaping, reward_components
+from .rewards import RewardConfig, ShapingInputs, get_heuristic, no_shaping, reward_terms
 
 REWARD_KEYS = ("collision", "arrival", "step", "heuristic")
 DEFAULT_MAX_JOINT_ACTIONS = 5**6
@@ -47,6 +47,25 @@ def agent_state(positions: torch.Tensor, goals: torch.Tensor, distance: torch.Te
     """
     scale = torch.tensor([max(height - 1, 1), max(width - 1, 1)], dtype=torch.float32, device=positions.device)
     return torch.cat([positions / scale, goals / scale, (distance / (height + width)).unsqueeze(-1)], dim=-1)
+
+
+def _write_rows(new: TensorDictBase, rows: torch.Tensor, kept: TensorDictBase | None, last: TensorDictBase,
+                whole: dict | None = None) -> TensorDictBase:
+    """``kept`` (for the keys it lacks, ``last``) with the batch elements ``rows`` written from ``new``.
+
+    ``new`` holds only those elements; ``whole`` gives entries that already hold all of them.
+    Out of place, so that the tensors of earlier outputs stay as they were handed out.
+    """
+    items, whole = {}, whole or {}
+    for key, value in new.items():
+        old = None if kept is None else kept.get(key, None)
+        if key in whole:
+            items[key] = whole[key]
+        elif isinstance(value, TensorDictBase):
+            items[key] = _write_rows(value, rows, old, last.get(key))
+        else:
+            items[key] = (last.get(key) if old is None else old).index_copy(0, rows, value)
+    return TensorDict._new_unsafe(items, batch_size=last.batch_size, device=last.device)
 
 
 class MAPFEnv(EnvBase):
@@ -322,10 +341,14 @@ class MAPFEnv(EnvBase):
             return t
         return t.reshape(*self.batch_size, *t.shape[1:])
 
-    def _goal_distance(self, flat_cells: torch.Tensor) -> torch.Tensor:
-        """BFS distance ``(N, …, n)`` of each agent, on flat cells ``(N, …, n)`` (row · W + col), to its goal."""
-        N, n, HW = self._dist.shape
-        fields = self._dist.reshape(N, *[1] * (flat_cells.dim() - 2), n, HW).expand(*flat_cells.shape, HW)
+    def _goal_distance(self, flat_cells: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """BFS distance ``(N, …, n)`` of each agent, on flat cells ``(N, …, n)`` (row · W + col), to its goal.
+
+        ``rows``: the cells are those of these batch elements only (``(k, …, n)``).
+        """
+        dist = self._dist if rows is None else self._dist.index_select(0, rows)
+        N, n, HW = dist.shape
+        fields = dist.reshape(N, *[1] * (flat_cells.dim() - 2), n, HW).expand(*flat_cells.shape, HW)
         return fields.gather(-1, flat_cells.unsqueeze(-1)).squeeze(-1)
 
     def goal_distances(self, cells: torch.Tensor) -> torch.Tensor:
@@ -340,17 +363,27 @@ class MAPFEnv(EnvBase):
         manhattan = (positions - self._goals).abs().sum(-1).to(torch.float32)
         return manhattan, self.goal_distances(cells)
 
-    def _output(self, state: dict[str, torch.Tensor], cells: torch.Tensor, components, reward=None) -> TensorDictBase:
+    def _output(self, state: dict[str, torch.Tensor], cells: torch.Tensor, components, reward=None,
+                rows: torch.Tensor | None = None) -> TensorDictBase:
+        """The env's output from the agents' ``state`` and framed ``cells`` (``(N, n)``, or ``(k, n)`` with ``rows``).
+
+        ``rows``: the output of only these batch elements (``(k,)`` long), with batch ``(k,)``: a partial reset.
+        """
+        if rows is None:
+            pick, shaped, batch = (lambda t: t), self._shaped, self.batch_size
+        else:
+            pick, shaped, batch = (lambda t: t.index_select(0, rows)), (lambda t: t), torch.Size([len(rows)])
         at_goal, flat_cells = state["at_goal"], table_lookup(self._obs_index, cells)
+        goals = pick(self._goals)
         terminated = at_goal.all(-1, keepdim=True)
         truncated = (state["step_count"] >= self.max_steps) & ~terminated
         out = {
-            "observation": self._obs_kind.observe(self._static_obs, flat_cells, self._obs_shape),
-            "grid": self._blocked,
-            "goals": self._goals,
+            "observation": self._obs_kind.observe(pick(self._static_obs), flat_cells, self._obs_shape),
+            "grid": pick(self._blocked),
+            "goals": goals,
             **state,
             "reward_components": TensorDict._new_unsafe(
-                {k: self._shaped(v) for k, v in components.items()}, batch_size=self.batch_size, device=self.device
+                {k: shaped(v) for k, v in components.items()}, batch_size=batch, device=self.device
             ),
             "done": terminated | truncated,
             "terminated": terminated,
@@ -358,31 +391,30 @@ class MAPFEnv(EnvBase):
         }
         if reward is not None:
             out["reward"] = reward.sum(-1, keepdim=True)
-        valid = framed_valid_moves(cells, self._free, self.width) if self.action_mask else None
+        valid = framed_valid_moves(cells, pick(self._free), self.width) if self.action_mask else None
         if self._fov:
             window, scalars = self._obs_kind.views(
-                self._blocked, self._dist, self._goals, state["positions"], self._previous)
+                pick(self._blocked), pick(self._dist), goals, state["positions"], pick(self._previous))
             agents = {"observation": window, "scalars": scalars}
         elif self.factored:
-            agents = {"observation": self._obs_kind.agent_observe(self._agent_static, flat_cells)}
+            agents = {"observation": self._obs_kind.agent_observe(pick(self._agent_static), flat_cells)}
             agents["observation"] = agents["observation"].reshape(len(cells), self.num_agents, *self._agent_obs_shape)
         if self.factored:
             if reward is not None:
                 agents["reward"] = reward.unsqueeze(-1)
             if valid is not None:
                 agents["action_mask"] = valid
-            out["state"] = agent_state(state["positions"], self._goals, self._goal_distance(flat_cells),
+            out["state"] = agent_state(state["positions"], goals, self._goal_distance(flat_cells, rows),
                                        self.height, self.width)
             out["agents"] = TensorDict._new_unsafe(
-                {k: self._shaped(v) for k, v in agents.items()},
-                batch_size=(*self.batch_size, self.num_agents), device=self.device,
+                {k: shaped(v) for k, v in agents.items()}, batch_size=(*batch, self.num_agents), device=self.device,
             )
         elif valid is not None:
             out["action_mask"] = joint_action_mask(valid, self._joint_actions)
         # Every entry is built here with its spec's shape, dtype and device: skip TensorDict's checks.
         return TensorDict._new_unsafe(
-            {k: v if isinstance(v, TensorDictBase) else self._shaped(v) for k, v in out.items()},
-            batch_size=self.batch_size,
+            {k: v if isinstance(v, TensorDictBase) else shaped(v) for k, v in out.items()},
+            batch_size=batch,
             device=self.device,
         )
 
@@ -417,16 +449,38 @@ class MAPFEnv(EnvBase):
             "collisions": torch.zeros(k, 1, dtype=torch.long, device=dev),
             "step_count": torch.zeros(k, 1, dtype=torch.long, device=dev),
         }
-        if partial:  # the other elements keep their state
-            prev = tensordict if "positions" in tensordict.keys() else self._last
-            for key, value in fresh.items():
-                fresh[key] = self._flat(prev, key, *value.shape[1:]).index_copy(0, idx, value)
         if self._fov:  # where the agents stood one step before: at reset, where they stand
-            self._previous = self._previous.index_copy(0, idx, starts) if partial else fresh["positions"].clone()
-        zeros = torch.zeros(N, n, dtype=torch.float32, device=self.device)
-        out = self._output(fresh, framed_cells(fresh["positions"], self.width), {k: zeros for k in REWARD_KEYS})
+            self._previous = self._previous.index_copy(0, idx, starts) if partial else starts.clone()
+        if partial:
+            # The others keep their data (the input's where it has it, the last output's otherwise):
+            # write the k reset elements into it, one masked write per key.
+            zeros = torch.zeros(k, n, dtype=torch.float32, device=dev)
+            new = self._output(fresh, framed_cells(starts, self.width), {key: zeros for key in REWARD_KEYS}, rows=idx)
+            kept = tensordict if "positions" in tensordict.keys() else None
+            out = _write_rows(new, idx, kept, self._last, whole={"grid": self._blocked, "goals": self._goals})
+        else:
+            zeros = torch.zeros(N, n, dtype=torch.float32, device=dev)
+            out = self._output(fresh, framed_cells(starts, self.width), {key: zeros for key in REWARD_KEYS})
         self._last = out
         return out
+
+    def _reset_proc_data(self, tensordict, tensordict_reset):
+        """TorchRL's, without its merge of a partial reset (a ``torch.where`` over every key of the state).
+
+        :meth:`_reset` returns every batch element, those not reset as they were, so the input is only
+        updated; what it holds besides the env's keys (the action, rewards) reads 0 on the reset
+        elements, as after TorchRL's merge. Under a :class:`~torchrl.envs.TransformedEnv` TorchRL's own merge runs.
+        """
+        if tensordict is None:
+            return super()._reset_proc_data(tensordict, tensordict_reset)
+        self._complete_done(self.full_done_spec, tensordict_reset)
+        self._reset_check_done(tensordict, tensordict_reset)
+        mask = tensordict.pop("_reset", None)
+        if mask is not None and not bool(mask.all()):
+            rows = mask.reshape(-1).nonzero().squeeze(-1)
+            for key in set(tensordict.keys(True, True)) - set(tensordict_reset.keys(True, True)):
+                tensordict.set(key, tensordict.get(key).index_fill(0, rows, 0))
+        return tensordict.update(tensordict_reset)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         N, n = self._num_envs, self.num_agents
@@ -447,10 +501,9 @@ class MAPFEnv(EnvBase):
             man_before, bfs_before = self._distances(positions, here)
             man_after, bfs_after = self._distances(new_positions, cells)
             shaping = self._heuristic(ShapingInputs(man_before, man_after, bfs_before, bfs_after, self.gamma))
-        components = reward_components(
+        components, reward = reward_terms(  # reward: per agent (N, n); _output sums it into the team reward
             collided, at_goal, was_at_goal, shaping, self.rewards, self.heuristic_weight, self.gamma
         )
-        reward = sum(components.values())  # per agent (N, n); _output sums it into the team reward
         state = {
             "positions": new_positions,
             "at_goal": at_goal,

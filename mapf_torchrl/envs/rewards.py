@@ -21,6 +21,7 @@ components over agents. Adding a heuristic is one function plus its
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Callable
 
 import torch
@@ -102,7 +103,34 @@ def potential(x: ShapingInputs) -> torch.Tensor:
     return x.bfs_before - x.gamma * x.bfs_after
 
 
-def reward_components(
+def _seed_terms(collided, at_goal, was_at_goal, config: RewardConfig, gamma: float, dtype) -> torch.Tensor:
+    """The seed's terms ``(4, ...)``: collision, arrival (or leaving), step, and their sum; elementwise on bools."""
+    arrived, left = (at_goal & ~was_at_goal).to(dtype), (was_at_goal & ~at_goal).to(dtype)
+    departure = config.arrival / gamma if gamma > 0 else config.arrival
+    collision = collided.to(dtype) * config.collision
+    arrival = arrived * config.arrival - left * departure
+    step = (~collided & ~at_goal).to(dtype) * config.step
+    return torch.stack([collision, arrival, step, collision + arrival + step])
+
+
+#: Weights of ``(collided, at_goal, was_at_goal)`` in a move's case number, in ``[0, 8)``.
+_CASE_BITS = (1, 2, 4)
+
+
+@functools.lru_cache(maxsize=None)
+def _case_weights(device: torch.device) -> torch.Tensor:
+    return torch.tensor(_CASE_BITS, device=device)
+
+
+@functools.lru_cache(maxsize=16)
+def _term_table(config: RewardConfig, gamma: float, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """``(4, 8)``: :func:`_seed_terms` of each case, so that a step looks its terms up with one gather."""
+    case = torch.arange(8, device=device)
+    collided, at_goal, was_at_goal = ((case // bit) % 2 == 1 for bit in _CASE_BITS)
+    return _seed_terms(collided, at_goal, was_at_goal, config, gamma, dtype)
+
+
+def reward_terms(
     collided: torch.Tensor,
     at_goal: torch.Tensor,
     was_at_goal: torch.Tensor,
@@ -110,18 +138,18 @@ def reward_components(
     config: RewardConfig,
     heuristic_weight: float,
     gamma: float = 1.0,
-) -> dict[str, torch.Tensor]:
-    """The four per-agent components ``(B, n)`` float; their sum over keys and agents is the team reward.
+) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    """The four per-agent components ``(B, n)`` float and their sum, each agent's reward.
 
-    ``gamma`` is the learner's discount: stepping off the goal costs ``config.arrival / gamma``
-    (``config.arrival`` when ``gamma`` is 0: a myopic learner sees no cycle to farm).
+    Summed over agents, that is the team reward. ``gamma`` is the learner's discount: stepping off
+    the goal costs ``config.arrival / gamma`` (``config.arrival`` when ``gamma`` is 0: a myopic
+    learner sees no cycle to farm). The seed's terms depend only on the three flags, so they are
+    looked up in a table of the 8 cases (a step is a few tensor ops, whatever the batch).
     """
-    f = shaping.dtype
-    arrived, left = (at_goal & ~was_at_goal).to(f), (was_at_goal & ~at_goal).to(f)
-    departure = config.arrival / gamma if gamma > 0 else config.arrival
-    return {
-        "collision": collided.to(f) * config.collision,
-        "arrival": arrived * config.arrival - left * departure,
-        "step": (~collided & ~at_goal).to(f) * config.step,
-        "heuristic": shaping * heuristic_weight,
-    }
+    table = _term_table(config, float(gamma), shaping.dtype, shaping.device)
+    case = (torch.stack([collided, at_goal, was_at_goal], -1) * _case_weights(shaping.device)).sum(-1)
+    collision, arrival, step, seed = table.index_select(1, case.reshape(-1)).reshape(4, *case.shape).unbind(0)
+    heuristic = shaping * heuristic_weight
+    components = {"collision": collision, "arrival": arrival, "step": step, "heuristic": heuristic}
+    return components, seed + heuristic
+
