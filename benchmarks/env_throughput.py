@@ -21,6 +21,10 @@ Usage::
     python benchmarks/env_throughput.py --skip-pogema --agents 2 4 --collisions classic pogema   # both rules
     python benchmarks/env_throughput.py --skip-pogema --batch-sizes 1024 --agents 2 --warmup 2000 --profile
 
+Each row also measures the baseline of issue 17's item 2, MAPFEnv with TorchRL's own
+partial-reset merge (``EnvBase._reset_proc_data``: a ``torch.where`` over every key of the
+state), the two envs' timed runs alternating in one process.
+
 Each number is the best of ``--repeats`` timed runs of ``--steps`` calls after
 ``--warmup`` untimed ones. ``--threads`` sets torch's CPU threads (default 1, as
 training uses: on 2 cores a second thread only adds synchronisation). CUDA rows are
@@ -40,6 +44,8 @@ from pathlib import Path
 
 import torch
 
+from torchrl.envs import EnvBase
+
 from mapf_torchrl.envs import MAPFEnv, seed_instance
 from mapf_torchrl.utils import provenance, write_json_atomic
 
@@ -50,44 +56,57 @@ POGEMA_SCRIPT = ROOT / "benchmarks" / "pogema_throughput.py"
 POGEMA_VERSION = "1.4.0"
 
 
-def mapf_throughput(batch: int, agents: int, steps: int, warmup: int, repeats: int, device: str,
-                    collisions: str = "classic", profile: bool = False) -> float:
-    """Best agent-steps/s of MAPFEnv on the seed instance with random actions and auto-reset.
+class TorchRLMerge(MAPFEnv):
+    """MAPFEnv with TorchRL's partial-reset merge (a ``torch.where`` per key) instead of its own: the baseline."""
 
-    ``profile``: print cProfile's top entries (by cumulative time) of one more timed run to stderr.
+    _reset_proc_data = EnvBase._reset_proc_data
+
+
+def mapf_throughput(batch: int, agents: int, steps: int, warmup: int, repeats: int, device: str,
+                    collisions: str = "classic", profile: bool = False,
+                    envs: tuple[type[MAPFEnv], ...] = (MAPFEnv,)) -> list[float]:
+    """Best agent-steps/s of each of ``envs`` on the seed instance with random actions and auto-reset.
+
+    The envs' timed runs alternate, so that a drift of the machine's speed hits them alike.
+    ``profile``: print cProfile's top entries (by cumulative time) of one more timed run of the first to stderr.
     """
     inst = seed_instance(agents)
-    env = MAPFEnv(inst.grid, inst.starts, inst.goals, batch_size=(batch,), device=device, seed=0,
+    states = []
+    for cls in envs:
+        env = cls(inst.grid, inst.starts, inst.goals, batch_size=(batch,), device=device, seed=0,
                   collisions=collisions)
-    num_actions = env.action_spec.space.n
-    gen = torch.Generator(device=device)
-    gen.manual_seed(0)
-    td = env.reset()
+        gen = torch.Generator(device=device)
+        gen.manual_seed(0)
+        states.append([env, gen, env.reset()])
 
-    def run(calls: int) -> None:
-        nonlocal td
+    def run(state: list, calls: int) -> None:
+        env, gen, td = state
+        num_actions = env.action_spec.space.n
         for _ in range(calls):
             td.set("action", torch.randint(num_actions, (batch,), generator=gen, device=device))
             _, td = env.step_and_maybe_reset(td)
+        state[2] = td
         if device.startswith("cuda"):
             torch.cuda.synchronize()
 
-    run(warmup)
+    for state in states:
+        run(state, warmup)
     if profile:
         import cProfile
         import pstats
 
         with cProfile.Profile() as prof:
-            run(steps)
+            run(states[0], steps)
         print(f"--- B={batch} n={agents} {collisions}: {steps} calls of step_and_maybe_reset after {warmup} warm-up",
               file=sys.stderr)
         pstats.Stats(prof, stream=sys.stderr).sort_stats("cumulative").print_stats(20)
-    best = float("inf")
+    best = [float("inf")] * len(states)
     for _ in range(repeats):
-        start = time.perf_counter()
-        run(steps)
-        best = min(best, time.perf_counter() - start)
-    return steps * batch * agents / best
+        for i, state in enumerate(states):
+            start = time.perf_counter()
+            run(state, steps)
+            best[i] = min(best[i], time.perf_counter() - start)
+    return [steps * batch * agents / b for b in best]
 
 
 def pogema_python() -> Path:
@@ -182,8 +201,8 @@ def main() -> None:
         for batch in args.batch_sizes:
             for n in args.agents:
                 for rule in args.collisions:
-                    ours = mapf_throughput(batch, n, args.steps, args.warmup, args.repeats, device, rule,
-                                           profile=args.profile)
+                    ours, merged = mapf_throughput(batch, n, args.steps, args.warmup, args.repeats, device, rule,
+                                                   profile=args.profile, envs=(MAPFEnv, TorchRLMerge))
                     theirs = pogema[n]["agent_steps_per_s"] if n in pogema else None
                     rows.append(
                         {
@@ -192,11 +211,13 @@ def main() -> None:
                             "num_agents": n,
                             "collisions": rule,
                             "mapf_torchrl_agent_steps_per_s": ours,
+                            "torchrl_merge_agent_steps_per_s": merged,
                             "pogema_agent_steps_per_s": theirs,
                             "ratio": None if theirs is None else ours / theirs,
                         }
                     )
-                    print(f"  {device} B={batch} n={n} {rule}: {fmt(ours)} agent-steps/s", file=sys.stderr, flush=True)
+                    print(f"  {device} B={batch} n={n} {rule}: {fmt(ours)} agent-steps/s, {fmt(merged)} with TorchRL's "
+                          f"merge", file=sys.stderr, flush=True)
 
     print(f"Date: {info['date']}  ")
     print(f"torch {info['torch']}, {info['torch_threads']} threads; machine: {info['machine']}  ")
@@ -211,13 +232,15 @@ def main() -> None:
         )
     )
     print()
-    print("| device | B | n | collisions | mapf_torchrl agent-steps/s | POGEMA agent-steps/s | ratio |")
-    print("|---|---:|---:|---|---:|---:|---:|")
+    print("| device | B | n | collisions | mapf_torchrl agent-steps/s | with TorchRL's reset merge | speed-up "
+          "| POGEMA agent-steps/s | ratio |")
+    print("|---|---:|---:|---|---:|---:|---:|---:|---:|")
     for r in rows:
         ratio = "n/a" if r["ratio"] is None else f"{r['ratio']:.1f}x"
+        ours, merged = r["mapf_torchrl_agent_steps_per_s"], r["torchrl_merge_agent_steps_per_s"]
         print(
-            f"| {r['device']} | {r['batch_size']} | {r['num_agents']} | {r['collisions']} "
-            f"| {fmt(r['mapf_torchrl_agent_steps_per_s'])} | {fmt(r['pogema_agent_steps_per_s'])} | {ratio} |"
+            f"| {r['device']} | {r['batch_size']} | {r['num_agents']} | {r['collisions']} | {fmt(ours)} | {fmt(merged)} "
+            f"| {ours / merged:.2f}x | {fmt(r['pogema_agent_steps_per_s'])} | {ratio} |"
         )
     if len(args.collisions) > 1:
         print()

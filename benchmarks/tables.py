@@ -184,13 +184,15 @@ def throughput_table() -> str:
     lines = [f"{measured(data)}, best of {data['repeats']} runs of {data['steps']} calls after {data['warmup']} "
              f"warm-up calls, {data['torch_threads']} torch thread(s):", ""]
     dev_head, dev_rule = ("device | ", "---|") if len(devices) > 1 else ("", "")
-    lines += [f"| {dev_head}B | n | mapf_torchrl agent-steps/s | POGEMA agent-steps/s | ratio |",
-              f"|{dev_rule}---:|---:|---:|---:|---:|"]
+    lines += [f"| {dev_head}B | n | mapf_torchrl agent-steps/s | with TorchRL's reset merge | speed-up "
+              "| POGEMA agent-steps/s | ratio |",
+              f"|{dev_rule}---:|---:|---:|---:|---:|---:|---:|"]
     for r in data["results"]:
         ratio = "n/a" if r["ratio"] is None else f"{r['ratio']:.1f}×"
         dev = f"{r['device']} | " if dev_head else ""
-        lines.append(f"| {dev}{r['batch_size']} | {r['num_agents']} | {rate(r['mapf_torchrl_agent_steps_per_s'])} "
-                     f"| {rate(r['pogema_agent_steps_per_s'])} | {ratio} |")
+        ours, merged = r["mapf_torchrl_agent_steps_per_s"], r["torchrl_merge_agent_steps_per_s"]
+        lines.append(f"| {dev}{r['batch_size']} | {r['num_agents']} | {rate(ours)} | {rate(merged)} "
+                     f"| {ours / merged:.2f}× | {rate(r['pogema_agent_steps_per_s'])} | {ratio} |")
     return "\n".join(lines) + "\n"
 
 
