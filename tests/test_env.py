@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import check_env_specs, step_mdp
 
+from mapf_torchrl.checkpoint import episode_state, set_episode_state
 from mapf_torchrl.envs import (
     HEURISTICS,
     MAPFEnv,
@@ -484,6 +487,19 @@ def test_auto_reset_without_the_merge_gives_torchrls_merge(kwargs):
     assert partial >= 4  # from then on the auto-resets are partial
     for handed_out, copy in kept:  # out of place: no later reset wrote into an earlier output
         assert_td_equal(handed_out, copy)
+
+
+def test_partial_reset_after_a_resume_keeps_the_agents_batch():
+    """A resumed env's last output comes back through set_episode_state, its nested batches flattened to (B,)."""
+    env, twin = (MAPFEnv(source=RandomInstances(6, 6, 3, 0.2, chunk=16), batch_size=(4,), seed=1,
+                         action_mode="factored", observation="distance") for _ in range(2))
+    holder = SimpleNamespace(_carrier=env.reset())
+    twin.reset()
+    set_episode_state(episode_state(holder, env), holder, env)
+    mask = TensorDict({"_reset": torch.tensor([True, False, False, True]).unsqueeze(-1)}, batch_size=[4])
+    out, ref = env.reset(mask.clone()), twin.reset(mask.clone())
+    assert out["agents"].batch_size == (4, 3) and out["reward_components"].batch_size == (4,)
+    assert_td_equal(out, ref)
 
 
 def test_rollout_with_auto_reset_cycles_episodes():

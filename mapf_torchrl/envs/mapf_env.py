@@ -57,6 +57,7 @@ def _write_rows(new: TensorDictBase, rows: torch.Tensor, kept: TensorDictBase | 
     Out of place, so that the tensors of earlier outputs stay as they were handed out.
     """
     items, whole = {}, whole or {}
+    batch = torch.Size([last.batch_size[0], *new.batch_size[1:]])  # new's, with every element
     for key, value in new.items():
         old = None if kept is None else kept.get(key, None)
         if key in whole:
@@ -65,7 +66,7 @@ def _write_rows(new: TensorDictBase, rows: torch.Tensor, kept: TensorDictBase | 
             items[key] = _write_rows(value, rows, old, last.get(key))
         else:
             items[key] = (last.get(key) if old is None else old).index_copy(0, rows, value)
-    return TensorDict._new_unsafe(items, batch_size=last.batch_size, device=last.device)
+    return TensorDict._new_unsafe(items, batch_size=batch, device=new.device)
 
 
 class MAPFEnv(EnvBase):
