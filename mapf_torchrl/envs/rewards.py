@@ -152,4 +152,3 @@ def reward_terms(
     heuristic = shaping * heuristic_weight
     components = {"collision": collision, "arrival": arrival, "step": step, "heuristic": heuristic}
     return components, seed + heuristic
-
