@@ -20,6 +20,17 @@ On disk, ``out/``:
   planner seconds. Written atomically after each shard, so a run stopped at any point resumes where it
   stopped (a shard without its manifest entry is made again) and never leaves a half-listed shard.
 
+DAgger (Ross et al., 2011), as MAPF-GPT-DDG fine-tunes on its own failures: with ``dagger.policy=<run dir> |
+pretrained`` each drawn instance is first played by that policy (greedy), and the planner plans from one
+configuration it reached (after ``t`` moves, ``t`` uniform over its episode's steps before the last) to the same
+goals. The replay then starts there, its ``previous`` plane at the agents' own cells. With
+``dagger.base=<demonstrations dir>`` the round aggregates: ``demos.path=<out>`` loads its transitions and those of
+the base (and of the base's base), so ``D <- D + D_i`` is one directory per round::
+
+    python -m mapf_torchrl.demos experiment=random_mixed instances=2000 seed=1 dagger.policy=pretrained \
+        dagger.base=demos/mixed out=demos/mixed-dagger1
+    python -m mapf_torchrl.train experiment=random_mixed pretrain=bc demos.path=demos/mixed-dagger1 ...
+
 Planning runs in ``workers`` joblib processes through :func:`mapf_torchrl.benchmark.plans` (a disk cache by
 instance hash). On a Ray cluster the same worker function, :func:`plan_chunk`, runs as
 ``ray.get([ray.remote(plan_chunk).remote(instances, ...) for instances in chunks])``.
@@ -59,6 +70,14 @@ PLANNERS = ("auto", "cbs", "lacam")
 
 
 @dataclasses.dataclass
+class DaggerConfig:
+    """DAgger: plan from the states a policy reaches (null ``policy``: from the drawn instances themselves)."""
+
+    policy: Optional[str] = None  #: a run dir, or pretrained (the shipped model), playing the config's observation
+    base: Optional[str] = None  #: the demonstrations this round aggregates (loaded with it); null: none
+
+
+@dataclasses.dataclass
 class DemosBuildConfig(TrainConfig):
     """What ``demos`` reads: the training config (env, observation, reward, algo) and the keys below."""
 
@@ -71,6 +90,7 @@ class DemosBuildConfig(TrainConfig):
     chunk: int = ranged(256, COUNT)  #: instances per shard (and per replay batch)
     cache_dir: Optional[str] = None  #: plan cache; null: $XDG_CACHE_HOME/mapf_torchrl/plans
     progress: bool = True  #: a tqdm bar on stderr
+    dagger: DaggerConfig = dataclasses.field(default_factory=DaggerConfig)
 
 
 ConfigStore.instance().store(name="demos_schema", node=DemosBuildConfig)
@@ -80,6 +100,15 @@ ConfigStore.instance().store(name="demos_schema", node=DemosBuildConfig)
 def _as_training(cfg) -> None:
     for check in CROSS_CHECKS[TrainConfig]:  # the env, observation and algo must fit as they would to train
         check(cfg)
+
+
+@cross_check(DemosBuildConfig)
+def _dagger_base(cfg) -> None:
+    base = cfg.dagger.base
+    if base is not None and cfg.dagger.policy is None:
+        raise ValueError(f"dagger.base={base} aggregates a DAgger round: give dagger.policy=<run dir> too")
+    if base is not None and not (Path(base) / MANIFEST).is_file():
+        raise ValueError(f"dagger.base={base}: no {MANIFEST} there (make one with python -m mapf_torchrl.demos)")
 
 
 def demo_config(cfg) -> dict:
@@ -115,6 +144,35 @@ def draw_instances(source, count: int, generator) -> list[Instance]:
     return [Instance(b.numpy(), s.numpy(), g.numpy()) for b, s, g in zip(blocked, starts, goals)]
 
 
+def dagger_policy(cfg, env):
+    """The actor of ``dagger.policy`` for ``env``; a ``ValueError`` where it reads another observation."""
+    from .runs import load_run, policy_dir
+
+    run = load_run(policy_dir(cfg.dagger.policy), key="dagger.policy")
+    theirs, ours = demo_config(run.cfg), demo_config(cfg)
+    wrong = [f"{k}={theirs[k]} (these demonstrations: {ours[k]})" for k in ("observation", "fov_radius", "action_mode")
+             if theirs[k] != ours[k]]
+    if wrong:
+        raise ValueError(f"dagger.policy={cfg.dagger.policy} plays " + ", ".join(wrong))
+    return run.make_actor(env)
+
+
+def dagger_instances(cfg, instances: list[Instance], actor, generator) -> list[Instance]:
+    """Each instance from a configuration ``actor`` reaches on it: after ``t`` of its greedy moves, ``t`` uniform
+    in ``[1, L - 1]`` for an episode of ``L`` steps (``0`` where ``L = 1``), to the same goals."""
+    from .envs.instances import InstancePool
+    from .evaluation import greedy_rollout
+
+    env = B.make_env(cfg, num_envs=len(instances), seed=0, source=InstancePool(instances, sequential=True, pad=True))
+    rollout, _ = greedy_rollout(actor, env, keys=["positions", ("next", "done")])
+    done = rollout["next", "done"].squeeze(-1)
+    length = torch.where(done.any(1), done.long().argmax(1) + 1, done.shape[1])
+    u = torch.rand(len(instances), generator=generator)
+    t = torch.where(length > 1, 1 + (u * (length - 1)).long(), 0)
+    reached = rollout["positions"][torch.arange(len(instances)), t].numpy()
+    return [Instance(inst.grid, reached[b], inst.goals) for b, inst in enumerate(instances)]
+
+
 def replay_plans(cfg, instances: list[Instance], chunk_plans: list, keys) -> TensorDict:
     """The transitions of solved plans, replayed through the config's env; checks each reaches its plan's SOC."""
     from .benchmark import PlanPolicy, plan_actions
@@ -140,24 +198,32 @@ def build(cfg, out: Path) -> dict:
         raise ValueError("env.kind=pogema is the POGEMA evaluation set: demonstrations come from training "
                          "instances (random, movingai, instances files), never from the benchmark's")
     env = B.make_env(cfg, num_envs=1)
+    actor = dagger_policy(cfg, env) if cfg.dagger.policy is not None else None
     learner = get_algo(cfg).build(env)
     keys = list(learner.replay_keys)
     codec = compact_observations(env, keys)
     manifest = {"format": FORMAT, "planner": cfg.planner, "seed": cfg.seed, "instances": cfg.instances,
                 "env": OmegaConf.to_container(cfg.env), "config": demo_config(cfg),
                 "keys": [list(k) if isinstance(k, tuple) else k for k in keys], "chunk": cfg.chunk,
-                "shards": [], "transitions": 0, "solved": 0, "skipped": 0, "planner_seconds": 0.0}
+                "dagger": _dagger_entry(cfg), "shards": [], "transitions": 0, "solved": 0, "skipped": 0,
+                "planner_seconds": 0.0}
     path = out / MANIFEST
     if path.is_file():
         done = json.loads(path.read_text())
         if sorted(map(str, done.get("keys") or [])) == sorted(map(str, manifest["keys"])):
             done["keys"] = manifest["keys"]  # in another order: manifests before replay_keys was sorted
-        mismatch = [k for k in ("format", "planner", "seed", "env", "config", "keys", "chunk")
+        mismatch = [k for k in ("format", "planner", "seed", "env", "config", "keys", "chunk", "dagger")
                     if done.get(k) != manifest[k]]
         if mismatch:
             raise ValueError(f"out={out} holds demonstrations of another {', '.join(mismatch)}: "
                              "resume with the same settings, or choose another out=")
         manifest = {**done, "instances": cfg.instances}
+    if cfg.dagger.base is not None:
+        base = json.loads((Path(cfg.dagger.base) / MANIFEST).read_text())
+        mismatch = [k for k in ("config", "keys") if base.get(k) != manifest[k]]
+        if mismatch:
+            raise ValueError(f"dagger.base={cfg.dagger.base} holds demonstrations of another "
+                             f"{', '.join(mismatch)}: aggregate rounds made with the same settings")
     out.mkdir(parents=True, exist_ok=True)
     source = B.make_source(cfg.env, "train")
     generator = torch.Generator().manual_seed(cfg.seed)
@@ -169,6 +235,8 @@ def build(cfg, out: Path) -> dict:
         if k < len(manifest["shards"]):
             continue
         start = time.perf_counter()
+        if actor is not None:  # its own generator per shard, so a resume draws the same states
+            instances = dagger_instances(cfg, instances, actor, torch.Generator().manual_seed(cfg.seed * 100003 + k))
         chunk_plans = plan_chunk(instances, cfg)
         seconds = time.perf_counter() - start
         solved = [b for b, p in enumerate(chunk_plans) if p.solved and p.makespan <= cfg.env.max_steps]
@@ -196,6 +264,28 @@ def build(cfg, out: Path) -> dict:
     return manifest
 
 
+def _dagger_entry(cfg) -> dict | None:
+    if cfg.dagger.policy is None:
+        return None
+    base = cfg.dagger.base
+    return {"policy": str(cfg.dagger.policy), "base": None if base is None else str(Path(base).resolve())}
+
+
+def _rounds(path: Path) -> list[tuple[Path, dict]]:
+    """``path``'s manifest, then those of the DAgger bases it aggregates, each once."""
+    chain = []
+    while path is not None:
+        if not (path / MANIFEST).is_file():
+            raise ValueError(f"demos.path={path}: no {MANIFEST} there (make one with python -m mapf_torchrl.demos)")
+        if any(path.resolve() == p.resolve() for p, _ in chain):
+            break
+        manifest = json.loads((path / MANIFEST).read_text())
+        chain.append((path, manifest))
+        base = (manifest.get("dagger") or {}).get("base")
+        path = None if base is None else Path(base)
+    return chain
+
+
 def _bar(cfg, total: int, initial: int):
     if not cfg.progress:
         return None
@@ -209,23 +299,25 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer,
     """The demonstrations in ``path``: a replay buffer (``sample(k)`` decodes), the held-out ones, the manifest.
 
     ``holdout``: the fraction of transitions kept out of the buffer (the last ones, so whole instances but at most
-    one), returned decoded for an accuracy; ``None`` at 0. Rewards come scaled by ``reward_scale``, as the
+    one), returned decoded for an accuracy; ``None`` at 0. A DAgger round (``dagger.base``) comes with the
+    rounds it aggregates, its own transitions first, so the held-out ones are the base's, as without it. Rewards come scaled by ``reward_scale``, as the
     learner sees those it collects.
 
     Raises:
         ValueError: ``path`` holds no manifest or no transitions, or was made with another observation, reward,
             action layout or conflict rule than ``cfg``'s.
     """
-    path = Path(path)
-    if not (path / MANIFEST).is_file():
-        raise ValueError(f"demos.path={path}: no {MANIFEST} there (make one with python -m mapf_torchrl.demos)")
-    manifest = json.loads((path / MANIFEST).read_text())
+    rounds = _rounds(Path(path))
     want = demo_config(cfg)
-    wrong = {k: (manifest["config"].get(k), v) for k, v in want.items() if manifest["config"].get(k) != v}
-    if wrong:
-        raise ValueError(f"demos.path={path} was made with " + ", ".join(
-            f"{k}={a} (this run: {b})" for k, (a, b) in wrong.items()) + ": make demonstrations with the run's config")
-    shards = [TensorDict.load_memmap(path / s["name"]).to_tensordict() for s in manifest["shards"] if s["transitions"]]
+    shards = []
+    for where, manifest in rounds:
+        wrong = {k: (manifest["config"].get(k), v) for k, v in want.items() if manifest["config"].get(k) != v}
+        if wrong:
+            raise ValueError(f"demos.path={where} was made with " + ", ".join(
+                f"{k}={a} (this run: {b})" for k, (a, b) in wrong.items()) + ": make demonstrations with the run's config")
+        shards += [TensorDict.load_memmap(where / s["name"]).to_tensordict()
+                   for s in manifest["shards"] if s["transitions"]]
+    manifest = rounds[0][1]
     if not shards:
         raise ValueError(f"demos.path={path}: its manifest lists no transitions")
     data = torch.cat(shards)
@@ -255,6 +347,9 @@ def _main(cfg: DictConfig) -> None:
     print(f"demonstrations: {manifest['solved']} of {planned} instances solved ({manifest['skipped']} skipped), "
           f"{manifest['transitions']:,} transitions | {manifest['transitions'] / max(wall, 1e-9):,.0f} transitions/s "
           f"this run | planner {manifest['planner_seconds'] / max(planned, 1):.3f} s per instance | {out}")
+    if manifest.get("dagger"):
+        print(f"DAgger: from states {manifest['dagger']['policy']} reached; with the base {manifest['dagger']['base']}, "
+              f"{sum(m['transitions'] for _, m in _rounds(out)):,} transitions in all")
 
 
 def precheck(cfg) -> None:

@@ -28,7 +28,7 @@ from .utils import write_text_atomic
 
 def greedy_rollout(
     policy, env: MAPFEnv, loop_break: bool = False, keep_steps: bool = True, loop_escape: str = "value",
-    shield: str | None = None,
+    shield: str | None = None, keys=None,
 ) -> tuple[TensorDictBase, TensorDictBase]:
     """One episode per batch element with the deterministic policy.
 
@@ -39,8 +39,9 @@ def greedy_rollout(
 
     Returns:
         ``(rollout, final)``: the stacked steps ``(B, T)`` (no auto-reset; with ``keep_steps=False``
-        only the first, ``(B, 1)``, which still holds each element's instance) and the
-        ``("next", …)`` state on which each element's episode ended ``(B,)``.
+        only the first, ``(B, 1)``, which still holds each element's instance; with ``keys``, only
+        those keys of each step) and the ``("next", …)`` state on which each element's episode
+        ended ``(B,)``.
     """
     if loop_break and shield is not None:
         raise ValueError(f"loop_break and shield={shield} both choose the executed action: pick one")
@@ -57,7 +58,7 @@ def greedy_rollout(
                 td = guard(td)
             td = env.step(td if breaker is None else breaker(td))
             if keep_steps or not steps:
-                steps.append(td)
+                steps.append(td if keys is None else td.select(*keys))
             nxt = td.get("next")
             done = nxt.get("done").squeeze(-1) & ~ended
             if final is None:

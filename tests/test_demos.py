@@ -104,6 +104,58 @@ def test_resume_appends_where_it_stopped_and_is_deterministic(fov_demos, tmp_pat
         build(demos_cfg(copy, *cfg_overrides(), "seed=1"), copy)
 
 
+@pytest.fixture(scope="module")
+def dagger_round(fov_demos, tmp_path_factory):
+    """One DAgger round of the shipped model (it reads fov views of any map) on top of ``fov_demos``."""
+    _, base, _ = fov_demos
+    out = tmp_path_factory.mktemp("dagger")
+    cfg = demos_cfg(out, *cfg_overrides()[:-3], "instances=8", "chunk=8", "planner=cbs", "seed=1",
+                    "dagger.policy=pretrained", f"dagger.base={base}")
+    return cfg, out, build(cfg, out)
+
+
+def test_dagger_plans_from_configurations_the_policy_reached(fov_demos, dagger_round):
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.demos import dagger_policy, draw_instances
+    from mapf_torchrl.envs.instances import InstancePool, instance_hash
+    from mapf_torchrl.evaluation import greedy_rollout
+
+    cfg, out, manifest = dagger_round
+    assert manifest["dagger"] == {"policy": "pretrained", "base": str(fov_demos[1].resolve())}
+    drawn = draw_instances(B.make_source(cfg.env, "train"), 8, torch.Generator().manual_seed(1))
+    env = B.make_env(cfg, num_envs=8, seed=0, source=InstancePool(drawn, sequential=True, pad=True))
+    rollout, _ = greedy_rollout(dagger_policy(cfg, env), env)
+    done = rollout["next", "done"].squeeze(-1)
+    planned = manifest["shards"][0]["hashes"]
+    later = 0
+    for b, inst in enumerate(drawn):  # each planned start is a configuration of b's episode, before its last step
+        steps = int(done[b].long().argmax()) + 1 if bool(done[b].any()) else done.shape[1]
+        reached = rollout["positions"][b, :steps]
+        hashes = instance_hash(torch.as_tensor(inst.grid).expand(steps, *inst.grid.shape), reached,
+                               torch.as_tensor(inst.goals).expand(steps, *inst.goals.shape)).tolist()
+        assert planned[b] in hashes
+        later += hashes.index(planned[b]) > 0
+    assert later >= 6, "t = 0 only where an episode lasts one step"
+
+
+def test_dagger_round_loads_with_the_rounds_it_aggregates(fov_demos, dagger_round, tmp_path):
+    cfg, out, manifest = dagger_round
+    base_cfg, base, base_manifest = fov_demos
+    rb, held, top = load_demos(out, base_cfg, holdout=0.25)
+    assert top == manifest and 0 < manifest["transitions"]
+    assert len(rb) + len(held) == manifest["transitions"] + base_manifest["transitions"]
+    alone, _, _ = load_demos(base, base_cfg)
+    # its own transitions first, the base's last: what is held out comes from the base
+    assert torch.equal(held["agents", "action"], alone.storage._storage[len(alone) - len(held):]["agents", "action"])
+    other = tmp_path / "other"
+    shutil.copytree(base, other)
+    edited = {**base_manifest, "config": {**base_manifest["config"], "heuristic": "none"}}
+    (other / MANIFEST).write_text(json.dumps(edited))
+    with pytest.raises(ValueError, match="^dagger.base=.*another config"):
+        build(demos_cfg(tmp_path / "d", *cfg_overrides(), "seed=1", "dagger.policy=pretrained",
+                        f"dagger.base={other}"), tmp_path / "d")
+
+
 @pytest.mark.parametrize("algo", ["dqn", "iql", "vdn", "qmix"])
 def test_replay_keys_come_in_one_order(algo):
     """Sorted, not the loss's set order, which string hashing changes from one process to the next."""
@@ -188,6 +240,9 @@ def test_demo_ratio_decays_linearly():
     (["env=seed_2", "instances=2"], "out=<demonstrations dir> is required"),
     (["env=seed_2", "planner=astar", "out={tmp}/d"], "planner=astar"),
     (["env=pogema", "env.set=puzzles", "out={tmp}/d"], "never from the benchmark's"),
+    (["env=seed_2", "dagger.policy=pretrained", "out={tmp}/d"], "dagger.policy=pretrained plays observation=fov"),
+    (["env=seed_2", "dagger.base={tmp}", "out={tmp}/d"], "give dagger.policy=<run dir> too"),
+    (["env=seed_2", "dagger.policy=pretrained", "dagger.base={tmp}", "out={tmp}/d"], "dagger.base="),
 ])
 def test_demos_bad_input_is_one_error_line(args, needle, tmp_path):
     args = [a.format(tmp=tmp_path) for a in args]
