@@ -194,6 +194,7 @@ def replay_plans(cfg, instances: list[Instance], chunk_plans: list, keys) -> Ten
 def build(cfg, out: Path) -> dict:
     """Plan, replay and store ``cfg.instances`` demonstrations into ``out`` (resuming); returns the manifest."""
     validate(cfg, DemosBuildConfig)
+    torch.set_num_threads(cfg.threads)  # the replays and a DAgger policy's rollouts, as training's
     if cfg.env.kind == "pogema":
         raise ValueError("env.kind=pogema is the POGEMA evaluation set: demonstrations come from training "
                          "instances (random, movingai, instances files), never from the benchmark's")
@@ -237,6 +238,7 @@ def build(cfg, out: Path) -> dict:
         start = time.perf_counter()
         if actor is not None:  # its own generator per shard, so a resume draws the same states
             instances = dagger_instances(cfg, instances, actor, torch.Generator().manual_seed(cfg.seed * 100003 + k))
+        rollout_seconds, start = time.perf_counter() - start, time.perf_counter()
         chunk_plans = plan_chunk(instances, cfg)
         seconds = time.perf_counter() - start
         solved = [b for b, p in enumerate(chunk_plans) if p.solved and p.makespan <= cfg.env.max_steps]
@@ -250,12 +252,14 @@ def build(cfg, out: Path) -> dict:
             *[(i.grid, i.starts, i.goals) for i in instances]))).tolist()
         manifest["shards"].append({"name": name, "instances": count, "solved": len(solved),
                                    "transitions": 0 if data is None else len(data), "hashes": hashes,
-                                   "planner_seconds": seconds,
+                                   "planner_seconds": seconds, "policy_seconds": rollout_seconds,
                                    "algorithms": sorted({chunk_plans[b].algorithm for b in solved})})
         for key in ("transitions", "solved"):
             manifest[key] += manifest["shards"][-1][key]
         manifest["skipped"] += count - len(solved)
         manifest["planner_seconds"] += seconds
+        if actor is not None:
+            manifest["policy_seconds"] = manifest.get("policy_seconds", 0.0) + rollout_seconds
         write_json_atomic(path, manifest)
         if bar is not None:
             bar.update(count)
@@ -348,8 +352,9 @@ def _main(cfg: DictConfig) -> None:
           f"{manifest['transitions']:,} transitions | {manifest['transitions'] / max(wall, 1e-9):,.0f} transitions/s "
           f"this run | planner {manifest['planner_seconds'] / max(planned, 1):.3f} s per instance | {out}")
     if manifest.get("dagger"):
-        print(f"DAgger: from states {manifest['dagger']['policy']} reached; with the base {manifest['dagger']['base']}, "
-              f"{sum(m['transitions'] for _, m in _rounds(out)):,} transitions in all")
+        print(f"DAgger: from states {manifest['dagger']['policy']} reached (its rollouts "
+              f"{manifest.get('policy_seconds', 0.0) / max(planned, 1):.3f} s per instance); with the base "
+              f"{manifest['dagger']['base']}, {sum(m['transitions'] for _, m in _rounds(out)):,} transitions in all")
 
 
 def precheck(cfg) -> None:

@@ -122,6 +122,7 @@ def test_dagger_plans_from_configurations_the_policy_reached(fov_demos, dagger_r
 
     cfg, out, manifest = dagger_round
     assert manifest["dagger"] == {"policy": "pretrained", "base": str(fov_demos[1].resolve())}
+    assert manifest["policy_seconds"] == manifest["shards"][0]["policy_seconds"] > 0  # apart from the planner's
     drawn = draw_instances(B.make_source(cfg.env, "train"), 8, torch.Generator().manual_seed(1))
     env = B.make_env(cfg, num_envs=8, seed=0, source=InstancePool(drawn, sequential=True, pad=True))
     rollout, _ = greedy_rollout(dagger_policy(cfg, env), env)
