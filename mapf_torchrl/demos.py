@@ -23,7 +23,9 @@ On disk, ``out/``:
 DAgger (Ross et al., 2011), as MAPF-GPT-DDG fine-tunes on its own failures: with ``dagger.policy=<run dir> |
 pretrained`` each drawn instance is first played by that policy (greedy), and the planner plans from one
 configuration it reached (after ``t`` moves, ``t`` uniform over its episode's steps before the last) to the same
-goals. The replay then starts there, its ``previous`` plane at the agents' own cells. With
+goals. The replay plays the policy's ``t`` moves, then the plan, and keeps the plan's steps only: they are
+observed as the policy saw them, history included (an instance whose ``t`` plus the plan's makespan exceeds
+``env.max_steps`` is skipped and counted). With
 ``dagger.base=<demonstrations dir>`` the round aggregates: ``demos.path=<out>`` loads its transitions and those of
 the base (and of the base's base), so ``D <- D + D_i`` is one directory per round::
 
@@ -157,37 +159,61 @@ def dagger_policy(cfg, env):
     return run.make_actor(env)
 
 
-def dagger_instances(cfg, instances: list[Instance], actor, generator) -> list[Instance]:
-    """Each instance from a configuration ``actor`` reaches on it: after ``t`` of its greedy moves, ``t`` uniform
-    in ``[1, L - 1]`` for an episode of ``L`` steps (``0`` where ``L = 1``), to the same goals."""
+def dagger_instances(cfg, instances: list[Instance], actor, generator) -> tuple[list[Instance], list[torch.Tensor]]:
+    """Each instance from a configuration ``actor`` reaches on it, and the moves that reached it.
+
+    The policy plays each instance greedily for ``L`` steps (to its end); the configuration after ``t`` of its
+    moves, ``t`` uniform in ``[1, L - 1]`` (``0`` where ``L = 1``), becomes the start of a new instance to the same
+    goals.
+
+    Returns:
+        ``(reached, prefixes)``: the new instances, and per instance its policy's ``(t, n)`` per-agent actions.
+    """
+    from .envs.dynamics import decode_joint_action
     from .envs.instances import InstancePool
     from .evaluation import greedy_rollout
 
     env = B.make_env(cfg, num_envs=len(instances), seed=0, source=InstancePool(instances, sequential=True, pad=True))
-    rollout, _ = greedy_rollout(actor, env, keys=["positions", ("next", "done")])
+    rollout, _ = greedy_rollout(actor, env, keys=["positions", env.action_key, ("next", "done")])
+    actions = rollout[env.action_key] if env.factored else decode_joint_action(rollout[env.action_key], env.num_agents)
     done = rollout["next", "done"].squeeze(-1)
     length = torch.where(done.any(1), done.long().argmax(1) + 1, done.shape[1])
     u = torch.rand(len(instances), generator=generator)
-    t = torch.where(length > 1, 1 + (u * (length - 1)).long(), 0)
-    reached = rollout["positions"][torch.arange(len(instances)), t].numpy()
-    return [Instance(inst.grid, reached[b], inst.goals) for b, inst in enumerate(instances)]
+    t = torch.where(length > 1, 1 + (u * (length - 1)).long(), 0).tolist()
+    reached = [Instance(inst.grid, rollout["positions"][b, t[b]].numpy(), inst.goals) for b, inst in enumerate(instances)]
+    return reached, [actions[b, : t[b]] for b in range(len(instances))]
 
 
-def replay_plans(cfg, instances: list[Instance], chunk_plans: list, keys) -> TensorDict:
-    """The transitions of solved plans, replayed through the config's env; checks each reaches its plan's SOC."""
+def replay_plans(cfg, instances: list[Instance], chunk_plans: list, keys, prefixes=None) -> TensorDict:
+    """The transitions of solved plans, replayed through the config's env; checks each reaches its plan's SOC.
+
+    With ``prefixes`` (per instance ``(t, n)`` per-agent actions, :func:`dagger_instances`) each replay first
+    plays its prefix from the instance's start, then the plan from where the prefix ends; only the plan's
+    steps are kept, observed with the history the prefix left (the previous cells, the others' moves).
+    """
     from .benchmark import PlanPolicy, plan_actions
     from .envs.instances import InstancePool
     from .evaluation import greedy_rollout
 
     env = B.make_env(cfg, num_envs=len(instances), seed=0, source=InstancePool(instances, sequential=True, pad=True))
-    rollout, final = greedy_rollout(PlanPolicy(plan_actions(chunk_plans, env.num_agents), env.factored), env)
-    for b, plan in enumerate(chunk_plans):
-        soc = int(final["arrival_step"][b].sum())
+    actions = plan_actions(chunk_plans, env.num_agents)
+    skip = torch.zeros(len(instances), dtype=torch.long)
+    if prefixes is not None:
+        skip = torch.tensor([len(p) for p in prefixes], dtype=torch.long)
+        joined = torch.full((len(instances), int(skip.max()) + actions.shape[1], env.num_agents), 4, dtype=torch.long)
+        for b, prefix in enumerate(prefixes):
+            joined[b, : len(prefix)] = prefix
+            joined[b, len(prefix): len(prefix) + actions.shape[1]] = actions[b]
+        actions = joined
+    rollout, final = greedy_rollout(PlanPolicy(actions, env.factored), env)
+    for b, plan in enumerate(chunk_plans):  # the plan's cost: each agent's last arrival after the prefix
+        soc = int((final["arrival_step"][b] - skip[b]).clamp_min(0).sum())
         if not bool(final["at_goal"][b].all()) or soc != plan.sum_of_costs:
             raise RuntimeError(f"the {plan.algorithm} plan of instance {b} replays to SOC {soc} with every agent "
                                f"on its goal: {bool(final['at_goal'][b].all())}, not to its {plan.sum_of_costs}")
     done = rollout["next", "done"].squeeze(-1)
-    valid = (done.cumsum(1) - done.long()) == 0  # the steps up to and including each episode's last
+    steps = torch.arange(done.shape[1]).expand_as(done)
+    valid = ((done.cumsum(1) - done.long()) == 0) & (steps >= skip.unsqueeze(1))  # the plan's steps, to the last
     return rollout[valid].select(*keys)
 
 
@@ -235,15 +261,17 @@ def build(cfg, out: Path) -> dict:
         instances = draw_instances(source, count, generator)  # every shard is drawn, so a resume draws the same
         if k < len(manifest["shards"]):
             continue
-        start = time.perf_counter()
+        start, starts, prefixes = time.perf_counter(), instances, None
         if actor is not None:  # its own generator per shard, so a resume draws the same states
-            instances = dagger_instances(cfg, instances, actor, torch.Generator().manual_seed(cfg.seed * 100003 + k))
+            instances, prefixes = dagger_instances(cfg, starts, actor,
+                                                   torch.Generator().manual_seed(cfg.seed * 100003 + k))
         rollout_seconds, start = time.perf_counter() - start, time.perf_counter()
         chunk_plans = plan_chunk(instances, cfg)
         seconds = time.perf_counter() - start
-        solved = [b for b, p in enumerate(chunk_plans) if p.solved and p.makespan <= cfg.env.max_steps]
-        data = replay_plans(cfg, [instances[b] for b in solved], [chunk_plans[b] for b in solved], keys) \
-            if solved else None
+        offset = [0 if prefixes is None else len(prefixes[b]) for b in range(count)]
+        solved = [b for b, p in enumerate(chunk_plans) if p.solved and offset[b] + p.makespan <= cfg.env.max_steps]
+        data = replay_plans(cfg, [starts[b] for b in solved], [chunk_plans[b] for b in solved], keys,
+                            None if prefixes is None else [prefixes[b] for b in solved]) if solved else None
         name = f"shard-{k:05d}"
         shutil.rmtree(out / name, ignore_errors=True)  # a shard a stopped run left without its manifest entry
         if data is not None:

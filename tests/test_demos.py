@@ -136,7 +136,15 @@ def test_dagger_plans_from_configurations_the_policy_reached(fov_demos, dagger_r
                                torch.as_tensor(inst.goals).expand(steps, *inst.goals.shape)).tolist()
         assert planned[b] in hashes
         later += hashes.index(planned[b]) > 0
+        if b == 0:
+            first = rollout[0, hashes.index(planned[0])]
     assert later >= 6, "t = 0 only where an episode lasts one step"
+    # The first stored step is the state the policy saw there, history planes included, not a fresh reset's.
+    assert manifest["solved"] == 8
+    rb, _, _ = load_demos(out, cfg)
+    stored = rb._transform(rb.storage._storage[:1].clone())[0]
+    for key in [("agents", "observation"), ("agents", "scalars")]:
+        assert torch.equal(stored[key], first[key]), key
 
 
 def test_dagger_round_loads_with_the_rounds_it_aggregates(fov_demos, dagger_round, tmp_path):
