@@ -83,7 +83,7 @@ pretrain:
   batch_size: 256
   log_interval: 100
 demos:
-  path: /work/runs/demos_mixed_dagger1
+  path: /work/runs/demos_mixed_dagger1h
   holdout: 0.05
   ratio: 0.0
   ratio_final: null

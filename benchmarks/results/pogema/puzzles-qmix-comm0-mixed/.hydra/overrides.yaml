@@ -1,0 +1,4 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/qmix-comm0-mixed
+- workers=2
+- progress=false

@@ -1,0 +1,4 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/vdn-comm0-mixed
+- workers=2
+- progress=false

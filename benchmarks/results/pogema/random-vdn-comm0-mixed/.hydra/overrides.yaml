@@ -1,0 +1,4 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/vdn-comm0-mixed
+- workers=2
+- progress=false
