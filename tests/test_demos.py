@@ -165,6 +165,17 @@ def test_dagger_round_loads_with_the_rounds_it_aggregates(fov_demos, dagger_roun
                         f"dagger.base={other}"), tmp_path / "d")
 
 
+def test_dagger_round_of_a_joint_dqn_run(trained_run, tmp_path):
+    """The seed's centralized design: its joint actions are decoded into the per-agent moves the replay plays."""
+    out = tmp_path / "joint"
+    cfg = demos_cfg(out, "experiment=random_10x10", "instances=6", "chunk=6", "planner=cbs",
+                    f"dagger.policy={trained_run.run_dir}")
+    manifest = build(cfg, out)  # each replay is checked against its plan's SOC inside
+    assert manifest["config"]["action_mode"] == "joint" and manifest["solved"] >= 5 and manifest["transitions"] > 0
+    rb, _, _ = load_demos(out, compose_train("experiment=random_10x10"))
+    assert len(rb) == manifest["transitions"]
+
+
 @pytest.mark.parametrize("algo", ["dqn", "iql", "vdn", "qmix"])
 def test_replay_keys_come_in_one_order(algo):
     """Sorted, not the loss's set order, which string hashing changes from one process to the next."""
