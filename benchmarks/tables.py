@@ -354,6 +354,7 @@ TABLES = {
     "per-agent:table": (README, per_agent_table),
     "per-agent-mixers:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_mixers.json")),
     "per-agent-dagger:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_dagger.json")),
+    "per-agent-dagger2:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_dagger2.json")),
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),
     "replay-memory:table": (RESULTS_MD, replay_memory_table),
