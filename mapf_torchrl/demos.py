@@ -180,7 +180,8 @@ def dagger_instances(cfg, instances: list[Instance], actor, generator) -> tuple[
     length = torch.where(done.any(1), done.long().argmax(1) + 1, done.shape[1])
     u = torch.rand(len(instances), generator=generator)
     t = torch.where(length > 1, 1 + (u * (length - 1)).long(), 0).tolist()
-    reached = [Instance(inst.grid, rollout["positions"][b, t[b]].numpy(), inst.goals) for b, inst in enumerate(instances)]
+    reached = [Instance(inst.grid, rollout["positions"][b, t[b]].numpy(), inst.goals)
+               for b, inst in enumerate(instances)]
     return reached, [actions[b, : t[b]] for b in range(len(instances))]
 
 
@@ -189,7 +190,7 @@ def replay_plans(cfg, instances: list[Instance], chunk_plans: list, keys, prefix
 
     With ``prefixes`` (per instance ``(t, n)`` per-agent actions, :func:`dagger_instances`) each replay first
     plays its prefix from the instance's start, then the plan from where the prefix ends; only the plan's
-    steps are kept, observed with the history the prefix left (the previous cells, the others' moves).
+    steps are kept, observed with the history the prefix left (the previous-cells plane).
     """
     from .benchmark import PlanPolicy, plan_actions
     from .envs.instances import InstancePool
@@ -332,8 +333,8 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer,
 
     ``holdout``: the fraction of transitions kept out of the buffer (the last ones, so whole instances but at most
     one), returned decoded for an accuracy; ``None`` at 0. A DAgger round (``dagger.base``) comes with the
-    rounds it aggregates, its own transitions first, so the held-out ones are the base's, as without it. Rewards come scaled by ``reward_scale``, as the
-    learner sees those it collects.
+    rounds it aggregates, its own transitions first, so the held-out ones are the base's, as without it.
+    Rewards come scaled by ``reward_scale``, as the learner sees those it collects.
 
     Raises:
         ValueError: ``path`` holds no manifest or no transitions, or was made with another observation, reward,
@@ -346,7 +347,8 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer,
         wrong = {k: (manifest["config"].get(k), v) for k, v in want.items() if manifest["config"].get(k) != v}
         if wrong:
             raise ValueError(f"demos.path={where} was made with " + ", ".join(
-                f"{k}={a} (this run: {b})" for k, (a, b) in wrong.items()) + ": make demonstrations with the run's config")
+                f"{k}={a} (this run: {b})" for k, (a, b) in wrong.items())
+                + ": make demonstrations with the run's config")
         shards += [TensorDict.load_memmap(where / s["name"]).to_tensordict()
                    for s in manifest["shards"] if s["transitions"]]
     manifest = rounds[0][1]

@@ -261,6 +261,7 @@ def test_demo_ratio_decays_linearly():
     (["env=seed_2", "planner=astar", "out={tmp}/d"], "planner=astar"),
     (["env=pogema", "env.set=puzzles", "out={tmp}/d"], "never from the benchmark's"),
     (["env=seed_2", "dagger.policy=pretrained", "out={tmp}/d"], "dagger.policy=pretrained plays observation=fov"),
+    (["env=seed_2", "dagger.policy={tmp}/nowhere", "out={tmp}/d"], "dagger.policy="),
     (["env=seed_2", "dagger.base={tmp}", "out={tmp}/d"], "give dagger.policy=<run dir> too"),
     (["env=seed_2", "dagger.policy=pretrained", "dagger.base={tmp}", "out={tmp}/d"], "dagger.base="),
 ])
