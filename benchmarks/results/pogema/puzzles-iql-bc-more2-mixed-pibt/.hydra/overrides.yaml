@@ -1,0 +1,5 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-bc-more2-mixed
+- shield=pibt
+- workers=2
+- progress=false
