@@ -1,0 +1,4 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql-bc-dagger2-mixed
+- workers=2
+- progress=false
