@@ -109,8 +109,15 @@ def _dagger_base(cfg) -> None:
     base = cfg.dagger.base
     if base is not None and cfg.dagger.policy is None:
         raise ValueError(f"dagger.base={base} aggregates a DAgger round: give dagger.policy=<run dir> too")
-    if base is not None and not (Path(base) / MANIFEST).is_file():
-        raise ValueError(f"dagger.base={base}: no {MANIFEST} there (make one with python -m mapf_torchrl.demos)")
+    if base is not None:
+        read_manifest(Path(base), "dagger.base")
+
+
+def read_manifest(path: Path, key: str) -> dict:
+    """The manifest of the demonstrations in ``path``; a ``ValueError`` naming option ``key`` where there is none."""
+    if not (path / MANIFEST).is_file():
+        raise ValueError(f"{key}={path}: no {MANIFEST} there (make one with python -m mapf_torchrl.demos)")
+    return json.loads((path / MANIFEST).read_text())
 
 
 def demo_config(cfg) -> dict:
@@ -247,7 +254,7 @@ def build(cfg, out: Path) -> dict:
                              "resume with the same settings, or choose another out=")
         manifest = {**done, "instances": cfg.instances}
     if cfg.dagger.base is not None:
-        base = json.loads((Path(cfg.dagger.base) / MANIFEST).read_text())
+        base = read_manifest(Path(cfg.dagger.base), "dagger.base")
         mismatch = [k for k in ("config", "keys") if base.get(k) != manifest[k]]
         if mismatch:
             raise ValueError(f"dagger.base={cfg.dagger.base} holds demonstrations of another "
@@ -308,11 +315,9 @@ def _rounds(path: Path) -> list[tuple[Path, dict]]:
     """``path``'s manifest, then those of the DAgger bases it aggregates, each once."""
     chain = []
     while path is not None:
-        if not (path / MANIFEST).is_file():
-            raise ValueError(f"demos.path={path}: no {MANIFEST} there (make one with python -m mapf_torchrl.demos)")
         if any(path.resolve() == p.resolve() for p, _ in chain):
             break
-        manifest = json.loads((path / MANIFEST).read_text())
+        manifest = read_manifest(path, "demos.path")
         chain.append((path, manifest))
         base = (manifest.get("dagger") or {}).get("base")
         path = None if base is None else Path(base)
