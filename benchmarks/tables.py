@@ -29,6 +29,9 @@ README = ROOT / "README.md"
 RESULTS_MD = ROOT / "benchmarks" / "RESULTS.md"
 #: Published rows shown in the README's compact table (RESULTS.md shows them all).
 README_PUBLISHED = ("LaCAM", "SCRIMP", "DCC", "MAPF-GPT-DDG-2M", "MAPF-GPT-2M", "QPLEX", "IQL")
+#: Our policies in the README's headline table, pure and with each execution option (RESULTS.md shows every run):
+#: the shipped per-agent model (``policy=pretrained``), the seed's joint dqn, the no-learning rule, our planner.
+README_POLICIES = ("iql-bc-dagger2-mixed", "dqn-bc-small", "rule", "lacam")
 
 
 #: The results files the renderers have read (tests/test_readme.py checks that each is committed).
@@ -115,28 +118,49 @@ def families(results: list[dict]) -> dict[str, dict[int, dict]]:
     return {family.replace("-n*", "-n" + "/".join(members[family])): by_n for family, by_n in rows.items()}
 
 
-def compact_table(suite: str, results: list[dict], published_names=README_PUBLISHED) -> list[str]:
-    """Rows: our runs, then published algorithms; columns: agent counts; cell: CSR (SoC over the reference)."""
+def published_rows(results: list[dict]) -> dict[str, dict[int, dict]]:
+    """``{published algorithm: {agent count: summary}}``. Each result holds the published rows of its own
+    agent counts, their SoC over that result's reference plans; each count's come from the result with the
+    most reference plans there (the first by directory on a tie), whichever of them a table shows."""
+    def references(r: dict, n: int) -> int:
+        return sum(row.get("ref_SoC") is not None for row in r["rows"] if row["num_agents"] == n)
+
+    published: dict[str, dict[int, dict]] = {}
+    for n in sorted({s["num_agents"] for r in results for s in r["summary"]}):
+        source = max((r for r in results if any(s["num_agents"] == n for s in r["summary"])),
+                     key=lambda r: references(r, n))  # max keeps the first of equals
+        for name, summary in source["published"].items():
+            published.setdefault(name, {}).update({s["num_agents"]: s for s in summary if s["num_agents"] == n})
+    return published
+
+
+def compact_table(suite: str, results: list[dict], published_names=README_PUBLISHED,
+                  published_from: list[dict] | None = None) -> list[str]:
+    """Rows: our runs, then published algorithms (:func:`published_rows` of ``published_from``, default
+    ``results``); columns: agent counts; cell: CSR (SoC over the reference)."""
     counts = sorted({s["num_agents"] for r in results for s in r["summary"]})
     lines = [f"| `{suite}` | " + " | ".join(f"{n} agents" for n in counts) + " |",
              "|---|" + "---|" * len(counts)]
     for label, by_n in families(results).items():
         lines.append(f"| **{label}** | " + " | ".join(cell(by_n.get(n)) for n in counts) + " |")
-    published: dict[str, dict[int, dict]] = {}  # each result holds the published rows of its own agent counts
-    for r in results:
-        for name, summary in r["published"].items():
-            published.setdefault(name, {}).update({s["num_agents"]: s for s in summary})
+    published = published_rows(published_from or results)
     for name in published_names or sorted(published):
         if name in published:
             lines.append(f"| {name} (published) | " + " | ".join(cell(published[name].get(n)) for n in counts) + " |")
     return lines
 
 
+def policy_name(result: dict) -> str:
+    """The run's policy without its directory and ``-n<k>`` family suffix: ``dqn-bc-small``, ``rule``."""
+    return FAMILY.sub("", Path(result["config"]["policy"]).name)
+
+
 def pogema_readme(runs) -> str:
     lines = []
     for suite in ("puzzles", "random", "mazes"):
         if suite in runs:
-            lines += compact_table(suite, runs[suite]) + [""]
+            headline = [r for r in runs[suite] if policy_name(r) in README_POLICIES]
+            lines += compact_table(suite, headline, published_from=runs[suite]) + [""]
     return "\n".join(lines)
 
 
@@ -157,7 +181,8 @@ def pogema_results(runs) -> str:
         lines += ["### The collision rules' cost", "",
                   f"`python benchmarks/env_throughput.py --skip-pogema --batch-sizes 1024 8192 --agents 2 4 "
                   f"--repeats 5 --collisions classic pogema` ({data['date'][:10]}, {data['machine']}):", "",
-                  "| B | n | classic agent-steps/s | pogema agent-steps/s | pogema / classic |", "|---|---|---|---|---|"]
+                  "| B | n | classic agent-steps/s | pogema agent-steps/s | pogema / classic |",
+                  "|---|---|---|---|---|"]
         for (b, n, rule), rate in rows.items():
             if rule == "classic" and (b, n, "pogema") in rows:
                 other = rows[(b, n, "pogema")]
@@ -225,14 +250,24 @@ def shortest_path_table() -> str:
     return "\n".join(lines) + "\n"
 
 
-def per_agent_table(name: str = "per_agent_random_10x10.json") -> str:
-    """Per-agent runs on held-out random 10×10 at several agent counts, pure and shielded (``per_agent_eval.py``)."""
-    data = read_result(name)
-    policies = list(dict.fromkeys(r["policy"] for r in data["rows"]))
-    rows = {(r["agents"], r["policy"], r["shield"]): r for r in data["rows"]}
-    trained = {r["policy"]: r for r in data["rows"] if r.get("run")}
-    lines = [f"{measured(data)}: {data['args']['episodes']} held-out instances per agent count (seed "
-             f"{data['args']['seed']}), success / SOC over the CBS optimum, pure greedy policy; in brackets through "
+def per_agent_table(*names: str, only: dict[str, tuple[str, ...]] | None = None) -> str:
+    """Per-agent runs on held-out random 10×10 at several agent counts, pure and shielded (``per_agent_eval.py``).
+
+    Several results files (each measured on the same held-out set) make one table, their columns side by side;
+    ``only`` keeps, for a file, just the named policies.
+    """
+    names = names or ("per_agent_random_10x10.json",)
+    rows, trained, captions, policies = {}, {}, [], []
+    for name in names:
+        data = read_result(name)
+        keep = (only or {}).get(name)
+        mine = [r for r in data["rows"] if keep is None or r["policy"] in keep]
+        policies += [p for p in dict.fromkeys(r["policy"] for r in mine) if p not in policies]
+        rows.update({(r["agents"], r["policy"], r["shield"]): r for r in mine})
+        trained.update({r["policy"]: (r, data) for r in mine if r.get("run")})
+        captions.append(f"{measured(data)}: {data['args']['episodes']} held-out instances per agent count (seed "
+                        f"{data['args']['seed']})")
+    lines = [";\n".join(captions) + ". Success / SOC over the CBS optimum, pure greedy policy; in brackets through "
              "`shield=pibt`, a hybrid reported apart:", "",
              "| agents | " + " | ".join(policies) + " |", "|---|" + "---|" * len(policies)]
 
@@ -242,10 +277,11 @@ def per_agent_table(name: str = "per_agent_random_10x10.json") -> str:
         soc = "–" if row["soc_ratio"] is None else f"{row['soc_ratio']:.3f}"
         return f"{row['success_rate']:.3f} / {soc}"
 
-    for n in sorted({r["agents"] for r in data["rows"]}):
+    for n in sorted({n for n, _, _ in rows}):
         cells = [f"{pair(rows.get((n, p, None)))} ({pair(rows.get((n, p, 'pibt')))})" for p in policies]
         lines.append(f"| {n} | " + " | ".join(cells) + " |")
-    def how(policy: str, r: dict) -> str:
+
+    def how(policy: str, r: dict, data: dict) -> str:
         run = json.loads(read_path(ROOT / next(d for d in data["args"]["runs"] if Path(d).name == r["run"])
                                    / "eval.json"))
         bc = (f"BC {run['pretrain_steps']:,} steps on {run['demo_transitions']:,} demonstrations, then "
@@ -254,7 +290,7 @@ def per_agent_table(name: str = "per_agent_random_10x10.json") -> str:
         return f"{policy}: {r['model']}{rounds}, {bc}{r['train_frames']:,} frames, {r['train_seconds'] / 60:.0f} min"
 
     if trained:
-        lines += ["", "Trained: " + "; ".join(how(p, r) for p, r in trained.items()) + "."]
+        lines += ["", "Trained: " + "; ".join(how(p, *rd) for p, rd in trained.items()) + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -300,9 +336,10 @@ def update_cost_comm_table() -> str:
     algos = list(dict.fromkeys(r["algo"] for r in data["rows"]))
     rows = {(r["algo"], r["agents"]): r for r in data["rows"]}
     load = ", ".join(f"{x:.2f}" for x in data["load_average_at_start"])
+    shared = data["load_average_at_start"][0] > 1.5
+    busy = " (other jobs shared the 2 cores, so the times are pessimistic)" if shared else ""
     lines = [f"{measured(data)}: random 10×10, batch {data['rows'][0]['batch_size']}, {data['threads']} thread(s), "
-             f"mean of {data['updates']} updates; load average {load} at the start"
-             f"{' (other jobs shared the 2 cores, so the times are pessimistic)' if data['load_average_at_start'][0] > 1.5 else ''}:",
+             f"mean of {data['updates']} updates; load average {load} at the start{busy}:",
              "", "| agents | " + " | ".join(f"`{a}` ms / update | `{a}` peak RSS MiB" for a in algos) + " |",
              "|---:|" + "---:|---:|" * len(algos)]
     for n in sorted({n for _, n in rows}):
@@ -316,7 +353,8 @@ def replay_memory_table() -> str:
     """RESULTS.md: replay bytes per transition, float32 against the uint8 codec (``replay_memory.py``)."""
     data = read_result("replay_memory.json")
     lines = [f"{measured(data)}:", "",
-             "| algo | agents | map | bytes / transition, float32 | uint8 planes | ratio | GiB at 100k, float32 | uint8 |",
+             "| algo | agents | map | bytes / transition, float32 | uint8 planes | ratio | GiB at 100k, float32 "
+             "| uint8 |",
              "|---|---:|---|---:|---:|---:|---:|---:|"]
     lines += [f"| `{r['algo']}` | {r['agents']} | {r['map']} | {r['float32_bytes']:,} | {r['compact_bytes']:,} | "
               f"{r['ratio']:.2f} | {r['gib_at_default_capacity_float32']:.2f} | "
@@ -338,7 +376,8 @@ def compile_cost_table() -> str:
         base = off[r["run"]]
         up, fps = base["ms_per_update"] / r["ms_per_update"], r["steady_frames_per_s"] / base["steady_frames_per_s"]
         lines.append(f"| `{' '.join(r['overrides']) or 'defaults (seed_2)'}` | {r['mode'] or 'off'} "
-                     f"| {r['first_batch_s']:.1f} | {r['ms_per_update']:.1f} | {up:.2f}× | {r['ms_per_collected_batch']:.0f} "
+                     f"| {r['first_batch_s']:.1f} | {r['ms_per_update']:.1f} | {up:.2f}× "
+                     f"| {r['ms_per_collected_batch']:.0f} "
                      f"| {r['steady_frames_per_s']:,.0f} | {fps:.2f}× | {r['frames_per_s_all_batches']:,.0f} |")
     return "\n".join(lines) + "\n"
 
@@ -349,9 +388,11 @@ TABLES = {
     "pogema:results": (RESULTS_MD, lambda: pogema_results(load_runs())),
     "throughput:table": (README, throughput_table),
     "shortest-path:table": (README, shortest_path_table),
-    "update-cost:table": (README, update_cost_table),
+    "update-cost:table": (RESULTS_MD, update_cost_table),
     "compile-cost:table": (README, compile_cost_table),
-    "per-agent:table": (README, per_agent_table),
+    "per-agent:table": (README, lambda: per_agent_table(
+        "per_agent_random_10x10.json", "per_agent_random_10x10_dagger2.json",
+        only={"per_agent_random_10x10_dagger2.json": ("iql iql-bc-dagger2-mixed",)})),
     "per-agent-mixers:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_mixers.json")),
     "per-agent-dagger:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_dagger.json")),
     "per-agent-dagger2:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_dagger2.json")),

@@ -10,7 +10,8 @@ ROOT = Path(__file__).resolve().parent.parent
 def ci_commands() -> list[str]:
     """The project's install and test command lines of .ci/run (not its venv or torch set-up)."""
     lines = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
-    return [line for line in lines if line and not line.startswith("#") and ("pip install -e" in line or "pytest" in line)]
+    return [line for line in lines
+            if line and not line.startswith("#") and ("pip install -e" in line or "pytest" in line)]
 
 
 def load_tables():
@@ -75,3 +76,30 @@ def test_a_family_of_joint_runs_is_one_row_with_each_count_from_its_own_network(
     rows = tables.families(results)
     assert list(rows) == ["dqn bc-n3/2", "dqn bc-n3/2 + loop_break", "iql bc-mixed"]
     assert {n: s["CSR"] for n, s in rows["dqn bc-n3/2"].items()} == {3: 0.3, 2: 0.2}
+
+
+def test_published_rows_come_from_the_result_with_most_references_whichever_rows_are_shown():
+    tables = load_tables()
+
+    def result(name: str, refs: int) -> dict:
+        rows = [{"num_agents": 8, "ref_SoC": 10.0 if i < refs else None} for i in range(4)]
+        return {"label": name, "summary": [{"num_agents": 8, "CSR": 1.0}], "rows": rows,
+                "published": {"DCC": [{"num_agents": 8, "CSR": 0.9, "SoC_over_ref": 1.0 + refs / 100}]}}
+
+    few, most, also_most = result("a", 1), result("b", 3), result("c", 3)
+    assert tables.published_rows([few, most, also_most])["DCC"][8]["SoC_over_ref"] == 1.03
+    assert tables.published_rows([also_most, most, few])["DCC"][8] is also_most["published"]["DCC"][0]
+    headline = tables.compact_table("random", [few], published_from=[few, most])
+    assert headline[-1] == "| DCC (published) | 0.900 (1.03) |"
+
+
+def test_every_link_into_results_md_names_one_of_its_headings():
+    import re
+
+    def slug(heading: str) -> str:  # GitHub's anchors: lower case, punctuation dropped, spaces to hyphens
+        return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+    results = (ROOT / "benchmarks" / "RESULTS.md").read_text().splitlines()
+    anchors = {slug(line.lstrip("#")) for line in results if line.startswith("#")}
+    links = re.findall(r"RESULTS\.md#([^)\s]+)\)", (ROOT / "README.md").read_text())
+    assert links and not sorted(set(links) - anchors), sorted(set(links) - anchors)

@@ -81,9 +81,9 @@ pretrain:
   name: bc
   steps: 1200
   batch_size: 256
-  log_interval: 300
+  log_interval: 100
 demos:
-  path: /work/runs/demos_mixed
+  path: /work/runs/demos_mixed_dagger2
   holdout: 0.05
   ratio: 0.0
   ratio_final: null
@@ -91,6 +91,10 @@ demos:
   margin: 0.8
   margin_weight: 1.0
   l2: 1.0e-05
+compile:
+  enabled: false
+  mode: null
+  cudagraphs: false
 seed: 0
 threads: 1
 total_frames: 1024
@@ -111,5 +115,5 @@ stop_soc_ratio: 1.03
 stop_success_rate: 0.99
 time_limit_s: 1800.0
 checkpoint_interval: 51200
-progress: false
+progress: true
 resume: null
