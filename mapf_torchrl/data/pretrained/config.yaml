@@ -1,9 +1,9 @@
-device: cpu
+device: auto
 loop_break: false
 loop_escape: value
 cbs_time_limit: 2.0
 reference_fallback: LaCAM
-gif: false
+gif: true
 env:
   kind: random
   num_agents: 8
@@ -79,7 +79,7 @@ collector:
   num_workers: 2
 pretrain:
   name: bc
-  steps: 1200
+  steps: 7200
   batch_size: 256
   log_interval: 100
 demos:

@@ -1,0 +1,4 @@
+- suite=mazes
+- policy=benchmarks/results/pogema/runs/iql-bc3600-dagger2-mixed
+- reference=none
+- progress=false
