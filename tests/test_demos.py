@@ -128,7 +128,7 @@ def test_dagger_plans_from_configurations_the_policy_reached(fov_demos, dagger_r
     rollout, _ = greedy_rollout(dagger_policy(cfg, env), env)
     done = rollout["next", "done"].squeeze(-1)
     planned = manifest["shards"][0]["hashes"]
-    later = 0
+    later, seen = 0, []
     for b, inst in enumerate(drawn):  # each planned start is a configuration of b's episode, before its last step
         steps = int(done[b].long().argmax()) + 1 if bool(done[b].any()) else done.shape[1]
         reached = rollout["positions"][b, :steps]
@@ -136,15 +136,20 @@ def test_dagger_plans_from_configurations_the_policy_reached(fov_demos, dagger_r
                                torch.as_tensor(inst.goals).expand(steps, *inst.goals.shape)).tolist()
         assert planned[b] in hashes
         later += hashes.index(planned[b]) > 0
-        if b == 0:
-            first = rollout[0, hashes.index(planned[0])]
+        if hashes.count(planned[b]) == 1 and hashes.index(planned[b]) > 0:
+            # reached once, after a step that moved someone: the previous-cells plane tells it from a reset
+            seen.append(rollout[b, hashes.index(planned[b])])
     assert later >= 6, "t = 0 only where an episode lasts one step"
-    # The first stored step is the state the policy saw there, history planes included, not a fresh reset's.
-    assert manifest["solved"] == 8
+    # Each instance's first stored step is the state the policy saw there, history planes included, not a
+    # fresh reset's. (An agent that waits in place repeats a configuration: those are left out above.)
+    assert manifest["solved"] == 8 and len(seen) >= 4
     rb, _, _ = load_demos(out, cfg)
-    stored = rb._transform(rb.storage._storage[:1].clone())[0]
-    for key in [("agents", "observation"), ("agents", "scalars")]:
-        assert torch.equal(stored[key], first[key]), key
+    stored = rb._transform(rb.storage._storage[: manifest["transitions"]].clone())
+    for state in seen:
+        same = torch.ones(len(stored), dtype=torch.bool)
+        for key in [("agents", "observation"), ("agents", "scalars")]:
+            same &= (stored[key] == state[key]).flatten(1).all(1)
+        assert same.any(), "no stored step shows the policy's own observation there"
 
 
 def test_dagger_round_loads_with_the_rounds_it_aggregates(fov_demos, dagger_round, tmp_path):
