@@ -36,6 +36,13 @@ def test_shipped_model_is_the_committed_run_with_only_what_playing_needs():
         assert torch.equal(weight, source.checkpoint["actor"][name]), name
 
 
+def test_the_readme_headline_table_shows_the_shipped_model():
+    from test_readme import load_tables
+
+    assert load_tables().README_POLICIES[0] == SHIPPED_FROM.name
+    assert SHIPPED_FROM.name in (PRETRAINED_DIR / "MODEL.md").read_text()
+
+
 def test_an_exported_model_is_not_resumed(tmp_path):
     from mapf_torchrl.train import train
 
