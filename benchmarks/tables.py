@@ -398,6 +398,7 @@ TABLES = {
     "per-agent-dagger2:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_dagger2.json")),
     "per-agent-bc-steps:table": (RESULTS_MD, lambda: per_agent_table(
         "per_agent_random_10x10_dagger2.json", "per_agent_random_10x10_bc_steps.json",
+        "per_agent_random_10x10_bc_long.json",
         only={"per_agent_random_10x10_dagger2.json": ("iql iql-bc-dagger2-mixed",)})),
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),
