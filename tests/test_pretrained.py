@@ -18,9 +18,9 @@ from mapf_torchrl.runs import PLAY_KEYS, PRETRAINED_DIR, export_run, load_run, p
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The committed run the package's model was exported from (its MODEL.md says how it was trained).
-SHIPPED_FROM = ROOT / "benchmarks" / "results" / "pogema" / "runs" / "iql-bc7200-dagger2-mixed"
+SHIPPED_FROM = ROOT / "benchmarks" / "results" / "pogema" / "runs" / "iql-bc14400-dagger2-mixed"
 #: Its committed POGEMA result (the README's row), played before the export.
-SHIPPED_PUZZLES = ROOT / "benchmarks" / "results" / "pogema" / "puzzles-iql-bc7200-dagger2-mixed" / "benchmark.json"
+SHIPPED_PUZZLES = ROOT / "benchmarks" / "results" / "pogema" / "puzzles-iql-bc14400-dagger2-mixed" / "benchmark.json"
 
 
 def test_shipped_model_is_the_committed_run_with_only_what_playing_needs():

@@ -79,7 +79,7 @@ collector:
   num_workers: 2
 pretrain:
   name: bc
-  steps: 7200
+  steps: 14400
   batch_size: 256
   log_interval: 100
 demos:

@@ -1,0 +1,4 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-bc14400-dagger2-mixed
+- shield=pibt
+- progress=false

@@ -1,0 +1,3 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql-bc14400-dagger2-mixed
+- progress=false
