@@ -7,6 +7,6 @@ defaults:
 
 hydra:
   run:
-    dir: outputs/benchmark/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/benchmark/${now:%Y-%m-%d_%H-%M-%S-%f}  # with microseconds: two runs never share a directory
   job:
     chdir: false

@@ -8,6 +8,6 @@ defaults:
 
 hydra:
   run:
-    dir: ${mapf_evaluate_root:}/${now:%Y-%m-%d_%H-%M-%S}  # <run_dir>/evaluate, or outputs/evaluate/pretrained
+    dir: ${mapf_evaluate_root:}/${now:%Y-%m-%d_%H-%M-%S-%f}  # <run_dir>/evaluate, or outputs/evaluate/pretrained; µs: never shared
   job:
     chdir: false
