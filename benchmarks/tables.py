@@ -31,7 +31,8 @@ RESULTS_MD = ROOT / "benchmarks" / "RESULTS.md"
 README_PUBLISHED = ("LaCAM", "SCRIMP", "DCC", "MAPF-GPT-DDG-2M", "MAPF-GPT-2M", "QPLEX", "IQL")
 #: Our policies in the README's headline table, pure and with each execution option (RESULTS.md shows every run):
 #: the shipped per-agent model (``policy=pretrained``), the seed's joint dqn, the no-learning rule, our planner.
-README_POLICIES = ("iql-bc14400-dagger2-mixed", "dqn-bc-small", "rule", "lacam")
+SHIPPED_RUN = "iql-bc14400-dagger2-mixed"  #: the run ``policy=pretrained`` was exported from (its MODEL.md)
+README_POLICIES = (SHIPPED_RUN, "dqn-bc-small", "rule", "lacam")
 
 
 #: The results files the renderers have read (tests/test_readme.py checks that each is committed).
@@ -392,7 +393,7 @@ TABLES = {
     "compile-cost:table": (README, compile_cost_table),
     "per-agent:table": (README, lambda: per_agent_table(
         "per_agent_random_10x10.json", "per_agent_random_10x10_bc_long.json",
-        only={"per_agent_random_10x10_bc_long.json": ("iql iql-bc14400-dagger2-mixed",)})),
+        only={"per_agent_random_10x10_bc_long.json": (f"iql {SHIPPED_RUN}",)})),
     "per-agent-mixers:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_mixers.json")),
     "per-agent-dagger:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_dagger.json")),
     "per-agent-dagger2:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_dagger2.json")),

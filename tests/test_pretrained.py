@@ -39,7 +39,8 @@ def test_shipped_model_is_the_committed_run_with_only_what_playing_needs():
 def test_the_readme_headline_table_shows_the_shipped_model():
     from test_readme import load_tables
 
-    assert load_tables().README_POLICIES[0] == SHIPPED_FROM.name
+    tables = load_tables()
+    assert tables.SHIPPED_RUN == tables.README_POLICIES[0] == SHIPPED_FROM.name
     assert SHIPPED_FROM.name in (PRETRAINED_DIR / "MODEL.md").read_text()
 
 
