@@ -363,6 +363,8 @@ class PretrainConfig:
     name: str = ranged("none", one_of(registry("pretrain", "PRETRAINERS")))
     steps: int = ranged(2000, COUNT)  #: optimizer steps on demonstrations
     batch_size: int = ranged(256, COUNT)  #: transitions per step
+    #: the learning rate over the steps: constant (lr), or cosine from lr to 0 at the last step
+    schedule: str = ranged("constant", one_of(registry("pretrain", "LR_SCHEDULES")))
     log_interval: int = ranged(100, COUNT)  #: steps between logged loss / accuracy
 
 

@@ -3,7 +3,9 @@
 ``pretrain=bc``: behaviour cloning, the cross-entropy of the actor's Q-values, read as logits, against the
 expert's actions (per agent in the factored layout, over the 5ⁿ joint actions for ``dqn``), for
 ``pretrain.steps`` Adam steps of the learner's own optimizer on the demonstrations of ``demos.path``
-(:func:`mapf_torchrl.demos.load_demos`). The target network is then synced, so RL starts from the clone.
+(:func:`mapf_torchrl.demos.load_demos`), at a learning rate set by ``pretrain.schedule``
+(:data:`LR_SCHEDULES`). The target network is then synced and the rate restored, so RL starts from the clone
+at ``lr``.
 """
 
 from __future__ import annotations
@@ -38,10 +40,21 @@ def bc_accuracy(actor, data: TensorDictBase, batch: int = 1024) -> float:
     return hits / max(total, 1)
 
 
+def _cosine(optim, steps: int):
+    return torch.optim.lr_scheduler.CosineAnnealingLR(optim, T_max=steps)
+
+
+#: ``pretrain.schedule`` → ``(optimizer, steps) -> LR scheduler stepped after each step`` (constant: none).
+LR_SCHEDULES = {"constant": None, "cosine": _cosine}
+
+
 def bc_pretrain(cfg, learner, demos, holdout, logger) -> dict:
     """Behaviour cloning of the learner's actor; returns ``{"steps", "seconds", "loss", "accuracy", "holdout_accuracy"}``."""
     actor, optim = learner.actor, learner.optim
     start, stats = time.perf_counter(), {}
+    rates = [group["lr"] for group in optim.param_groups]
+    make_schedule = LR_SCHEDULES[cfg.pretrain.schedule]
+    schedule = None if make_schedule is None else make_schedule(optim, cfg.pretrain.steps)
     for step in range(1, cfg.pretrain.steps + 1):
         batch = demos.sample(cfg.pretrain.batch_size)
         logits, expert = action_logits(actor, batch)
@@ -52,11 +65,16 @@ def bc_pretrain(cfg, learner, demos, holdout, logger) -> dict:
             torch.nn.utils.clip_grad_norm_(actor.parameters(), learner.max_grad_norm)
         optim.step()
         if step % cfg.pretrain.log_interval == 0 or step == cfg.pretrain.steps:
-            stats = {"loss": float(loss.detach()), "accuracy": float((logits.argmax(-1) == expert).float().mean())}
+            stats = {"loss": float(loss.detach()), "accuracy": float((logits.argmax(-1) == expert).float().mean()),
+                     "lr": optim.param_groups[0]["lr"]}
             if holdout is not None:
                 stats["holdout_accuracy"] = bc_accuracy(actor, holdout)
             for k, v in stats.items():
                 logger.log_scalar(f"pretrain/{k}", v, step=step)
+        if schedule is not None:
+            schedule.step()
+    for group, rate in zip(optim.param_groups, rates):
+        group["lr"] = rate  # RL goes on at the configured rate
     with warnings.catch_warnings():  # TorchRL warns that the target was initialised (at build): it is re-synced
         warnings.simplefilter("ignore", UserWarning)
         learner.target.init_()  # the target network starts as the clone

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import shutil
 
 import pytest
@@ -223,6 +224,36 @@ def test_bc_clones_the_expert_on_a_fixed_instance(tmp_path):
     stats = bc_pretrain(cfg, learner, demos, None, Logger())
     assert bc_accuracy(learner.actor, every) == 1.0 > before
     assert stats["accuracy"] == logged["pretrain/accuracy"] == 1.0
+
+
+def test_cosine_schedule_decays_the_rate_and_restores_it_for_rl(tmp_path):
+    """pretrain.schedule=cosine: the logged rate falls from lr towards 0; the optimizer leaves BC at lr again."""
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.algorithms import get_algo
+    from mapf_torchrl.pretrain import bc_pretrain
+
+    out = tmp_path / "seed2"
+    build(demos_cfg(out, "env=seed_2", "instances=1", "planner=cbs"), out)
+    logged = {}
+
+    class Logger:
+        def log_scalar(self, name, value, step):
+            logged[(name, step)] = value
+
+    for schedule in ("constant", "cosine"):
+        cfg = compose_train("env=seed_2", "pretrain=bc", f"demos.path={out}", "pretrain.steps=8",
+                            "pretrain.batch_size=4", "pretrain.log_interval=4", f"pretrain.schedule={schedule}",
+                            "lr=0.002")
+        learner = get_algo(cfg).build(B.make_env(cfg, num_envs=1))
+        demos, _, _ = load_demos(out, cfg)
+        logged.clear()
+        bc_pretrain(cfg, learner, demos, None, Logger())
+        rates = [logged[("pretrain/lr", step)] for step in (4, 8)]
+        if schedule == "constant":
+            assert rates == [0.002, 0.002]
+        else:  # the rate of step s is lr * (1 + cos(pi (s - 1) / steps)) / 2
+            assert rates == pytest.approx([0.001 * (1 + math.cos(math.pi * s / 8)) for s in (3, 7)])
+        assert [g["lr"] for g in learner.optim.param_groups] == [0.002] * len(learner.optim.param_groups)
 
 
 def test_margin_term_by_hand():

@@ -4,4 +4,5 @@
 name: bc
 steps: 2000
 batch_size: 256
+schedule: constant  # or cosine: lr decays to 0 over the steps
 log_interval: 100
