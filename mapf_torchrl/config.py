@@ -323,7 +323,8 @@ class ReplayConfig:
 class DemosConfig:
     """Planner demonstrations a run learns from (made by ``python -m mapf_torchrl.demos``)."""
 
-    path: Optional[str] = None  #: a demonstrations dir (its manifest.json); null: none
+    #: a demonstrations dir (its manifest.json), or a list of them (any agent counts: [demos/a,demos/b]); null: none
+    path: Any = None
     #: held out of training, for the accuracy logged (the last transitions: whole instances but one)
     holdout: float = ranged(0.05, between(0, 1, hi_open=True))
     #: DQfD: the fraction of each update's batch drawn from the demonstrations (0: none, no margin term)
@@ -449,6 +450,9 @@ class TrainConfig(PlayConfig):
     checkpoint_interval: Optional[int] = ranged(51_200, optional(COUNT, "for no periodic checkpoint"))
     progress: bool = True
     resume: Optional[str] = None  #: a previous run dir to continue from its checkpoint.pt
+    #: a new run from another run's network weights (a run dir, or pretrained: the shipped model), e.g. to
+    #: fine-tune it on other demonstrations or maps; its optimizer, replay and counters start afresh
+    init: Optional[str] = None
 
 
 # --------------------------------------------------------------------------------------------- validation
@@ -611,12 +615,25 @@ def _cudagraphs_on_cuda(cfg) -> None:
 
 
 @cross_check(TrainConfig)
+def _init_or_resume(cfg) -> None:
+    if cfg.init is not None and cfg.resume is not None:
+        raise ValueError(f"init={cfg.init} starts a new run from weights, resume={cfg.resume} continues one: "
+                         "give one of them")
+
+
+@cross_check(TrainConfig)
 def _demos_for_pretraining(cfg) -> None:
     if cfg.pretrain.name != "none" and cfg.demos.path is None:
         raise ValueError(f"pretrain={cfg.pretrain.name} learns from demonstrations: give demos.path=<dir> "
                          "(python -m mapf_torchrl.demos makes one)")
-    if cfg.demos.path is not None and not Path(cfg.demos.path).is_dir():
-        raise ValueError(f"demos.path={cfg.demos.path}: no such directory")
+    path = cfg.demos.path
+    if path is not None:
+        paths = [path] if isinstance(path, str) else list(path) if OmegaConf.is_list(path) else None
+        if not paths or not all(isinstance(p, str) for p in paths):
+            raise ValueError(f"demos.path={path}: give a demonstrations dir or a list of them")
+        for p in paths:
+            if not Path(p).is_dir():
+                raise ValueError(f"demos.path={p}: no such directory")
     if cfg.demos.ratio > 0 and cfg.demos.path is None:
         raise ValueError(f"demos.ratio={cfg.demos.ratio} samples demonstrations: give demos.path=<dir>")
     if cfg.demos.ratio > 0 and (cfg.replay.name != "uniform" or cfg.n_steps > 1):

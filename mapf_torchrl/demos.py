@@ -53,8 +53,8 @@ import numpy as np
 import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
-from tensordict import TensorDict
-from torchrl.data import RandomSampler, TensorDictReplayBuffer, TensorStorage
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import RandomSampler, ReplayBufferEnsemble, TensorDictReplayBuffer, TensorStorage
 
 from . import builders as B
 from .algorithms import get_algo
@@ -333,46 +333,95 @@ def _bar(cfg, total: int, initial: int):
                 file=sys.stderr)
 
 
-def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer, TensorDict | None, dict]:
+class DemoEnsemble:
+    """Demonstrations of several agent counts, one TorchRL buffer each in a ``ReplayBufferEnsemble``.
+
+    ``sample(k)`` draws ``k`` transitions of one count, that count chosen in proportion to its share of the
+    transitions, so each stored transition is as likely as in one buffer. ``len`` counts them all.
+    """
+
+    def __init__(self, buffers: dict[int, TensorDictReplayBuffer]):
+        self.agents = sorted(buffers)  #: the agent counts, ascending
+        self.sizes = [len(buffers[n]) for n in self.agents]
+        self.ensemble = ReplayBufferEnsemble(*(buffers[n] for n in self.agents),
+                                             p=[size / sum(self.sizes) for size in self.sizes], num_buffer_sampled=1)
+
+    def __len__(self) -> int:
+        return sum(self.sizes)
+
+    def sample(self, k: int) -> TensorDictBase:
+        return self.ensemble.sample(k)[0]  # the ensemble stacks the buffers it drew from: one here
+
+
+def demo_paths(path) -> list[Path]:
+    """``demos.path`` as a list: one directory, or a list of them."""
+    return [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
+
+
+def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer | DemoEnsemble,
+                                                          TensorDict | list[TensorDict] | None, dict]:
     """The demonstrations in ``path``: a replay buffer (``sample(k)`` decodes), the held-out ones, the manifest.
 
-    ``holdout``: the fraction of transitions kept out of the buffer (the last ones, so whole instances but at most
-    one), returned decoded for an accuracy; ``None`` at 0. A DAgger round (``dagger.base``) comes with the
-    rounds it aggregates, its own transitions first, so the held-out ones are the base's, as without it.
-    Rewards come scaled by ``reward_scale``, as the learner sees those it collects.
+    ``path``: a demonstrations dir, or a list of them. A DAgger round (``dagger.base``) comes with the rounds
+    it aggregates, its own transitions first. Dirs of several agent counts (per-agent networks play any) are
+    sampled as a :class:`DemoEnsemble`, each count from its own buffer. ``holdout``: the fraction of each
+    count's transitions kept out of the buffer (its last ones, so whole instances but at most one: with a
+    DAgger round, the base's), returned decoded for an accuracy (a list, one per count, where there are
+    several); ``None`` at 0. Rewards come scaled by ``reward_scale``, as the learner sees those it collects.
+    The manifest is the first dir's.
 
     Raises:
-        ValueError: ``path`` holds no manifest or no transitions, or was made with another observation, reward,
-            action layout or conflict rule than ``cfg``'s.
+        ValueError: a dir holds no manifest or no transitions, or was made with another observation, reward,
+            action layout or conflict rule than ``cfg``'s, or (``demos.ratio > 0``, mixed into the run's own
+            batches) with another agent count than ``env.num_agents``.
     """
-    rounds = _rounds(Path(path))
-    want = demo_config(cfg)
-    shards = []
-    for where, manifest in rounds:
-        wrong = {k: (manifest["config"].get(k), v) for k, v in want.items() if manifest["config"].get(k) != v}
-        if wrong:
-            raise ValueError(f"demos.path={where} was made with " + ", ".join(
-                f"{k}={a} (this run: {b})" for k, (a, b) in wrong.items())
-                + ": make demonstrations with the run's config")
-        shards += [TensorDict.load_memmap(where / s["name"]).to_tensordict()
-                   for s in manifest["shards"] if s["transitions"]]
-    manifest = rounds[0][1]
-    if not shards:
-        raise ValueError(f"demos.path={path}: its manifest lists no transitions")
-    data = torch.cat(shards)
+    want, groups, manifests = demo_config(cfg), {}, []
+    for top in demo_paths(path):
+        for where, manifest in _rounds(top):
+            wrong = {k: (manifest["config"].get(k), v) for k, v in want.items() if manifest["config"].get(k) != v}
+            if wrong:
+                raise ValueError(f"demos.path={where} was made with " + ", ".join(
+                    f"{k}={a} (this run: {b})" for k, (a, b) in wrong.items())
+                    + ": make demonstrations with the run's config")
+            shards = [TensorDict.load_memmap(where / s["name"]).to_tensordict()
+                      for s in manifest["shards"] if s["transitions"]]
+            if not shards:
+                raise ValueError(f"demos.path={where}: its manifest lists no transitions")
+            groups.setdefault(int(manifest["env"]["num_agents"]), []).extend(shards)
+            manifests.append(manifest)
+    if cfg.demos.ratio > 0 and set(groups) != {cfg.env.num_agents}:
+        raise ValueError(f"demos.ratio={cfg.demos.ratio} mixes demonstrations into the run's own batches: they need "
+                         f"env.num_agents={cfg.env.num_agents} agents, demos.path={path} has "
+                         + ", ".join(map(str, sorted(groups))))
+    buffers, kept = {}, {}
+    for n, shards in groups.items():
+        buffers[n], kept[n] = _buffer(cfg, n, torch.cat(shards), holdout, manifests[0]["keys"])
+    if len(buffers) == 1:
+        (n,) = buffers
+        return buffers[n], kept[n], manifests[0]
+    held = None if holdout == 0 else [kept[n] for n in sorted(kept)]
+    return DemoEnsemble(buffers), held, manifests[0]
+
+
+def _buffer(cfg, agents: int, data: TensorDict, holdout: float, keys) -> tuple[TensorDictReplayBuffer,
+                                                                              TensorDict | None]:
+    """One agent count's transitions as a decoding buffer, less the last ``holdout`` of them (returned decoded)."""
     for key in [k for k in data.keys(True, True) if (k if isinstance(k, str) else k[-1]) == "reward"]:
         data.set(key, data.get(key) * cfg.reward_scale)  # as the learner sees the rewards it collects
     held = int(round(holdout * len(data)))
     if held >= len(data):
-        raise ValueError(f"demos.holdout={holdout} leaves none of the {len(data)} demonstrations to learn from")
-    env = B.make_env(cfg, num_envs=1)
-    codec = compact_observations(env, [tuple(k) if isinstance(k, list) else k for k in manifest["keys"]])
+        raise ValueError(f"demos.holdout={holdout} leaves none of the {len(data)} demonstrations of {agents} agents "
+                         "to learn from")
+    play = cfg.copy()
+    play.env.num_agents = agents
+    env = B.make_env(play, num_envs=1)
+    codec = compact_observations(env, [tuple(k) if isinstance(k, list) else k for k in keys])
     rb = TensorDictReplayBuffer(storage=TensorStorage(data[: len(data) - held]), sampler=RandomSampler(),
                                 transform=codec)
     kept = data[len(data) - held:] if held else None
     if kept is not None and codec is not None:
         kept = codec(kept.clone())
-    return rb, kept, manifest
+    return rb, kept
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="demos")

@@ -11,7 +11,6 @@ at ``lr``.
 from __future__ import annotations
 
 import time
-import warnings
 
 import torch
 import torch.nn.functional as F
@@ -29,14 +28,18 @@ def action_logits(actor, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor
     return q.reshape(-1, q.shape[-1]), expert.reshape(-1).long()
 
 
-def bc_accuracy(actor, data: TensorDictBase, batch: int = 1024) -> float:
-    """The fraction of expert actions (per agent, or joint) that are the actor's greedy ones."""
+def bc_accuracy(actor, data: TensorDictBase | list[TensorDictBase], batch: int = 1024) -> float:
+    """The fraction of expert actions (per agent, or joint) that are the actor's greedy ones.
+
+    ``data``: demonstrations, or a list of them (one per agent count: :func:`~mapf_torchrl.demos.load_demos`).
+    """
     hits, total = 0, 0
     with torch.no_grad():
-        for start in range(0, len(data), batch):
-            logits, expert = action_logits(actor, data[start: start + batch])
-            hits += int((logits.argmax(-1) == expert).sum())
-            total += len(expert)
+        for part in data if isinstance(data, list) else [data]:
+            for start in range(0, len(part), batch):
+                logits, expert = action_logits(actor, part[start: start + batch])
+                hits += int((logits.argmax(-1) == expert).sum())
+                total += len(expert)
     return hits / max(total, 1)
 
 
@@ -75,9 +78,7 @@ def bc_pretrain(cfg, learner, demos, holdout, logger) -> dict:
             schedule.step()
     for group, rate in zip(optim.param_groups, rates):
         group["lr"] = rate  # RL goes on at the configured rate
-    with warnings.catch_warnings():  # TorchRL warns that the target was initialised (at build): it is re-synced
-        warnings.simplefilter("ignore", UserWarning)
-        learner.target.init_()  # the target network starts as the clone
+    learner.sync_target()  # the target network starts as the clone
     return {"steps": cfg.pretrain.steps, "seconds": time.perf_counter() - start, **stats}
 
 

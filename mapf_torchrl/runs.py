@@ -110,6 +110,24 @@ def policy_dir(policy: str | Path) -> Path:
     return PRETRAINED_DIR if str(policy) == PRETRAINED else Path(policy)
 
 
+def init_from(learner, source: str | Path) -> Run:
+    """Load ``source``'s network weights (a run dir, or ``pretrained``) into ``learner``'s actor and target.
+
+    Raises:
+        ValueError: ``source`` is no run (:func:`load_run`), or its network is not the one ``learner`` builds.
+    """
+    run = load_run(policy_dir(source), key="init")
+    try:
+        learner.actor.load_state_dict(run.checkpoint["actor"])
+    except RuntimeError:
+        c = run.cfg
+        raise ValueError(f"init={source}: its network (algo={c.algo.name}, observation={c.observation.name}, "
+                         f"model={c.model.name}) is not the one this run builds: give the same algo, observation "
+                         "and model options") from None
+    learner.sync_target()
+    return run
+
+
 def export_run(run_dir: str | Path, out_dir: str | Path, key: str = "run_dir") -> Path:
     """Write what playing a run needs (its actor's weights, config, counters, curve) into ``out_dir``.
 

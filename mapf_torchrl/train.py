@@ -32,6 +32,7 @@ from .evaluation import OptimumCache, evaluate
 from .plots import save_learning_curve
 from .reporting import reference_note, scalar_metrics
 from .render import render_rollout_gif
+from .runs import init_from
 from .utils import json_safe, write_text_atomic
 
 
@@ -77,6 +78,8 @@ def train(cfg, run_dir: Path) -> dict:
     if ckpt is not None:
         learner.load_state_dict(ckpt)
         counters, curve = ckpt["counters"], ckpt["curve"]
+    elif cfg.init is not None:
+        init_from(learner, cfg.init)
         if (run_dir / REPLAY_DIR).is_dir():
             learner.replay.loads(run_dir / REPLAY_DIR)
         if cfg.logger.name == "csv":

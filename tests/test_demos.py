@@ -85,6 +85,40 @@ def test_load_decodes_what_the_env_emitted(fov_demos):
         assert torch.equal(decoded[key], fresh[key] * scale), key
 
 
+def test_dirs_of_several_agent_counts_load_as_one_ensemble(fov_demos, tmp_path):
+    """demos.path=[3 agents, 5 agents]: each sample is one count's, drawn by its share; accuracy spans both."""
+    cfg, out, manifest = fov_demos
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.algorithms import get_algo
+    from mapf_torchrl.demos import DemoEnsemble
+    from mapf_torchrl.pretrain import bc_accuracy
+
+    five = tmp_path / "five"
+    more = build(demos_cfg(five, *cfg_overrides(), "env.num_agents=5", "instances=8", "seed=3"), five)
+    train_cfg = compose_train(*train_cfg_overrides(out, five))
+    rb, held, first = load_demos(train_cfg.demos.path, train_cfg, holdout=0.25)
+    assert isinstance(rb, DemoEnsemble) and rb.agents == [3, 5] and first == manifest
+    assert [len(h) for h in held] == [round(0.25 * manifest["transitions"]), round(0.25 * more["transitions"])]
+    assert len(rb) == sum(rb.sizes) == manifest["transitions"] + more["transitions"] - sum(len(h) for h in held)
+    torch.manual_seed(0)
+    counts = [rb.sample(4)["agents", "observation"].shape[1] for _ in range(200)]
+    share = rb.sizes[1] / len(rb)
+    assert set(counts) == {3, 5} and abs(counts.count(5) / 200 - share) < 0.12
+    assert rb.sample(4)["agents", "observation"].dtype == torch.float32  # decoded, as from one buffer
+    single, kept, _ = load_demos(five, train_cfg, holdout=0.25)
+    actor = get_algo(train_cfg).make_actor(B.make_env(train_cfg, num_envs=1))
+    n3, n5 = (len(h) * k for h, k in zip(held, (3, 5)))  # agent rows: the accuracy is per agent
+    both = (bc_accuracy(actor, held[0]) * n3 + bc_accuracy(actor, kept) * n5) / (n3 + n5)
+    assert bc_accuracy(actor, held) == pytest.approx(both)
+    with pytest.raises(ValueError, match=r"^demos.ratio=0.5 mixes demonstrations .* env.num_agents=3 agents, "
+                                         r"demos.path=.* has 3, 5$"):
+        load_demos(train_cfg.demos.path, compose_train(*train_cfg_overrides(out, five), "demos.ratio=0.5"))
+
+
+def train_cfg_overrides(*paths):
+    return ("experiment=random_mixed", "env.num_agents=3", "pretrain=bc", f"demos.path=[{','.join(map(str, paths))}]")
+
+
 def test_resume_appends_where_it_stopped_and_is_deterministic(fov_demos, tmp_path):
     cfg, out, manifest = fov_demos
     copy = tmp_path / "copy"

@@ -105,3 +105,34 @@ def test_evaluate_output_dir(overrides, root):
 def test_evaluate_policy_errors(overrides, message):
     with pytest.raises(ValueError, match=message):
         check_run_dir(compose_config(*overrides, config_name="evaluate"))
+
+
+def test_init_starts_a_new_run_from_the_shipped_weights():
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.algorithms import get_algo
+    from mapf_torchrl.runs import init_from
+
+    cfg = compose_train("experiment=random_mixed", "init=pretrained")
+    learner = get_algo(cfg).build(B.make_env(cfg, num_envs=1))
+    shipped = load_run(PRETRAINED_DIR).checkpoint["actor"]
+    assert not all(torch.equal(w, shipped[k]) for k, w in learner.actor.state_dict().items())
+    init_from(learner, cfg.init)
+    for name, weight in learner.actor.state_dict().items():
+        assert torch.equal(weight, shipped[name]), name
+    target = learner.loss.target_value_network_params.flatten_keys()
+    online = learner.loss.value_network_params.flatten_keys()
+    assert target.keys() == online.keys() and all(torch.equal(target[k], online[k]) for k in online.keys())
+
+
+@pytest.mark.parametrize("overrides, needle", [
+    (("experiment=random_10x10", "init=pretrained"), r"^init=pretrained: its network \(algo=iql, observation=fov, "
+                                                     r"model=comm\) is not the one this run builds"),
+    (("experiment=random_mixed", "init=pretrained", "resume=somewhere"), r"^init=pretrained starts a new run"),
+    (("experiment=random_mixed", "init=nowhere"), r"^init=nowhere"),
+])
+def test_init_refusals(overrides, needle, tmp_path):
+    from mapf_torchrl.train import train
+
+    with pytest.raises(ValueError, match=needle):
+        train(compose_train(*overrides), tmp_path / "run")
+    assert not (tmp_path / "run").exists()

@@ -11,6 +11,7 @@ else (keys, shapes) it reads off the env's specs and the loss's ``in_keys``, as 
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from typing import ClassVar
 
 import torch
@@ -261,6 +262,12 @@ class Learner:
             from tensordict.nn import CudaGraphModule
 
             self.optimize = CudaGraphModule(self.optimize, warmup=50)
+
+    def sync_target(self) -> None:
+        """Copy the actor's weights into the target network (after weights came from elsewhere than RL)."""
+        with warnings.catch_warnings():  # TorchRL warns that the target was initialised (at build): it is re-synced
+            warnings.simplefilter("ignore", UserWarning)
+            self.target.init_()
 
     def state_dict(self) -> dict:
         # HardUpdate counts updates since its last copy in a plain attribute, outside every state_dict.
