@@ -375,7 +375,7 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer 
             action layout or conflict rule than ``cfg``'s, or (``demos.ratio > 0``, mixed into the run's own
             batches) with another agent count than ``env.num_agents``.
     """
-    want, groups, manifests = demo_config(cfg), {}, []
+    want, groups, envs, manifests = demo_config(cfg), {}, {}, []
     for top in demo_paths(path):
         for where, manifest in _rounds(top):
             wrong = {k: (manifest["config"].get(k), v) for k, v in want.items() if manifest["config"].get(k) != v}
@@ -388,6 +388,7 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer 
             if not shards:
                 raise ValueError(f"demos.path={where}: its manifest lists no transitions")
             groups.setdefault(int(manifest["env"]["num_agents"]), []).extend(shards)
+            envs.setdefault(int(manifest["env"]["num_agents"]), manifest["env"])
             manifests.append(manifest)
     if cfg.demos.ratio > 0 and set(groups) != {cfg.env.num_agents}:
         raise ValueError(f"demos.ratio={cfg.demos.ratio} mixes demonstrations into the run's own batches: they need "
@@ -395,7 +396,7 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer 
                          + ", ".join(map(str, sorted(groups))))
     buffers, kept = {}, {}
     for n, shards in groups.items():
-        buffers[n], kept[n] = _buffer(cfg, n, torch.cat(shards), holdout, manifests[0]["keys"])
+        buffers[n], kept[n] = _buffer(cfg, envs[n], torch.cat(shards), holdout, manifests[0]["keys"])
     if len(buffers) == 1:
         (n,) = buffers
         return buffers[n], kept[n], manifests[0]
@@ -403,9 +404,13 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer 
     return DemoEnsemble(buffers), held, manifests[0]
 
 
-def _buffer(cfg, agents: int, data: TensorDict, holdout: float, keys) -> tuple[TensorDictReplayBuffer,
-                                                                              TensorDict | None]:
-    """One agent count's transitions as a decoding buffer, less the last ``holdout`` of them (returned decoded)."""
+def _buffer(cfg, made_in: dict, data: TensorDict, holdout: float, keys) -> tuple[TensorDictReplayBuffer,
+                                                                                 TensorDict | None]:
+    """One agent count's transitions as a decoding buffer, less the last ``holdout`` of them (returned decoded).
+
+    ``made_in``: the env config the transitions were made in (their manifest's), whose codec decodes them.
+    """
+    agents = made_in["num_agents"]
     for key in [k for k in data.keys(True, True) if (k if isinstance(k, str) else k[-1]) == "reward"]:
         data.set(key, data.get(key) * cfg.reward_scale)  # as the learner sees the rewards it collects
     held = int(round(holdout * len(data)))
@@ -413,7 +418,7 @@ def _buffer(cfg, agents: int, data: TensorDict, holdout: float, keys) -> tuple[T
         raise ValueError(f"demos.holdout={holdout} leaves none of the {len(data)} demonstrations of {agents} agents "
                          "to learn from")
     play = cfg.copy()
-    play.env.num_agents = agents
+    play.env = OmegaConf.merge(cfg.env, made_in)
     env = B.make_env(play, num_envs=1)
     codec = compact_observations(env, [tuple(k) if isinstance(k, list) else k for k in keys])
     rb = TensorDictReplayBuffer(storage=TensorStorage(data[: len(data) - held]), sampler=RandomSampler(),
