@@ -20,6 +20,8 @@ import re
 import sys
 from pathlib import Path
 
+import yaml
+
 from mapf_torchrl.utils import write_text_atomic
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -283,10 +285,12 @@ def per_agent_table(*names: str, only: dict[str, tuple[str, ...]] | None = None)
         lines.append(f"| {n} | " + " | ".join(cells) + " |")
 
     def how(policy: str, r: dict, data: dict) -> str:
-        run = json.loads(read_path(ROOT / next(d for d in data["args"]["runs"] if Path(d).name == r["run"])
-                                   / "eval.json"))
-        bc = (f"BC {run['pretrain_steps']:,} steps on {run['demo_transitions']:,} demonstrations, then "
-              if run.get("pretrain_steps") else "")
+        run_dir = ROOT / next(d for d in data["args"]["runs"] if Path(d).name == r["run"])
+        run, config = json.loads(read_path(run_dir / "eval.json")), yaml.safe_load(read_path(run_dir / "config.yaml"))
+        schedule = config.get("pretrain", {}).get("schedule", "constant")
+        start = f"from {config['init']}, " if config.get("init") else ""
+        bc = (f"{start}BC {run['pretrain_steps']:,} steps{'' if schedule == 'constant' else f' ({schedule} rate)'} on "
+              f"{run['demo_transitions']:,} demonstrations, then " if run.get("pretrain_steps") else "")
         rounds = f", {r['comm_rounds']} rounds" if r["comm_rounds"] is not None else ""
         return f"{policy}: {r['model']}{rounds}, {bc}{r['train_frames']:,} frames, {r['train_seconds'] / 60:.0f} min"
 
@@ -401,6 +405,11 @@ TABLES = {
         "per_agent_random_10x10_dagger2.json", "per_agent_random_10x10_bc_steps.json",
         "per_agent_random_10x10_bc_long.json",
         only={"per_agent_random_10x10_dagger2.json": ("iql iql-bc-dagger2-mixed",)})),
+    "per-agent-bc-schedule:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_bc_steps.json", "per_agent_random_10x10_bc_long.json",
+        "per_agent_random_10x10_bc_cosine.json",
+        only={"per_agent_random_10x10_bc_steps.json": ("iql iql-bc7200-dagger2-mixed",),
+              "per_agent_random_10x10_bc_long.json": (f"iql {SHIPPED_RUN}",)})),
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),
     "replay-memory:table": (RESULTS_MD, replay_memory_table),

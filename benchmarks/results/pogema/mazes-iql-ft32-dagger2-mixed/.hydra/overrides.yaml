@@ -1,0 +1,4 @@
+- suite=mazes
+- policy=benchmarks/results/pogema/runs/iql-ft32-dagger2-mixed
+- reference=none
+- progress=false

@@ -1,0 +1,3 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-ft32-dagger2-mixed
+- progress=false

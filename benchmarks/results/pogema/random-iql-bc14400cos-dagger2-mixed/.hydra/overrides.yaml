@@ -1,0 +1,3 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql-bc14400cos-dagger2-mixed
+- progress=false
