@@ -33,7 +33,7 @@ RESULTS_MD = ROOT / "benchmarks" / "RESULTS.md"
 README_PUBLISHED = ("LaCAM", "SCRIMP", "DCC", "MAPF-GPT-DDG-2M", "MAPF-GPT-2M", "QPLEX", "IQL")
 #: Our policies in the README's headline table, pure and with each execution option (RESULTS.md shows every run):
 #: the shipped per-agent model (``policy=pretrained``), the seed's joint dqn, the no-learning rule, our planner.
-SHIPPED_RUN = "iql-bc14400-dagger2-mixed"  #: the run ``policy=pretrained`` was exported from (its MODEL.md)
+SHIPPED_RUN = "iql-ft-dagger2-mixed"  #: the run ``policy=pretrained`` was exported from (its MODEL.md)
 README_POLICIES = (SHIPPED_RUN, "dqn-bc-small", "rule", "lacam")
 
 
@@ -288,7 +288,7 @@ def per_agent_table(*names: str, only: dict[str, tuple[str, ...]] | None = None)
         run_dir = ROOT / next(d for d in data["args"]["runs"] if Path(d).name == r["run"])
         run, config = json.loads(read_path(run_dir / "eval.json")), yaml.safe_load(read_path(run_dir / "config.yaml"))
         schedule = config.get("pretrain", {}).get("schedule", "constant")
-        start = f"from {config['init']}, " if config.get("init") else ""
+        start = f"from init={config['init']}, " if config.get("init") else ""
         bc = (f"{start}BC {run['pretrain_steps']:,} steps{'' if schedule == 'constant' else f' ({schedule} rate)'} on "
               f"{run['demo_transitions']:,} demonstrations, then " if run.get("pretrain_steps") else "")
         rounds = f", {r['comm_rounds']} rounds" if r["comm_rounds"] is not None else ""
@@ -396,8 +396,8 @@ TABLES = {
     "update-cost:table": (RESULTS_MD, update_cost_table),
     "compile-cost:table": (README, compile_cost_table),
     "per-agent:table": (README, lambda: per_agent_table(
-        "per_agent_random_10x10.json", "per_agent_random_10x10_bc_long.json",
-        only={"per_agent_random_10x10_bc_long.json": (f"iql {SHIPPED_RUN}",)})),
+        "per_agent_random_10x10.json", "per_agent_random_10x10_fine_tune.json",
+        only={"per_agent_random_10x10_fine_tune.json": (f"iql {SHIPPED_RUN}",)})),
     "per-agent-mixers:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_mixers.json")),
     "per-agent-dagger:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_dagger.json")),
     "per-agent-dagger2:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_dagger2.json")),
@@ -409,7 +409,11 @@ TABLES = {
         "per_agent_random_10x10_bc_steps.json", "per_agent_random_10x10_bc_long.json",
         "per_agent_random_10x10_bc_cosine.json",
         only={"per_agent_random_10x10_bc_steps.json": ("iql iql-bc7200-dagger2-mixed",),
-              "per_agent_random_10x10_bc_long.json": (f"iql {SHIPPED_RUN}",)})),
+              "per_agent_random_10x10_bc_long.json": ("iql iql-bc14400-dagger2-mixed",)})),
+    "per-agent-fine-tune:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_bc_long.json", "per_agent_random_10x10_fine_tune.json",
+        "per_agent_random_10x10_iql-ft32-dagger2-mixed.json",
+        only={"per_agent_random_10x10_bc_long.json": ("iql iql-bc14400-dagger2-mixed",)})),
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),
     "replay-memory:table": (RESULTS_MD, replay_memory_table),

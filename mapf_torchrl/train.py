@@ -78,13 +78,13 @@ def train(cfg, run_dir: Path) -> dict:
     if ckpt is not None:
         learner.load_state_dict(ckpt)
         counters, curve = ckpt["counters"], ckpt["curve"]
-    elif cfg.init is not None:
-        init_from(learner, cfg.init)
         if (run_dir / REPLAY_DIR).is_dir():
             learner.replay.loads(run_dir / REPLAY_DIR)
         if cfg.logger.name == "csv":
             truncate_csv_logs(run_dir, counters["frames"])
     else:
+        if cfg.init is not None:
+            init_from(learner, cfg.init)
         write_text_atomic(run_dir / "config.yaml", OmegaConf.to_yaml(cfg))  # what resume= reads back
     logger = B.make_logger(cfg, run_dir, resumed_at=counters["frames"] if ckpt is not None else None)
     B.set_curriculum(cfg, env, counters["frames"])  # before the collector's first reset draws instances

@@ -18,9 +18,9 @@ from mapf_torchrl.runs import PLAY_KEYS, PRETRAINED_DIR, export_run, load_run, p
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The committed run the package's model was exported from (its MODEL.md says how it was trained).
-SHIPPED_FROM = ROOT / "benchmarks" / "results" / "pogema" / "runs" / "iql-bc14400-dagger2-mixed"
+SHIPPED_FROM = ROOT / "benchmarks" / "results" / "pogema" / "runs" / "iql-ft-dagger2-mixed"
 #: Its committed POGEMA result (the README's row), played before the export.
-SHIPPED_PUZZLES = ROOT / "benchmarks" / "results" / "pogema" / "puzzles-iql-bc14400-dagger2-mixed" / "benchmark.json"
+SHIPPED_PUZZLES = ROOT / "benchmarks" / "results" / "pogema" / "puzzles-iql-ft-dagger2-mixed" / "benchmark.json"
 
 
 def test_shipped_model_is_the_committed_run_with_only_what_playing_needs():
@@ -122,6 +122,19 @@ def test_init_starts_a_new_run_from_the_shipped_weights():
     target = learner.loss.target_value_network_params.flatten_keys()
     online = learner.loss.value_network_params.flatten_keys()
     assert target.keys() == online.keys() and all(torch.equal(target[k], online[k]) for k in online.keys())
+
+
+def test_a_run_from_init_writes_its_config_and_starts_from_the_weights(tmp_path):
+    """init=pretrained, no updates: the run writes its config (what resume= reads) and keeps the shipped weights."""
+    from conftest import tiny
+    from mapf_torchrl.train import train
+
+    train(compose_train("experiment=random_mixed", "init=pretrained", *tiny("updates_per_batch=0", "env.num_envs=4",
+                        "frames_per_batch=64", "total_frames=64", "env.num_agents=2", "cbs_time_limit=1")),
+          tmp_path / "run")
+    assert OmegaConf.load(tmp_path / "run" / "config.yaml").init == "pretrained"
+    shipped, ran = load_run(PRETRAINED_DIR).checkpoint["actor"], load_run(tmp_path / "run").checkpoint["actor"]
+    assert all(torch.equal(w, shipped[k]) for k, w in ran.items())
 
 
 @pytest.mark.parametrize("overrides, needle", [

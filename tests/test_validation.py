@@ -29,7 +29,7 @@ SCHEMAS = (TrainConfig, EvaluateConfig, BenchmarkConfig, DemosBuildConfig)
 RANGED = [(s, key, f, hint) for s in SCHEMAS for key, f, hint in checked_fields(s) if f.metadata.get("check")]
 
 #: Fields free of a declared range: booleans (their type says it all) and free text checked where it is read.
-UNRANGED = {"env.map", "env.scens", "env.rows", "env.path", "logger.project", "resume", "run_dir",
+UNRANGED = {"env.map", "env.scens", "env.rows", "env.path", "logger.project", "resume", "init", "run_dir",
             "suite", "policy", "cache_dir", "demos.path", "out", "dagger.policy", "dagger.base"}
 
 

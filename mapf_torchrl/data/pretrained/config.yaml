@@ -79,8 +79,9 @@ collector:
   num_workers: 2
 pretrain:
   name: bc
-  steps: 14400
+  steps: 3600
   batch_size: 256
+  schedule: cosine
   log_interval: 100
 demos:
   path: /work/runs/demos_mixed_dagger2
@@ -101,7 +102,7 @@ total_frames: 1024
 frames_per_batch: 1024
 init_random_frames: 0
 updates_per_batch: 0
-lr: 0.001
+lr: 0.0003
 gamma: 0.95
 n_steps: 1
 reward_scale: 0.1
@@ -117,3 +118,4 @@ time_limit_s: 1800.0
 checkpoint_interval: 51200
 progress: true
 resume: null
+init: pretrained

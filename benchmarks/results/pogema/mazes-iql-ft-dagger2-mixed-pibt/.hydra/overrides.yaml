@@ -1,0 +1,5 @@
+- suite=mazes
+- policy=benchmarks/results/pogema/runs/iql-ft-dagger2-mixed
+- shield=pibt
+- reference=none
+- progress=false

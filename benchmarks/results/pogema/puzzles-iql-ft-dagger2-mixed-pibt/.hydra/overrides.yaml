@@ -1,0 +1,4 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-ft-dagger2-mixed
+- shield=pibt
+- progress=false

@@ -1,0 +1,3 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql-ft-dagger3-mixed
+- progress=false
