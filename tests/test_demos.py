@@ -87,7 +87,7 @@ def test_load_decodes_what_the_env_emitted(fov_demos):
 
 def test_dirs_of_several_agent_counts_load_as_one_ensemble(fov_demos, tmp_path):
     """demos.path=[3 agents, 5 agents]: each sample is one count's, drawn by its share; accuracy spans both."""
-    cfg, out, manifest = fov_demos
+    _, out, manifest = fov_demos
     from mapf_torchrl import builders as B
     from mapf_torchrl.algorithms import get_algo
     from mapf_torchrl.demos import DemoEnsemble
@@ -105,7 +105,7 @@ def test_dirs_of_several_agent_counts_load_as_one_ensemble(fov_demos, tmp_path):
     share = rb.sizes[1] / len(rb)
     assert set(counts) == {3, 5} and abs(counts.count(5) / 200 - share) < 0.12
     assert rb.sample(4)["agents", "observation"].dtype == torch.float32  # decoded, as from one buffer
-    single, kept, _ = load_demos(five, train_cfg, holdout=0.25)
+    _, kept, _ = load_demos(five, train_cfg, holdout=0.25)
     actor = get_algo(train_cfg).make_actor(B.make_env(train_cfg, num_envs=1))
     n3, n5 = (len(h) * k for h, k in zip(held, (3, 5)))  # agent rows: the accuracy is per agent
     both = (bc_accuracy(actor, held[0]) * n3 + bc_accuracy(actor, kept) * n5) / (n3 + n5)

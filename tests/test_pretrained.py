@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 
 from hydra import compose, initialize_config_dir
 
-from conftest import compose_train, run_cli
+from conftest import compose_train, run_cli, tiny
 from mapf_torchrl.cli import CONFIG_DIR, compose_config
 from mapf_torchrl.evaluate import check_run_dir, run_evaluation
 from mapf_torchrl.runs import PLAY_KEYS, PRETRAINED_DIR, export_run, load_run, policy_dir
@@ -121,12 +121,11 @@ def test_init_starts_a_new_run_from_the_shipped_weights():
         assert torch.equal(weight, shipped[name]), name
     target = learner.loss.target_value_network_params.flatten_keys()
     online = learner.loss.value_network_params.flatten_keys()
-    assert target.keys() == online.keys() and all(torch.equal(target[k], online[k]) for k in online.keys())
+    assert target.keys() == online.keys() and all(torch.equal(target[k], online[k]) for k in online.keys(True, True))
 
 
 def test_a_run_from_init_writes_its_config_and_starts_from_the_weights(tmp_path):
     """init=pretrained, no updates: the run writes its config (what resume= reads) and keeps the shipped weights."""
-    from conftest import tiny
     from mapf_torchrl.train import train
 
     train(compose_train("experiment=random_mixed", "init=pretrained", *tiny("updates_per_batch=0", "env.num_envs=4",
@@ -138,8 +137,8 @@ def test_a_run_from_init_writes_its_config_and_starts_from_the_weights(tmp_path)
 
 
 @pytest.mark.parametrize("overrides, needle", [
-    (("experiment=random_10x10", "init=pretrained"), r"^init=pretrained: its network \(algo=iql, observation=fov, "
-                                                     r"model=comm\) is not the one this run builds"),
+    (("experiment=random_10x10", "init=pretrained"), (r"^init=pretrained: its network \(algo=iql, observation=fov, "
+                                                      r"model=comm\) is not the one this run builds")),
     (("experiment=random_mixed", "init=pretrained", "resume=somewhere"), r"^init=pretrained starts a new run"),
     (("experiment=random_mixed", "init=nowhere"), r"^init=nowhere"),
 ])
