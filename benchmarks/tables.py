@@ -412,7 +412,7 @@ TABLES = {
               "per_agent_random_10x10_bc_long.json": ("iql iql-bc14400-dagger2-mixed",)})),
     "per-agent-fine-tune:table": (RESULTS_MD, lambda: per_agent_table(
         "per_agent_random_10x10_bc_long.json", "per_agent_random_10x10_fine_tune.json",
-        "per_agent_random_10x10_iql-ft32-dagger2-mixed.json",
+        "per_agent_random_10x10_fine_tune_s1.json", "per_agent_random_10x10_iql-ft32-dagger2-mixed.json",
         only={"per_agent_random_10x10_bc_long.json": ("iql iql-bc14400-dagger2-mixed",)})),
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),

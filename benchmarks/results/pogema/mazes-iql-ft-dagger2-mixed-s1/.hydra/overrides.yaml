@@ -1,0 +1,4 @@
+- suite=mazes
+- policy=benchmarks/results/pogema/runs/iql-ft-dagger2-mixed-s1
+- reference=none
+- progress=false

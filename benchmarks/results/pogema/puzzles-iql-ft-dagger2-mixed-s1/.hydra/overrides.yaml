@@ -1,0 +1,3 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-ft-dagger2-mixed-s1
+- progress=false

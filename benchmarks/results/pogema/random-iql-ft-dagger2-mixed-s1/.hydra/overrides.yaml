@@ -1,0 +1,3 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql-ft-dagger2-mixed-s1
+- progress=false
