@@ -56,7 +56,8 @@ def train(cfg, run_dir: Path) -> dict:
 
     Raises:
         ValueError: a value out of its declared range (:func:`~mapf_torchrl.config.validate`), or a
-            ``resume`` whose ``total_frames`` is below the frames it has done; nothing is written then.
+            ``resume`` whose ``total_frames`` is below the frames it has done, or an ``init`` that is no run or
+            whose network does not fit (:func:`~mapf_torchrl.runs.init_from`); nothing is written then.
     """
     validate(cfg, TrainConfig)
     device = B.resolve_device(cfg.device)
