@@ -38,8 +38,8 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 __all__ = [
     "Check", "Range", "OneOf", "Optional_", "Each", "at_least", "greater_than", "between", "one_of", "optional",
-    "each", "registry", "ranged", "cross_check", "validate", "checked_fields", "COUNT", "FRACTION", "PROBABILITY",
-    "SEED", "DEVICE", "CELL", "EnvConfig", "ObservationConfig",
+    "each", "registry", "ranged", "cross_check", "validate", "checked_fields", "demo_paths", "COUNT", "FRACTION",
+    "PROBABILITY", "SEED", "DEVICE", "CELL", "EnvConfig", "ObservationConfig",
     "HeuristicConfig", "ModelConfig", "AlgoConfig", "ExplorationConfig", "TargetUpdateConfig", "ReplayConfig",
     "LoggerConfig", "CollectorConfig", "PlayConfig", "TrainConfig", "register_configs",
 ]
@@ -614,6 +614,18 @@ def _cudagraphs_on_cuda(cfg) -> None:
                              + ("" if torch.cuda.is_available() else " and no GPU here"))
 
 
+def demo_paths(path) -> list[Path]:
+    """``demos.path`` as a list: one demonstrations dir, or a list of them.
+
+    Raises:
+        ValueError: ``path`` is neither a string nor a non-empty list of strings.
+    """
+    paths = [path] if isinstance(path, (str, Path)) else list(path) if isinstance(path, (list, ListConfig)) else None
+    if not paths or not all(isinstance(p, (str, Path)) for p in paths):
+        raise ValueError(f"demos.path={path}: give a demonstrations dir or a list of them")
+    return [Path(p) for p in paths]
+
+
 @cross_check(TrainConfig)
 def _init_or_resume(cfg) -> None:
     if cfg.init is not None and cfg.resume is not None:
@@ -626,14 +638,9 @@ def _demos_for_pretraining(cfg) -> None:
     if cfg.pretrain.name != "none" and cfg.demos.path is None:
         raise ValueError(f"pretrain={cfg.pretrain.name} learns from demonstrations: give demos.path=<dir> "
                          "(python -m mapf_torchrl.demos makes one)")
-    path = cfg.demos.path
-    if path is not None:
-        paths = [path] if isinstance(path, str) else list(path) if OmegaConf.is_list(path) else None
-        if not paths or not all(isinstance(p, str) for p in paths):
-            raise ValueError(f"demos.path={path}: give a demonstrations dir or a list of them")
-        for p in paths:
-            if not Path(p).is_dir():
-                raise ValueError(f"demos.path={p}: no such directory")
+    for p in [] if cfg.demos.path is None else demo_paths(cfg.demos.path):
+        if not p.is_dir():
+            raise ValueError(f"demos.path={p}: no such directory")
     if cfg.demos.ratio > 0 and cfg.demos.path is None:
         raise ValueError(f"demos.ratio={cfg.demos.ratio} samples demonstrations: give demos.path=<dir>")
     if cfg.demos.ratio > 0 and (cfg.replay.name != "uniform" or cfg.n_steps > 1):

@@ -60,7 +60,7 @@ from . import builders as B
 from .algorithms import get_algo
 from .algorithms.common import compact_observations
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
-from .config import COUNT, TrainConfig, at_least, greater_than, one_of, ranged, validate
+from .config import COUNT, TrainConfig, at_least, demo_paths, greater_than, one_of, ranged, validate
 from .config import CROSS_CHECKS, cross_check
 from .envs.grid import Instance
 from .envs.instances import instance_hash
@@ -353,11 +353,6 @@ class DemoEnsemble:
         return self.ensemble.sample(k)[0]  # the ensemble stacks the buffers it drew from: one here
 
 
-def demo_paths(path) -> list[Path]:
-    """``demos.path`` as a list: one directory, or a list of them."""
-    return [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
-
-
 def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer | DemoEnsemble,
                                                           TensorDict | list[TensorDict] | None, dict]:
     """The demonstrations in ``path``: a replay buffer (``sample(k)`` decodes), the held-out ones, the manifest.
@@ -375,33 +370,36 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer 
             action layout or conflict rule than ``cfg``'s, or (``demos.ratio > 0``, mixed into the run's own
             batches) with another agent count than ``env.num_agents``.
     """
-    want, groups, envs, manifests = demo_config(cfg), {}, {}, []
+    want, groups, envs, first = demo_config(cfg), {}, {}, None
     for top in demo_paths(path):
+        listed = 0  # transitions in top's dir and the rounds it aggregates
         for where, manifest in _rounds(top):
             wrong = {k: (manifest["config"].get(k), v) for k, v in want.items() if manifest["config"].get(k) != v}
             if wrong:
                 raise ValueError(f"demos.path={where} was made with " + ", ".join(
                     f"{k}={a} (this run: {b})" for k, (a, b) in wrong.items())
                     + ": make demonstrations with the run's config")
-            shards = [TensorDict.load_memmap(where / s["name"]).to_tensordict()
-                      for s in manifest["shards"] if s["transitions"]]
-            if not shards:
-                raise ValueError(f"demos.path={where}: its manifest lists no transitions")
-            groups.setdefault(int(manifest["env"]["num_agents"]), []).extend(shards)
-            envs.setdefault(int(manifest["env"]["num_agents"]), manifest["env"])
-            manifests.append(manifest)
+            first = manifest if first is None else first
+            if manifest["transitions"]:  # a round may have none: every instance skipped
+                n = int(manifest["env"]["num_agents"])
+                groups.setdefault(n, []).extend(TensorDict.load_memmap(where / s["name"]).to_tensordict()
+                                                for s in manifest["shards"] if s["transitions"])
+                envs.setdefault(n, manifest["env"])
+                listed += manifest["transitions"]
+        if not listed:
+            raise ValueError(f"demos.path={top}: its manifest lists no transitions")
     if cfg.demos.ratio > 0 and set(groups) != {cfg.env.num_agents}:
         raise ValueError(f"demos.ratio={cfg.demos.ratio} mixes demonstrations into the run's own batches: they need "
                          f"env.num_agents={cfg.env.num_agents} agents, demos.path={path} has "
                          + ", ".join(map(str, sorted(groups))))
     buffers, kept = {}, {}
     for n, shards in groups.items():
-        buffers[n], kept[n] = _buffer(cfg, envs[n], torch.cat(shards), holdout, manifests[0]["keys"])
+        buffers[n], kept[n] = _buffer(cfg, envs[n], torch.cat(shards), holdout, first["keys"])
     if len(buffers) == 1:
         (n,) = buffers
-        return buffers[n], kept[n], manifests[0]
+        return buffers[n], kept[n], first
     held = None if holdout == 0 else [kept[n] for n in sorted(kept)]
-    return DemoEnsemble(buffers), held, manifests[0]
+    return DemoEnsemble(buffers), held, first
 
 
 def _buffer(cfg, made_in: dict, data: TensorDict, holdout: float, keys) -> tuple[TensorDictReplayBuffer,
