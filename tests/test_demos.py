@@ -228,6 +228,16 @@ def test_replay_keys_come_in_one_order(algo):
     assert keys == key_order(keys) and len(set(keys)) == len(keys)
 
 
+class ScalarLog:
+    """A logger stand-in: ``scalars[(name, step)]`` is what was logged."""
+
+    def __init__(self):
+        self.scalars = {}
+
+    def log_scalar(self, name, value, step):
+        self.scalars[(name, step)] = value
+
+
 def cfg_overrides():
     return ("experiment=random_mixed", "env.num_agents=3", "env.height=10", "env.width=10", "instances=20", "chunk=8",
             "planner=cbs")
@@ -247,17 +257,12 @@ def test_bc_clones_the_expert_on_a_fixed_instance(tmp_path):
     learner = get_algo(cfg).build(B.make_env(cfg, num_envs=1))
     demos, held, manifest = load_demos(out, cfg)
     assert held is None and len(demos) == manifest["transitions"] > 0
-    logged = {}
-
-    class Logger:
-        def log_scalar(self, name, value, step):
-            logged[name] = value
-
+    logger = ScalarLog()
     every = demos._transform(demos.storage._storage[:].clone())  # all of them, decoded
     before = bc_accuracy(learner.actor, every)
-    stats = bc_pretrain(cfg, learner, demos, None, Logger())
+    stats = bc_pretrain(cfg, learner, demos, None, logger)
     assert bc_accuracy(learner.actor, every) == 1.0 > before
-    assert stats["accuracy"] == logged["pretrain/accuracy"] == 1.0
+    assert stats["accuracy"] == logger.scalars[("pretrain/accuracy", 300)] == 1.0
 
 
 def test_cosine_schedule_decays_the_rate_and_restores_it_for_rl(tmp_path):
@@ -268,21 +273,15 @@ def test_cosine_schedule_decays_the_rate_and_restores_it_for_rl(tmp_path):
 
     out = tmp_path / "seed2"
     build(demos_cfg(out, "env=seed_2", "instances=1", "planner=cbs"), out)
-    logged = {}
-
-    class Logger:
-        def log_scalar(self, name, value, step):
-            logged[(name, step)] = value
-
     for schedule in ("constant", "cosine"):
         cfg = compose_train("env=seed_2", "pretrain=bc", f"demos.path={out}", "pretrain.steps=8",
                             "pretrain.batch_size=4", "pretrain.log_interval=4", f"pretrain.schedule={schedule}",
                             "lr=0.002")
         learner = get_algo(cfg).build(B.make_env(cfg, num_envs=1))
         demos, _, _ = load_demos(out, cfg)
-        logged.clear()
-        bc_pretrain(cfg, learner, demos, None, Logger())
-        rates = [logged[("pretrain/lr", step)] for step in (4, 8)]
+        logger = ScalarLog()
+        bc_pretrain(cfg, learner, demos, None, logger)
+        rates = [logger.scalars[("pretrain/lr", step)] for step in (4, 8)]
         if schedule == "constant":
             assert rates == [0.002, 0.002]
         else:  # the rate of step s is lr * (1 + cos(pi (s - 1) / steps)) / 2
