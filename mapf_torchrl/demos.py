@@ -176,16 +176,13 @@ def dagger_policy(cfg, env):
     return run.make_actor(env)
 
 
-def dagger_instances(cfg, instances: list[Instance], actor, generator) -> tuple[list[Instance], list]:
-    """Each instance from a configuration ``actor`` reaches on it, and the moves that reached it.
-
-    The policy plays each instance greedily for ``L`` steps (to its end). With ``dagger.states=uniform`` the
-    configuration after ``t`` of its moves, ``t`` uniform in ``[1, L - 1]`` (``0`` where ``L = 1``), becomes the
-    start of a new instance to the same goals; with ``delta`` the one :func:`delta_steps` picks.
+def policy_episodes(cfg, instances: list[Instance], actor) -> tuple[TensorDict, torch.Tensor, torch.Tensor]:
+    """``actor``'s greedy episode on each instance, played to its end.
 
     Returns:
-        ``(reached, prefixes)``: the new instances, and per instance its policy's ``(t, n)`` per-agent actions
-        (``None`` where ``delta`` found no step that cost anything: that instance is skipped).
+        ``(rollout, actions, length)``: the ``(B, T)`` rollout (positions, arrival steps, and the next step's
+        arrival steps and ``terminated``), its moves as ``(B, T, n)`` per-agent actions, and each episode's
+        length (its steps up to and including the first done one).
     """
     from .envs.dynamics import decode_joint_action
     from .envs.instances import InstancePool
@@ -197,18 +194,34 @@ def dagger_instances(cfg, instances: list[Instance], actor, generator) -> tuple[
     rollout, _ = greedy_rollout(actor, env, keys=keys)
     actions = rollout[env.action_key] if env.factored else decode_joint_action(rollout[env.action_key], env.num_agents)
     done = rollout["next", "done"].squeeze(-1)
-    length = torch.where(done.any(1), done.long().argmax(1) + 1, done.shape[1])
+    return rollout, actions, torch.where(done.any(1), done.long().argmax(1) + 1, done.shape[1])
+
+
+def dagger_instances(cfg, instances: list[Instance], episodes, generator) -> tuple[list[Instance], list, list | None]:
+    """Each instance from a configuration its policy's episode (:func:`policy_episodes`) reached on it.
+
+    With ``dagger.states=uniform`` the configuration after ``t`` of its moves, ``t`` uniform in ``[1, L - 1]``
+    (``0`` where the episode's length ``L = 1``), becomes the start of a new instance to the same goals; with
+    ``delta`` the one :func:`delta_steps` picks, whose plan it has already made.
+
+    Returns:
+        ``(reached, prefixes, plans)``: the new instances; per instance the ``(t, n)`` per-agent actions that
+        reached it (``None`` where ``delta`` found no step that cost anything: that instance is skipped); and
+        ``delta``'s plans of them (``None`` for a skipped one), or ``None`` where they are still to be made.
+    """
+    rollout, actions, length = episodes
+    plans = None
     if cfg.dagger.states == "delta":
-        t = delta_steps(cfg, instances, rollout, length)
+        t, plans = delta_steps(cfg, instances, rollout, length)
     else:
         u = torch.rand(len(instances), generator=generator)
         t = torch.where(length > 1, 1 + (u * (length - 1)).long(), 0).tolist()
     reached = [Instance(inst.grid, rollout["positions"][b, t[b] or 0].numpy(), inst.goals)
                for b, inst in enumerate(instances)]
-    return reached, [None if t[b] is None else actions[b, : t[b]] for b in range(len(instances))]
+    return reached, [None if t[b] is None else actions[b, : t[b]] for b in range(len(instances))], plans
 
 
-def delta_steps(cfg, instances: list[Instance], rollout, length: torch.Tensor) -> list[int | None]:
+def delta_steps(cfg, instances: list[Instance], rollout, length: torch.Tensor) -> tuple[list[int | None], list]:
     """Per episode, the step before its worst one, as MAPF-GPT-DDG's delta data generation picks it.
 
     ``dagger.candidates`` configurations of each episode, evenly spaced from its start to its last step, or to
@@ -219,8 +232,8 @@ def delta_steps(cfg, instances: list[Instance], rollout, length: torch.Tensor) -
     its last candidate: it lost what it lost in the loop, or after it.
 
     Returns:
-        per episode that step, or ``None`` where it succeeded and the SOC never rises (the policy lost
-        nothing the planner sees).
+        ``(steps, plans)``: per episode that step and the plan from its configuration, or ``None`` and ``None``
+        where it succeeded and the SOC never rises (the policy lost nothing the planner sees).
     """
     positions, arrival = rollout["positions"], rollout["arrival_step"]
     span = torch.minimum(length, first_loop(positions)).tolist()
@@ -229,13 +242,15 @@ def delta_steps(cfg, instances: list[Instance], rollout, length: torch.Tensor) -
                              for b, inst in enumerate(instances) for t in steps[b]], cfg))
     last = (length - 1).unsqueeze(1)
     solved = rollout["next", "terminated"].squeeze(-1).gather(1, last).squeeze(1).tolist()  # all agents home
-    chosen = []
+    chosen, kept = [], []
     for b, ts in enumerate(steps):
-        totals = [takeover_soc(next(plans), t, arrival[b, t].tolist()) for t in ts]
+        candidates = [next(plans) for _ in ts]
+        totals = [takeover_soc(plan, t, arrival[b, t].tolist()) for plan, t in zip(candidates, ts)]
         end = int(rollout["next", "arrival_step"][b, length[b] - 1].sum()) if solved[b] else None
         t = worst_step([*ts, None], [*totals, end])
         chosen.append(ts[-1] if t is None and not solved[b] else t)
-    return chosen
+        kept.append(None if chosen[-1] is None else candidates[ts.index(chosen[-1])])
+    return chosen, kept
 
 
 def first_loop(positions: torch.Tensor) -> torch.Tensor:
@@ -340,17 +355,20 @@ def build(cfg, out: Path) -> dict:
         instances = draw_instances(source, count, generator)  # every shard is drawn, so a resume draws the same
         if k < len(manifest["shards"]):
             continue
-        start, starts, prefixes = time.perf_counter(), instances, None
-        if actor is not None:  # its own generator per shard, so a resume draws the same states
-            instances, prefixes = dagger_instances(cfg, starts, actor,
-                                                   torch.Generator().manual_seed(cfg.seed * 100003 + k))
-        rollout_seconds, start = time.perf_counter() - start, time.perf_counter()
-        chunk_plans = plan_chunk(instances, cfg)
-        seconds = time.perf_counter() - start
+        start, starts, prefixes, chunk_plans = time.perf_counter(), instances, None, None
+        if actor is not None:
+            episodes = policy_episodes(cfg, starts, actor)
+            rollout_seconds, start = time.perf_counter() - start, time.perf_counter()
+            # its own generator per shard, so a resume draws the same states
+            instances, prefixes, chunk_plans = dagger_instances(
+                cfg, starts, episodes, torch.Generator().manual_seed(cfg.seed * 100003 + k))
+        if chunk_plans is None:
+            chunk_plans = plan_chunk(instances, cfg)
+        seconds = time.perf_counter() - start  # with delta, every candidate's plan
         undegraded = [] if prefixes is None else [b for b in range(count) if prefixes[b] is None]
         offset = [0 if prefixes is None or prefixes[b] is None else len(prefixes[b]) for b in range(count)]
-        solved = [b for b, p in enumerate(chunk_plans) if p.solved and offset[b] + p.makespan <= cfg.env.max_steps
-                  and b not in undegraded]
+        solved = [b for b, p in enumerate(chunk_plans) if b not in undegraded and p.solved
+                  and offset[b] + p.makespan <= cfg.env.max_steps]
         data = replay_plans(cfg, [starts[b] for b in solved], [chunk_plans[b] for b in solved], keys,
                             None if prefixes is None else [prefixes[b] for b in solved]) if solved else None
         name = f"shard-{k:05d}"
@@ -361,8 +379,10 @@ def build(cfg, out: Path) -> dict:
             *[(i.grid, i.starts, i.goals) for i in instances]))).tolist()
         manifest["shards"].append({"name": name, "instances": count, "solved": len(solved),
                                    "transitions": 0 if data is None else len(data), "hashes": hashes,
-                                   "planner_seconds": seconds, "policy_seconds": rollout_seconds,
+                                   "planner_seconds": seconds,
                                    "algorithms": sorted({chunk_plans[b].algorithm for b in solved})})
+        if actor is not None:
+            manifest["shards"][-1]["policy_seconds"] = rollout_seconds
         if cfg.dagger.states == "delta":  # skipped as the policy lost nothing there
             manifest["shards"][-1]["undegraded"] = len(undegraded)
             manifest["undegraded"] = manifest.get("undegraded", 0) + len(undegraded)
@@ -515,15 +535,15 @@ def _main(cfg: DictConfig) -> None:
     wall = time.perf_counter() - start
     planned = sum(s["instances"] for s in manifest["shards"])
     undegraded = f", {manifest['undegraded']} of them where the policy lost nothing" if "undegraded" in manifest else ""
+    candidates = f" (up to {manifest['dagger']['candidates']} candidates each)" if "undegraded" in manifest else ""
     print(f"demonstrations: {manifest['solved']} of {planned} instances solved ({manifest['skipped']} skipped"
           f"{undegraded}), "
           f"{manifest['transitions']:,} transitions | {manifest['transitions'] / max(wall, 1e-9):,.0f} transitions/s "
-          f"this run | planner {manifest['planner_seconds'] / max(planned, 1):.3f} s per instance | {out}")
+          f"this run | planner {manifest['planner_seconds'] / max(planned, 1):.3f} s per instance{candidates} | {out}")
     if manifest.get("dagger"):
-        spent = "its rollouts and the candidates' plans" if "undegraded" in manifest else "its rollouts"
         print(f"DAgger ({manifest['dagger'].get('states', 'uniform')}): from states {manifest['dagger']['policy']} "
-              f"reached ({spent} "
-              f"{manifest.get('policy_seconds', 0.0) / max(planned, 1):.3f} s per instance); with the base "
+              f"reached (its rollouts {manifest.get('policy_seconds', 0.0) / max(planned, 1):.3f} s per instance); "
+              "with the base "
               f"{manifest['dagger']['base']}, {sum(m['transitions'] for _, m in _rounds(out)):,} transitions in all")
 
 

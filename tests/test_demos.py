@@ -241,7 +241,7 @@ def test_delta_states_skip_only_episodes_the_policy_solved_at_the_optimum():
     """``dagger.states=delta``: an episode is left out only where the policy lost nothing (by the theorem that the
     SOC of a takeover at the start is the optimum), never where it failed; the others restart where it played."""
     from mapf_torchrl import builders as B
-    from mapf_torchrl.demos import dagger_instances, dagger_policy, draw_instances
+    from mapf_torchrl.demos import dagger_instances, dagger_policy, draw_instances, policy_episodes
     from mapf_torchrl.envs.instances import InstancePool
     from mapf_torchrl.evaluation import greedy_rollout
 
@@ -251,9 +251,13 @@ def test_delta_states_skip_only_episodes_the_policy_solved_at_the_optimum():
     drawn = draw_instances(B.make_source(cfg.env, "train"), 12, torch.Generator().manual_seed(0))
     env = B.make_env(cfg, num_envs=len(drawn), seed=0, source=InstancePool(drawn, sequential=True, pad=True))
     actor = dagger_policy(cfg, env)
-    reached, prefixes = dagger_instances(cfg, drawn, actor, torch.Generator())
+    reached, prefixes, plans = dagger_instances(cfg, drawn, policy_episodes(cfg, drawn, actor), torch.Generator())
     rollout, final = greedy_rollout(actor, env)
     optimum = [p.sum_of_costs for p in plan_chunk(drawn, cfg)]
+    kept = [k for k, prefix in enumerate(prefixes) if prefix is not None]
+    # the plans it made are those of the kept configurations (CBS: each at that configuration's optimum)
+    assert [plans[k].sum_of_costs for k in kept] == [p.sum_of_costs for p in plan_chunk([reached[k] for k in kept], cfg)]
+    assert all(plans[k] is None for k in range(len(drawn)) if k not in kept)
     solved = final["terminated"].squeeze(-1).tolist()
     soc = final["arrival_step"].sum(-1).tolist()
     for k, prefix in enumerate(prefixes):
@@ -418,3 +422,19 @@ def test_training_on_demos_that_do_not_fit_is_an_error(fov_demos, tmp_path):
                             "env.width=10", f"demos.path={out}", "demos.ratio=0.25", *tiny("gif=false")), tmp_path)
     with pytest.raises(ValueError, match=r"was made with observation=fov \(this run: distance\)"):
         load_demos(out, compose_train("experiment=random_10x10", "algo=iql"))
+
+
+def test_a_delta_round_plans_each_candidate_once_and_times_it_as_planning(tmp_path, monkeypatch):
+    """The kept configurations' plans are the candidates' own, replayed to their SOC, not planned again."""
+    from mapf_torchrl import demos
+
+    calls = []
+    plan_chunk = demos.plan_chunk
+    monkeypatch.setattr(demos, "plan_chunk", lambda instances, cfg: calls.append(len(instances)) or plan_chunk(
+        instances, cfg))
+    cfg = demos_cfg(tmp_path, *cfg_overrides()[:-3], "instances=8", "chunk=8", "planner=cbs", "seed=1",
+                    "dagger.policy=pretrained", "dagger.states=delta", "dagger.candidates=3")
+    manifest = build(cfg, tmp_path)
+    assert len(calls) == 1 and 8 < calls[0] <= 24  # one call, for up to 3 candidates of each of the 8 episodes
+    assert manifest["solved"] + manifest["undegraded"] <= 8 and manifest["transitions"] > 0
+    assert manifest["planner_seconds"] > 0 and manifest["policy_seconds"] > 0
