@@ -451,7 +451,8 @@ TABLES = {
     "pogema-dagger-states:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("no new round", "iql-ft-dagger2-mixed"), ("no new round, `seed=1`", "iql-ft-dagger2-mixed-s1"),
         ("uniform", "iql-ft-small-dagger-mixed"), ("uniform, `seed=1`", "iql-ft-small-dagger-mixed-s1"),
-        ("delta", "iql-ft-delta-mixed"), ("delta, `seed=1`", "iql-ft-delta-mixed-s1")))),
+        ("delta", "iql-ft-delta-mixed"), ("delta, `seed=1`", "iql-ft-delta-mixed-s1"),
+        ("second delta round", "iql-ft-delta2-mixed"), ("second delta round, `seed=1`", "iql-ft-delta2-mixed-s1")))),
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),
     "replay-memory:table": (RESULTS_MD, replay_memory_table),

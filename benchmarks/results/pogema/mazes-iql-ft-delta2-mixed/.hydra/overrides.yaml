@@ -1,0 +1,4 @@
+- suite=mazes
+- policy=benchmarks/results/pogema/runs/iql-ft-delta2-mixed
+- reference=none
+- progress=false

@@ -1,0 +1,3 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-ft-delta2-mixed
+- progress=false
