@@ -438,3 +438,23 @@ def test_a_delta_round_plans_each_candidate_once_and_times_it_as_planning(tmp_pa
     assert len(calls) == 1 and 8 < calls[0] <= 24  # one call, for up to 3 candidates of each of the 8 episodes
     assert manifest["solved"] + manifest["undegraded"] <= 8 and manifest["transitions"] > 0
     assert manifest["planner_seconds"] > 0 and manifest["policy_seconds"] > 0
+
+
+def test_plan_chunk_runs_as_a_ray_task(tmp_path):
+    """The README's Ray command on a local Ray: each chunk's plans as the direct call makes them (own caches)."""
+    ray = pytest.importorskip("ray")
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.demos import draw_instances
+
+    cfg = demos_cfg("unused", *cfg_overrides(), f"cache_dir={tmp_path / 'ray'}")
+    instances = draw_instances(B.make_source(cfg.env, "train"), 6, torch.Generator().manual_seed(0))
+    chunks = [instances[:3], instances[3:]]
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = [p for part in ray.get([ray.remote(plan_chunk).remote(chunk, cfg) for chunk in chunks]) for p in part]
+    finally:
+        ray.shutdown()
+    direct = plan_chunk(instances, demos_cfg("unused", *cfg_overrides(), f"cache_dir={tmp_path / 'here'}"))
+    assert all(p.solved for p in direct) and any((tmp_path / "ray").iterdir())
+    assert [(p.algorithm, p.sum_of_costs, [list(map(tuple, path)) for path in p.paths]) for p in remote] == [
+        (p.algorithm, p.sum_of_costs, [list(map(tuple, path)) for path in p.paths]) for p in direct]
