@@ -453,6 +453,13 @@ TABLES = {
         ("uniform", "iql-ft-small-dagger-mixed"), ("uniform, `seed=1`", "iql-ft-small-dagger-mixed-s1"),
         ("delta", "iql-ft-delta-mixed"), ("delta, `seed=1`", "iql-ft-delta-mixed-s1"),
         ("second delta round", "iql-ft-delta2-mixed"), ("second delta round, `seed=1`", "iql-ft-delta2-mixed-s1")))),
+    "per-agent-one-hour:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_fine_tune.json", "per_agent_random_10x10_fine_tune_s1.json",
+        "per_agent_random_10x10_2t.json", only={"per_agent_random_10x10_fine_tune.json": ("iql iql-ft-dagger2-mixed",)})),
+    "pogema-one-hour:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("shipped, one thread beside other jobs", "iql-ft-dagger2-mixed"),
+        ("`seed=1`, the same way", "iql-ft-dagger2-mixed-s1"),
+        ("two threads, alone", "iql-ft-dagger2-mixed-2t")))),
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),
     "replay-memory:table": (RESULTS_MD, replay_memory_table),

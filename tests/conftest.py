@@ -69,6 +69,20 @@ def tiny(*changes: str) -> list[str]:
 TRAINED_RUN_ARGS = ("experiment=random_10x10", "seed=0", *TINY, "gif=true")
 
 
+#: the benchmark scripts (not part of the package)
+BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+def load_benchmark(name: str):
+    """``benchmarks/<name>.py`` as a module."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def cli_env() -> dict:
     """The subprocess environment: ours, minus anything that would change Hydra's error output, CUDA hidden.
 

@@ -2,23 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
-from pathlib import Path
 
 import torch
+from conftest import BENCHMARKS, cli_env, load_benchmark
 
-from conftest import cli_env
-
-SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "gpu_smoke.py"
+SCRIPT = BENCHMARKS / "gpu_smoke.py"
 
 
 def load_script():
-    spec = importlib.util.spec_from_file_location("gpu_smoke", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("gpu_smoke")
 
 
 def test_without_cuda_it_says_so_and_exits_0(tmp_path):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from conftest import load_benchmark
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -16,12 +18,7 @@ def ci_commands() -> list[str]:
 
 def load_tables():
     """``benchmarks/tables.py`` as a module (it is a script, not part of the package)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("tables", ROOT / "benchmarks" / "tables.py")
-    tables = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tables)
-    return tables
+    return load_benchmark("tables")
 
 
 def test_ci_has_install_and_test_commands():

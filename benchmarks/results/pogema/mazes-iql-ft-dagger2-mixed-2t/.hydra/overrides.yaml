@@ -1,0 +1,4 @@
+- suite=mazes
+- policy=benchmarks/results/pogema/runs/iql-ft-dagger2-mixed-2t
+- reference=none
+- progress=false
