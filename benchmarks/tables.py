@@ -455,7 +455,8 @@ TABLES = {
         ("second delta round", "iql-ft-delta2-mixed"), ("second delta round, `seed=1`", "iql-ft-delta2-mixed-s1")))),
     "per-agent-one-hour:table": (RESULTS_MD, lambda: per_agent_table(
         "per_agent_random_10x10_fine_tune.json", "per_agent_random_10x10_fine_tune_s1.json",
-        "per_agent_random_10x10_2t.json", only={"per_agent_random_10x10_fine_tune.json": ("iql iql-ft-dagger2-mixed",)})),
+        "per_agent_random_10x10_2t.json", "per_agent_random_10x10_30min.json",
+        only={"per_agent_random_10x10_fine_tune.json": ("iql iql-ft-dagger2-mixed",)})),
     "pogema-one-hour:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("shipped, one thread beside other jobs", "iql-ft-dagger2-mixed"),
         ("`seed=1`, the same way", "iql-ft-dagger2-mixed-s1"),
