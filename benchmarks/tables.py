@@ -460,7 +460,8 @@ TABLES = {
     "pogema-one-hour:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("shipped, one thread beside other jobs", "iql-ft-dagger2-mixed"),
         ("`seed=1`, the same way", "iql-ft-dagger2-mixed-s1"),
-        ("two threads, alone", "iql-ft-dagger2-mixed-2t")))),
+        ("two threads, alone", "iql-ft-dagger2-mixed-2t"),
+        ("30 minutes: 9,600 cosine steps from scratch, two threads", "iql-bc9600cos-dagger2-mixed-2t")))),
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),
     "replay-memory:table": (RESULTS_MD, replay_memory_table),

@@ -1,0 +1,3 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql-bc9600cos-dagger2-mixed-2t
+- progress=false
