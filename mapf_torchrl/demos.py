@@ -381,8 +381,9 @@ def build(cfg, out: Path) -> dict:
                                    "transitions": 0 if data is None else len(data), "hashes": hashes,
                                    "planner_seconds": seconds,
                                    "algorithms": sorted({chunk_plans[b].algorithm for b in solved})})
-        if actor is not None:
+        if actor is not None:  # the policy's rollouts, apart from the planner's time
             manifest["shards"][-1]["policy_seconds"] = rollout_seconds
+            manifest["policy_seconds"] = manifest.get("policy_seconds", 0.0) + rollout_seconds
         if cfg.dagger.states == "delta":  # skipped as the policy lost nothing there
             manifest["shards"][-1]["undegraded"] = len(undegraded)
             manifest["undegraded"] = manifest.get("undegraded", 0) + len(undegraded)
@@ -390,8 +391,6 @@ def build(cfg, out: Path) -> dict:
             manifest[key] += manifest["shards"][-1][key]
         manifest["skipped"] += count - len(solved)
         manifest["planner_seconds"] += seconds
-        if actor is not None:
-            manifest["policy_seconds"] = manifest.get("policy_seconds", 0.0) + rollout_seconds
         write_json_atomic(path, manifest)
         if bar is not None:
             bar.update(count)
