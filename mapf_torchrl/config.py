@@ -366,6 +366,9 @@ class PretrainConfig:
     batch_size: int = ranged(256, COUNT)  #: transitions per step
     #: the learning rate over the steps: constant (lr), or cosine from lr to 0 at the last step
     schedule: str = ranged("constant", one_of(registry("pretrain", "LR_SCHEDULES")))
+    #: stop cloning after this many seconds (the schedule then runs over the steps or the seconds, whichever
+    #: ends first); null: take all the steps
+    time_limit_s: Optional[float] = ranged(None, optional(greater_than(0), "for no time limit"))
     log_interval: int = ranged(100, COUNT)  #: steps between logged loss / accuracy
 
 

@@ -4,12 +4,15 @@
 expert's actions (per agent in the factored layout, over the 5ⁿ joint actions for ``dqn``), for
 ``pretrain.steps`` Adam steps of the learner's own optimizer on the demonstrations of ``demos.path``
 (:func:`mapf_torchrl.demos.load_demos`), at a learning rate set by ``pretrain.schedule``
-(:data:`LR_SCHEDULES`). The target network is then synced and the rate restored, so RL starts from the clone
-at ``lr``.
+(:data:`LR_SCHEDULES`). ``pretrain.time_limit_s`` stops it early, when that many seconds have passed; the
+schedule then runs over whichever of the steps or the seconds runs out first, so a run on a budget still ends
+at the schedule's low rate (and how many steps it takes depends on the machine). The target network is then
+synced and the rate restored, so RL starts from the clone at ``lr``.
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 import torch
@@ -43,43 +46,54 @@ def bc_accuracy(actor, data: TensorDictBase | list[TensorDictBase], batch: int =
     return hits / max(total, 1)
 
 
-def _cosine(optim, steps: int):
-    return torch.optim.lr_scheduler.CosineAnnealingLR(optim, T_max=steps)
+#: ``pretrain.schedule`` → the rate's factor (of ``lr``) at progress ``p`` ∈ [0, 1) through the cloning.
+LR_SCHEDULES = {"constant": lambda p: 1.0, "cosine": lambda p: 0.5 * (1.0 + math.cos(math.pi * p))}
 
-
-#: ``pretrain.schedule`` → ``(optimizer, steps) -> LR scheduler stepped after each step`` (constant: none).
-LR_SCHEDULES = {"constant": None, "cosine": _cosine}
+_clock = time.perf_counter  # a test's fake clock replaces it
 
 
 def bc_pretrain(cfg, learner, demos, holdout, logger) -> dict:
-    """Behaviour cloning of the learner's actor; returns ``{"steps", "seconds", "loss", "accuracy", "holdout_accuracy"}``."""
-    actor, optim = learner.actor, learner.optim
-    start, stats = time.perf_counter(), {}
+    """Behaviour cloning of the learner's actor; returns ``{"steps", "seconds", "loss", "accuracy", "holdout_accuracy"}``.
+
+    ``steps`` is the number taken: ``pretrain.steps``, or fewer when ``pretrain.time_limit_s`` ran out first.
+    """
+    actor, optim, pre = learner.actor, learner.optim, cfg.pretrain
+    start, step, stats = _clock(), 0, {}
     rates = [group["lr"] for group in optim.param_groups]
-    make_schedule = LR_SCHEDULES[cfg.pretrain.schedule]
-    schedule = None if make_schedule is None else make_schedule(optim, cfg.pretrain.steps)
-    for step in range(1, cfg.pretrain.steps + 1):
-        batch = demos.sample(cfg.pretrain.batch_size)
-        logits, expert = action_logits(actor, batch)
+    factor = LR_SCHEDULES[pre.schedule]
+
+    def log():
+        nonlocal stats
+        stats = {"loss": float(loss.detach()), "accuracy": float((logits.argmax(-1) == expert).float().mean()),
+                 "lr": optim.param_groups[0]["lr"]}
+        if holdout is not None:
+            stats["holdout_accuracy"] = bc_accuracy(actor, holdout)
+        for k, v in stats.items():
+            logger.log_scalar(f"pretrain/{k}", v, step=step)
+
+    while step < pre.steps:
+        elapsed = _clock() - start
+        if pre.time_limit_s is not None and elapsed >= pre.time_limit_s:
+            break
+        progress = max(step / pre.steps, 0.0 if pre.time_limit_s is None else elapsed / pre.time_limit_s)
+        for group, rate in zip(optim.param_groups, rates):
+            group["lr"] = rate * factor(progress)
+        step += 1
+        logits, expert = action_logits(actor, demos.sample(pre.batch_size))
         loss = F.cross_entropy(logits, expert)
         optim.zero_grad()
         loss.backward()
         if learner.max_grad_norm is not None:
             torch.nn.utils.clip_grad_norm_(actor.parameters(), learner.max_grad_norm)
         optim.step()
-        if step % cfg.pretrain.log_interval == 0 or step == cfg.pretrain.steps:
-            stats = {"loss": float(loss.detach()), "accuracy": float((logits.argmax(-1) == expert).float().mean()),
-                     "lr": optim.param_groups[0]["lr"]}
-            if holdout is not None:
-                stats["holdout_accuracy"] = bc_accuracy(actor, holdout)
-            for k, v in stats.items():
-                logger.log_scalar(f"pretrain/{k}", v, step=step)
-        if schedule is not None:
-            schedule.step()
+        if step % pre.log_interval == 0 or step == pre.steps:
+            log()
+    if step and step % pre.log_interval and step != pre.steps:  # stopped by the clock between two logs
+        log()
     for group, rate in zip(optim.param_groups, rates):
         group["lr"] = rate  # RL goes on at the configured rate
     learner.sync_target()  # the target network starts as the clone
-    return {"steps": cfg.pretrain.steps, "seconds": time.perf_counter() - start, **stats}
+    return {"steps": step, "seconds": _clock() - start, **stats}
 
 
 #: ``pretrain.name`` → ``(cfg, learner, demos buffer, held-out TensorDict | None, logger) -> stats`` (none: no-op).

@@ -102,7 +102,8 @@ def train(cfg, run_dir: Path) -> dict:
         stats = PRETRAINERS[cfg.pretrain.name](cfg, learner, demos, holdout, logger)
         counters.update(pretrain_steps=stats["steps"], pretrain_s=stats["seconds"], demo_transitions=len(demos),
                         wall_time_s=stats["seconds"])
-        print(f"pretrain={cfg.pretrain.name}: {stats['steps']} steps on {len(demos):,} demonstrations in "
+        cut = f" (pretrain.time_limit_s={cfg.pretrain.time_limit_s:g})" if stats["steps"] < cfg.pretrain.steps else ""
+        print(f"pretrain={cfg.pretrain.name}: {stats['steps']} steps{cut} on {len(demos):,} demonstrations in "
               f"{stats['seconds']:.0f} s | accuracy {stats.get('accuracy', float('nan')):.3f}, held out "
               f"{stats.get('holdout_accuracy', float('nan')):.3f}", file=sys.stderr)
 

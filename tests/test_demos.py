@@ -343,6 +343,33 @@ def test_cosine_schedule_decays_the_rate_and_restores_it_for_rl(tmp_path):
         assert [g["lr"] for g in learner.optim.param_groups] == [0.002] * len(learner.optim.param_groups)
 
 
+def test_bc_time_limit_stops_cloning_and_runs_the_cosine_over_the_seconds(tmp_path, monkeypatch):
+    """pretrain.time_limit_s: a fake clock that ticks 1 s per reading; the schedule follows the seconds, not the steps."""
+    from mapf_torchrl import builders as B
+    from mapf_torchrl import pretrain
+    from mapf_torchrl.algorithms import get_algo
+
+    out = tmp_path / "seed2"
+    build(demos_cfg(out, "env=seed_2", "instances=1", "planner=cbs"), out)
+    cfg = compose_train("env=seed_2", "pretrain=bc", f"demos.path={out}", "pretrain.steps=1000",
+                        "pretrain.batch_size=4", "pretrain.log_interval=4", "pretrain.schedule=cosine",
+                        "pretrain.time_limit_s=10", "lr=0.002")
+    learner = get_algo(cfg).build(B.make_env(cfg, num_envs=1))
+    demos, _, _ = load_demos(out, cfg)
+    ticks = iter(range(10**6))
+    monkeypatch.setattr(pretrain, "_clock", lambda: float(next(ticks)))
+    logger = ScalarLog()
+    stats = pretrain.bc_pretrain(cfg, learner, demos, None, logger)
+    # Readings: 0 at the start, then one before each step (1 .. 9 pass, 10 stops), and one at the end.
+    assert stats["steps"] == 9 and stats["seconds"] == 11.0
+    logged = sorted(step for key, step in logger.scalars if key == "pretrain/lr")
+    assert logged == [4, 8, 9]  # every log_interval, and the last step taken
+    # Step s starts at second s of 10: the rate is lr (1 + cos(pi s / 10)) / 2, far below the steps' schedule.
+    assert [logger.scalars[("pretrain/lr", s)] for s in logged] == pytest.approx(
+        [0.001 * (1 + math.cos(math.pi * s / 10)) for s in logged])
+    assert [g["lr"] for g in learner.optim.param_groups] == [0.002] * len(learner.optim.param_groups)
+
+
 def test_margin_term_by_hand():
     from mapf_torchrl.algorithms.dqfd import margin_term
 

@@ -5,4 +5,5 @@ name: bc
 steps: 2000
 batch_size: 256
 schedule: constant  # or cosine: lr decays to 0 over the steps
+time_limit_s: null  # seconds: stop early; cosine then decays over the steps or the seconds, whichever ends first
 log_interval: 100
