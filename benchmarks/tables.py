@@ -462,6 +462,14 @@ TABLES = {
         ("`seed=1`, the same way", "iql-ft-dagger2-mixed-s1"),
         ("two threads, alone", "iql-ft-dagger2-mixed-2t"),
         ("30 minutes: 9,600 cosine steps from scratch, two threads", "iql-bc9600cos-dagger2-mixed-2t")))),
+    "per-agent-12000-steps:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_bc_cosine.json", "per_agent_random_10x10_30min.json",
+        "per_agent_random_10x10_12000cos.json",
+        only={"per_agent_random_10x10_bc_cosine.json": ("iql iql-bc14400cos-dagger2-mixed",)})),
+    "pogema-12000-steps:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("9,600 cosine steps, 2026-12-20", "iql-bc9600cos-dagger2-mixed-2t"),
+        ("12,000 cosine steps, 2026-12-21", "iql-bc12000cos-dagger2-mixed-2t"),
+        ("14,400 cosine steps, one thread, 2026-12-20", "iql-bc14400cos-dagger2-mixed")))),
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),
     "replay-memory:table": (RESULTS_MD, replay_memory_table),
