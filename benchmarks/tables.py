@@ -464,7 +464,7 @@ TABLES = {
         ("30 minutes: 9,600 cosine steps from scratch, two threads", "iql-bc9600cos-dagger2-mixed-2t")))),
     "per-agent-12000-steps:table": (RESULTS_MD, lambda: per_agent_table(
         "per_agent_random_10x10_bc_cosine.json", "per_agent_random_10x10_30min.json",
-        "per_agent_random_10x10_12000cos.json",
+        "per_agent_random_10x10_12000cos.json", "per_agent_random_10x10_30min_budget.json",
         only={"per_agent_random_10x10_bc_cosine.json": ("iql iql-bc14400cos-dagger2-mixed",)})),
     "pogema-12000-steps:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("9,600 cosine steps, 2026-12-20", "iql-bc9600cos-dagger2-mixed-2t"),
