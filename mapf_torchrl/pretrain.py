@@ -86,9 +86,9 @@ def bc_pretrain(cfg, learner, demos, holdout, logger) -> dict:
         if learner.max_grad_norm is not None:
             torch.nn.utils.clip_grad_norm_(actor.parameters(), learner.max_grad_norm)
         optim.step()
-        if step % pre.log_interval == 0 or step == pre.steps:
+        if step % pre.log_interval == 0:
             log()
-    if step and step % pre.log_interval and step != pre.steps:  # stopped by the clock between two logs
+    if step % pre.log_interval:  # the last step, when it fell between two logs
         log()
     for group, rate in zip(optim.param_groups, rates):
         group["lr"] = rate  # RL goes on at the configured rate
