@@ -21,6 +21,7 @@ import functools
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
+from torch.nn import functional as F
 from torchrl.modules import QValueActor
 
 from .envs.dynamics import NUM_ACTIONS
@@ -77,7 +78,16 @@ def neighbours(
 
 
 class CommRound(nn.Module):
-    """One round: each agent attends over itself and its neighbours (embedding + relative position), then an MLP."""
+    """One round: each agent attends over itself and its neighbours (embedding + relative position), then an MLP.
+
+    The attention is ``nn.MultiheadAttention``'s (its weights, in ``attention``), with the keys and values
+    ``embedding_j + position(offset_ij)``. Both projections are linear, so they are computed on the ``n``
+    embeddings before the gather and on the 2-d offsets after it, never on the ``n · (K + 1)`` key rows:
+    the same values (``tests/test_comm.py`` checks them against
+    ``nn.MultiheadAttention`` over the gathered rows), at a ninth of the matrix products with 8
+    neighbours. The offsets' part enters the scores as ``(q · W_k W_p) · offset``, and the output as the
+    attention-weighted mean offset times ``W_v W_p`` plus ``W_v b_p``, since each query's weights sum to 1.
+    """
 
     def __init__(self, hidden: int, heads: int):
         super().__init__()
@@ -88,15 +98,28 @@ class CommRound(nn.Module):
 
     def forward(self, h: torch.Tensor, index: torch.Tensor, valid: torch.Tensor, relative: torch.Tensor):
         N, n, d = h.shape
-        k = index.shape[-1]
-        others = h.gather(1, index.reshape(N, n * k, 1).expand(N, n * k, d)).reshape(N, n, k, d)
-        # The agent itself is always a key (at offset 0), so no query ever sees only padding.
-        keys = torch.cat([h.unsqueeze(2), others], 2) + self.position(
-            torch.cat([torch.zeros_like(relative[..., :1, :]), relative], 2))
-        masked = torch.cat([torch.zeros_like(valid[..., :1]), ~valid], 2)
-        read, _ = self.attention(h.reshape(N * n, 1, d), keys.reshape(N * n, k + 1, d), keys.reshape(N * n, k + 1, d),
-                                 key_padding_mask=masked.reshape(N * n, k + 1), need_weights=False)
-        h = self.norm1(h + read.reshape(N, n, d))
+        heads, k = self.attention.num_heads, index.shape[-1]
+        w_q, w_k, w_v = self.attention.in_proj_weight.chunk(3)
+        b_q, b_k, b_v = self.attention.in_proj_bias.chunk(3)
+        q = F.linear(h, w_q, b_q).reshape(N, n, heads, -1) * (d // heads) ** -0.5
+        # The agent itself is always a key (at offset 0, index own), so no query ever sees only padding.
+        own = torch.arange(n, device=h.device).reshape(1, n, 1).expand(N, n, 1)
+        rows = (torch.cat([own, index], -1) + n * torch.arange(N, device=h.device).reshape(N, 1, 1)).reshape(-1)
+        key, value = (F.linear(h, w, b).reshape(N * n, d).index_select(0, rows).reshape(N, n, k + 1, heads, -1)
+                      for w, b in ((w_k, b_k), (w_v, b_v)))  # projected, then gathered
+        offset = torch.cat([torch.zeros_like(relative[..., :1, :]), relative], 2)  # (N, n, K + 1, 2)
+        # position(offset) = offset @ W_p.T + b_p, through W_k: per head a 2-vector (b_p's part is the same for
+        # every key of a query, and the softmax drops it).
+        pos_k = torch.einsum("bnhe,hec->bnhc", q, (w_k @ self.position.weight).reshape(heads, d // heads, 2))
+        scores = (q.unsqueeze(2) * key).sum(-1).transpose(2, 3) + pos_k @ offset.transpose(-1, -2)  # (N, n, heads, K + 1)
+        masked = torch.cat([torch.zeros_like(valid[..., :1]), ~valid], 2)  # (N, n, K + 1)
+        weights = scores.masked_fill(masked.unsqueeze(2), float("-inf")).softmax(-1)  # (N, n, heads, K + 1)
+        mean_offset = weights @ offset  # (N, n, heads, 2)
+        read = ((weights.transpose(2, 3).unsqueeze(-1) * value).sum(2)
+                + torch.einsum("bnhc,hec->bnhe", mean_offset, (w_v @ self.position.weight).reshape(heads, d // heads, 2))
+                ).reshape(N, n, d) + w_v @ self.position.bias
+        read = self.attention.out_proj(read)
+        h = self.norm1(h + read)
         return self.norm2(h + self.mlp(h))
 
 
@@ -142,7 +165,9 @@ class CommQNet(nn.Module):
         """The agents' final embeddings ``(…, n, hidden)`` (after the rounds) from the inputs of :meth:`forward`."""
         lead, n = view.shape[:-4], view.shape[-4]
         N = lead.numel()
-        h = self.conv(view.reshape(N * n, *view.shape[-3:])).reshape(N, n, -1)
+        # channels_last: oneDNN's strided convolutions, backward above all, run faster on it (CPU, measured)
+        h = self.conv(view.reshape(N * n, *view.shape[-3:]).contiguous(memory_format=torch.channels_last))
+        h = h.reshape(N, n, -1)
         h = self.encode(torch.cat([h, self.scalars(scalars.reshape(N, n, -1))], -1))
         if len(self.rounds):
             mask = None if agent_mask is None else agent_mask.reshape(N, n)

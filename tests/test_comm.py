@@ -7,7 +7,7 @@ import torch
 from tensordict.nn import TensorDictModule
 from torchrl.objectives import DQNLoss, SoftUpdate
 
-from mapf_torchrl.comm import CommQNet, StateSummary, make_comm_actor, neighbours
+from mapf_torchrl.comm import CommQNet, CommRound, StateSummary, make_comm_actor, neighbours
 from mapf_torchrl.envs import MAPFEnv
 from mapf_torchrl.envs.observations import FOV_CHANNELS, FOV_SCALARS
 
@@ -52,6 +52,39 @@ def test_neighbours_within_radius_nearest_first_and_capped():
     mask = torch.tensor([[True, False, True, True, True, True]])
     index, valid, _ = neighbours(positions, radius=2, max_neighbours=2, agent_mask=mask)
     assert index[0, 0].tolist() == [3, 2]  # padding agent 1 is heard by no one
+
+
+def attention_reference(round_, h: torch.Tensor, index: torch.Tensor, valid: torch.Tensor,
+                        relative: torch.Tensor) -> torch.Tensor:
+    """:class:`CommRound`'s output the direct way: its ``nn.MultiheadAttention`` over the gathered key rows."""
+    N, n, d = h.shape
+    k = index.shape[-1]
+    others = h.gather(1, index.reshape(N, n * k, 1).expand(N, n * k, d)).reshape(N, n, k, d)
+    keys = torch.cat([h.unsqueeze(2), others], 2) + round_.position(
+        torch.cat([torch.zeros_like(relative[..., :1, :]), relative], 2))
+    masked = torch.cat([torch.zeros_like(valid[..., :1]), ~valid], 2)
+    read, _ = round_.attention(h.reshape(N * n, 1, d), keys.reshape(N * n, k + 1, d), keys.reshape(N * n, k + 1, d),
+                               key_padding_mask=masked.reshape(N * n, k + 1), need_weights=False)
+    h = round_.norm1(h + read.reshape(N, n, d))
+    return round_.norm2(h + round_.mlp(h))
+
+
+def test_factored_attention_is_multihead_attention_over_the_key_rows():
+    # CommRound projects before it gathers; in float64 that must be MultiheadAttention's own result and gradient.
+    torch.manual_seed(0)
+    round_ = CommRound(hidden=32, heads=4).double()
+    cells = torch.stack([torch.randperm(49)[:6] for _ in range(16)])
+    positions = torch.stack([cells // 7, cells % 7], -1)
+    mask = torch.rand(16, 6) > 0.3  # padding agents too: some agents hear nobody
+    index, valid, relative = neighbours(positions, radius=2, max_neighbours=3, agent_mask=mask)
+    assert not valid.all() and valid.any()
+    h = torch.randn(16, 6, 32, dtype=torch.float64, requires_grad=True)
+    out, ref = (f(h, index, valid, relative.double()) for f in (round_, lambda *a: attention_reference(round_, *a)))
+    torch.testing.assert_close(out, ref, rtol=1e-10, atol=1e-12)
+    weights = torch.randn_like(ref)  # a loss whose gradient reaches every parameter
+    for got, want in zip(torch.autograd.grad((out * weights).sum(), [h, *round_.parameters()]),
+                         torch.autograd.grad((ref * weights).sum(), [h, *round_.parameters()])):
+        torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-12)
 
 
 def test_no_communication_rounds_means_independent_agents():
