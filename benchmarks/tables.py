@@ -323,9 +323,9 @@ def per_agent_table(*names: str, only: dict[str, tuple[str, ...]] | None = None)
     return "\n".join(lines) + "\n"
 
 
-def comm_cost_table() -> str:
+def comm_cost_table(name: str = "comm_cost.json") -> str:
     """RESULTS.md: CPU ms per env step of the fov views, CommQNet and the PIBT shield against n (``comm_cost.py``)."""
-    data = read_result("comm_cost.json")
+    data = read_result(name)
     nets = list(data["parameters"])
     lines = [f"{measured(data)}: CPU milliseconds per call (one thread, batch 1, mean of {data['reps']}), "
              f"radius {data['radius']}:", "",
@@ -375,6 +375,32 @@ def update_cost_comm_table() -> str:
         cells = [f"{rows[(a, n)]['ms_per_update']:.1f} | {rows[(a, n)]['peak_rss_mib']:.0f}" if (a, n) in rows
                  else "– | –" for a in algos]
         lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def projected_attention_table() -> str:
+    """RESULTS.md: ``CommRound`` before and after projecting before the gather (``update_cost.py``, ``comm_cost.py``)."""
+    before, after = read_result("update_cost_comm_mha.json"), read_result("update_cost_comm_projected.json")
+    bc = [read_result(name) for name in ("bc_step_cost.json", "bc_step_cost_2t.json")]
+    rows = {(when, r["algo"], r["agents"]): r["ms_per_update"]
+            for when, data in (("before", before), ("after", after)) for r in data["rows"]}
+    algos = list(dict.fromkeys(r["algo"] for r in after["rows"]))
+    lines = [f"{measured(before)}, then {measured(after)}; {after['threads']} thread(s), mean of {after['updates']} "
+             f"updates of batch {after['rows'][0]['batch_size']}; load average "
+             f"{before['load_average_at_start'][0]:.2f} and {after['load_average_at_start'][0]:.2f} at the starts:", "",
+             "| agents | " + " | ".join(f"`{a}` ms / update, before | after | speed-up" for a in algos) + " |",
+             "|---:|" + "---:|---:|---:|" * len(algos)]
+    def cell(algo: str, n: int) -> str:
+        old, new = rows.get(("before", algo, n)), rows.get(("after", algo, n))
+        return "– | – | –" if old is None or new is None else f"{old:.1f} | {new:.1f} | {old / new:.2f}×"
+
+    for n in sorted({n for _, _, n in rows}):
+        lines.append(f"| {n} | " + " | ".join(cell(a, n) for a in algos) + " |")
+    for data in bc:
+        lines += ["", f"{measured(data)}: " + "; ".join(
+            f"`{r['algo']}` with {r['agents']} agents, {data['threads']} thread(s), {r['ms_per_update']:.1f} ms per "
+            f"behaviour-cloning step of batch {r['batch_size']} ({60e3 / r['ms_per_update']:,.0f} steps a minute)"
+            for r in data["rows"]) + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -470,8 +496,20 @@ TABLES = {
         ("9,600 cosine steps, 2026-12-20", "iql-bc9600cos-dagger2-mixed-2t"),
         ("12,000 cosine steps, 2026-12-21", "iql-bc12000cos-dagger2-mixed-2t"),
         ("14,400 cosine steps, one thread, 2026-12-20", "iql-bc14400cos-dagger2-mixed")))),
+    "per-agent-projected:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_bc_cosine.json", "per_agent_random_10x10_12000cos.json",
+        "per_agent_random_10x10_30min_proj.json", "per_agent_random_10x10_30min_proj_s1.json",
+        only={"per_agent_random_10x10_bc_cosine.json": ("iql iql-bc14400cos-dagger2-mixed",)})),
+    "pogema-projected:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("14,400 cosine steps, one thread, 2026-12-20", "iql-bc14400cos-dagger2-mixed"),
+        ("12,000 cosine steps, 2026-12-21", "iql-bc12000cos-dagger2-mixed-2t"),
+        ("30 minutes, projected attention", "iql-bc30min-proj-dagger2-mixed-2t"),
+        ("the same, `seed=1`", "iql-bc30min-proj-dagger2-mixed-2t-s1")))),
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),
+    "projected-attention:table": (RESULTS_MD, projected_attention_table),
+    "comm-cost-mha:table": (RESULTS_MD, lambda: comm_cost_table("comm_cost_mha.json")),
+    "comm-cost-projected:table": (RESULTS_MD, lambda: comm_cost_table("comm_cost_projected.json")),
     "replay-memory:table": (RESULTS_MD, replay_memory_table),
 }
 

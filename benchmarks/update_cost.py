@@ -10,6 +10,10 @@ Each ``(algo, n)`` runs in its own process so that its peak resident memory is i
     python benchmarks/update_cost.py --json benchmarks/results/update_cost.json   # the README's table
     python benchmarks/update_cost.py --model comm --algos iql vdn --agents 2 4 8 16 32 \
         --json benchmarks/results/update_cost_comm.json     # fov views + CommQNet (RESULTS.md)
+    python benchmarks/update_cost.py --model comm --algos iql --agents 8 --step bc   # one behaviour-cloning step
+
+``--step bc`` times :func:`mapf_torchrl.pretrain.bc_step` instead (``pretrain=bc``'s Adam step), on batches of
+the same transitions with their random actions as the expert's.
 
 Prints a markdown table: parameters, Q-values per transition, ms per update, peak RSS; ``--json``
 also writes the rows with the command, commit, date and machine (``benchmarks/tables.py`` reads it).
@@ -37,14 +41,15 @@ DEFAULT_AGENTS = {"dqn": [2, 3, 4, 5, 6], "iql": [2, 4, 8, 16], "vdn": [2, 3, 4,
 MODELS = {"default": (), "comm": ("observation=fov", "model=comm")}
 
 
-def measure(algo: str, n: int, updates: int, threads: int, model: str = "default") -> dict:
-    """One ``(algo, n)`` in this process: build, fill the buffer, time the updates."""
+def measure(algo: str, n: int, updates: int, threads: int, model: str = "default", step: str = "td") -> dict:
+    """One ``(algo, n)`` in this process: build, fill the buffer, time the updates (``step``: td or bc)."""
     import torch
     from torchrl.envs.utils import step_mdp
 
     from mapf_torchrl import builders as B
     from mapf_torchrl.algorithms import get_algo
     from mapf_torchrl.cli import compose_config
+    from mapf_torchrl.pretrain import bc_step
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
@@ -56,16 +61,21 @@ def measure(algo: str, n: int, updates: int, threads: int, model: str = "default
         td = env.rand_step(td)
         learner.extend(td)
         td = step_mdp(td)
+    if step == "bc":
+        def update():
+            bc_step(learner, learner.replay.sample(cfg.replay.batch_size))
+    else:
+        update = learner.update
     for _ in range(5):  # warm-up
-        learner.update()
+        update()
     start = time.perf_counter()
     for _ in range(updates):
-        learner.update()
+        update()
     ms = (time.perf_counter() - start) / updates * 1e3
     actor = learner.actor
     q_per_transition = n * 5 if env.factored else env.action_spec_unbatched.space.n
     return {
-        "algo": algo, "model": cfg.model.name, "agents": n, "parameters": sum(p.numel() for p in learner.loss.parameters()),
+        "algo": algo, "model": cfg.model.name, "step": step, "agents": n, "parameters": sum(p.numel() for p in learner.loss.parameters()),
         "actor_parameters": sum(p.numel() for p in actor.parameters()),
         "q_values_per_transition": q_per_transition, "batch_size": cfg.replay.batch_size,
         "ms_per_update": ms, "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -80,18 +90,20 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--model", choices=list(MODELS), default="default",
                         help="comm: observation=fov model=comm (per-agent algos only)")
+    parser.add_argument("--step", choices=["td", "bc"], default="td",
+                        help="td: the learner's update (loss, Adam, target); bc: one behaviour-cloning step")
     parser.add_argument("--json", metavar="OUT", help="also write the rows to this JSON file (atomically)")
     parser.add_argument("--one", nargs=2, metavar=("ALGO", "N"), help=argparse.SUPPRESS)  # the child process
     args = parser.parse_args()
     if args.one:
-        print(json.dumps(measure(args.one[0], int(args.one[1]), args.updates, args.threads, args.model)))
+        print(json.dumps(measure(args.one[0], int(args.one[1]), args.updates, args.threads, args.model, args.step)))
         return
     load = os.getloadavg()  # other jobs on the cores slow the updates: the table says how loaded they were
     rows = []
     for algo in args.algos:
         for n in args.agents or DEFAULT_AGENTS[algo]:
             cmd = [sys.executable, __file__, "--one", algo, str(n), "--updates", str(args.updates),
-                   "--threads", str(args.threads), "--model", args.model]
+                   "--threads", str(args.threads), "--model", args.model, "--step", args.step]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode:
                 print(f"{algo} n={n} failed: {proc.stderr.strip().splitlines()[-1]}", file=sys.stderr)
@@ -100,14 +112,15 @@ def main() -> None:
             print(rows[-1], file=sys.stderr, flush=True)
     print(f"\nmeasured {datetime.date.today()} | random 10x10, batch {rows[0]['batch_size'] if rows else '?'}, "
           f"{args.threads} thread(s), mean of {args.updates} updates\n")
-    print("| algo | model | agents | trained parameters | Q-values per transition | ms / update | peak RSS MiB |")
+    print("| algo | model | agents | trained parameters | Q-values per transition | "
+          f"ms / {'update' if args.step == 'td' else 'BC step'} | peak RSS MiB |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['algo']} | {r['model']} | {r['agents']} | {r['parameters']:,} | {r['q_values_per_transition']:,} "
               f"| {r['ms_per_update']:.1f} | {r['peak_rss_mib']:.0f} |")
     if args.json:
         write_json_atomic(args.json, {**provenance(), "load_average_at_start": load, "threads": args.threads,
-                                      "model": args.model,
+                                      "model": args.model, "step": args.step,
                                       "updates": args.updates, "rows": rows})
 
 

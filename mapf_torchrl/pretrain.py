@@ -46,6 +46,22 @@ def bc_accuracy(actor, data: TensorDictBase | list[TensorDictBase], batch: int =
     return hits / max(total, 1)
 
 
+def bc_step(learner, batch: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One Adam step of the learner's actor on the cross-entropy against ``batch``'s expert actions.
+
+    Returns ``(loss, logits, expert)`` (:func:`action_logits`), for the logs.
+    """
+    actor, optim = learner.actor, learner.optim
+    logits, expert = action_logits(actor, batch)
+    loss = F.cross_entropy(logits, expert)
+    optim.zero_grad()
+    loss.backward()
+    if learner.max_grad_norm is not None:
+        torch.nn.utils.clip_grad_norm_(actor.parameters(), learner.max_grad_norm)
+    optim.step()
+    return loss, logits, expert
+
+
 #: ``pretrain.schedule`` → the rate's factor (of ``lr``) at progress ``p`` ∈ [0, 1) through the cloning.
 LR_SCHEDULES = {"constant": lambda p: 1.0, "cosine": lambda p: 0.5 * (1.0 + math.cos(math.pi * p))}
 
@@ -79,13 +95,7 @@ def bc_pretrain(cfg, learner, demos, holdout, logger) -> dict:
         for group, rate in zip(optim.param_groups, rates):
             group["lr"] = rate * factor(progress)
         step += 1
-        logits, expert = action_logits(actor, demos.sample(pre.batch_size))
-        loss = F.cross_entropy(logits, expert)
-        optim.zero_grad()
-        loss.backward()
-        if learner.max_grad_norm is not None:
-            torch.nn.utils.clip_grad_norm_(actor.parameters(), learner.max_grad_norm)
-        optim.step()
+        loss, logits, expert = bc_step(learner, demos.sample(pre.batch_size))
         if step % pre.log_interval == 0:
             log()
     if step % pre.log_interval:  # the last step, when it fell between two logs
