@@ -499,12 +499,14 @@ TABLES = {
     "per-agent-projected:table": (RESULTS_MD, lambda: per_agent_table(
         "per_agent_random_10x10_bc_cosine.json", "per_agent_random_10x10_12000cos.json",
         "per_agent_random_10x10_30min_proj.json", "per_agent_random_10x10_30min_proj_s1.json",
+        "per_agent_random_10x10_ft_proj.json",
         only={"per_agent_random_10x10_bc_cosine.json": ("iql iql-bc14400cos-dagger2-mixed",)})),
     "pogema-projected:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("14,400 cosine steps, one thread, 2026-12-20", "iql-bc14400cos-dagger2-mixed"),
         ("12,000 cosine steps, 2026-12-21", "iql-bc12000cos-dagger2-mixed-2t"),
         ("30 minutes, projected attention", "iql-bc30min-proj-dagger2-mixed-2t"),
-        ("the same, `seed=1`", "iql-bc30min-proj-dagger2-mixed-2t-s1")))),
+        ("the same, `seed=1`", "iql-bc30min-proj-dagger2-mixed-2t-s1"),
+        ("the shipped recipe, projected attention", "iql-ft-proj-dagger2-mixed-2t")))),
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),
     "projected-attention:table": (RESULTS_MD, projected_attention_table),

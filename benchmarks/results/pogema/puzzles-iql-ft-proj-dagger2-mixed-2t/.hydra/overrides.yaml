@@ -1,0 +1,4 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-ft-proj-dagger2-mixed-2t
+- reference=none
+- progress=false

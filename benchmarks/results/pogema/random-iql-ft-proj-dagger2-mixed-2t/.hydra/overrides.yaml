@@ -1,0 +1,4 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql-ft-proj-dagger2-mixed-2t
+- reference=none
+- progress=false
