@@ -83,10 +83,10 @@ class CommRound(nn.Module):
     The attention is ``nn.MultiheadAttention``'s (its weights, in ``attention``), with the keys and values
     ``embedding_j + position(offset_ij)``. Both projections are linear, so they are computed on the ``n``
     embeddings before the gather and on the 2-d offsets after it, never on the ``n · (K + 1)`` key rows:
-    the same values (``tests/test_comm.py`` checks them against
-    ``nn.MultiheadAttention`` over the gathered rows), at a ninth of the matrix products with 8
-    neighbours. The offsets' part enters the scores as ``(q · W_k W_p) · offset``, and the output as the
-    attention-weighted mean offset times ``W_v W_p`` plus ``W_v b_p``, since each query's weights sum to 1.
+    the same values (``tests/test_comm.py`` checks them against ``nn.MultiheadAttention`` over the gathered
+    rows), at a ninth of the matrix products with 8 neighbours. The offsets' part enters the scores as
+    ``(q · W_k W_p) · offset``, and the output as the attention-weighted mean offset times ``W_v W_p`` plus
+    ``W_v b_p``, since each query's weights sum to 1.
     """
 
     def __init__(self, hidden: int, heads: int):
