@@ -390,6 +390,7 @@ def projected_attention_table() -> str:
              f"{before['load_average_at_start'][0]:.2f} and {after['load_average_at_start'][0]:.2f} at the starts:", "",
              "| agents | " + " | ".join(f"`{a}` ms / update, before | after | speed-up" for a in algos) + " |",
              "|---:|" + "---:|---:|---:|" * len(algos)]
+
     def cell(algo: str, n: int) -> str:
         old, new = rows.get(("before", algo, n)), rows.get(("after", algo, n))
         return "– | – | –" if old is None or new is None else f"{old:.1f} | {new:.1f} | {old / new:.2f}×"

@@ -99,24 +99,29 @@ class CommRound(nn.Module):
     def forward(self, h: torch.Tensor, index: torch.Tensor, valid: torch.Tensor, relative: torch.Tensor):
         N, n, d = h.shape
         heads, k = self.attention.num_heads, index.shape[-1]
+        e = d // heads  # one head's width
         w_q, w_k, w_v = self.attention.in_proj_weight.chunk(3)
         b_q, b_k, b_v = self.attention.in_proj_bias.chunk(3)
-        q = F.linear(h, w_q, b_q).reshape(N, n, heads, -1) * (d // heads) ** -0.5
+
+        def through(w):  # the position's weight through a projection, per head: (heads, e, 2)
+            return (w @ self.position.weight).reshape(heads, e, 2)
+
+        q = F.linear(h, w_q, b_q).reshape(N, n, heads, e) * e ** -0.5
         # The agent itself is always a key (at offset 0, index own), so no query ever sees only padding.
         own = torch.arange(n, device=h.device).reshape(1, n, 1).expand(N, n, 1)
         rows = (torch.cat([own, index], -1) + n * torch.arange(N, device=h.device).reshape(N, 1, 1)).reshape(-1)
-        key, value = (F.linear(h, w, b).reshape(N * n, d).index_select(0, rows).reshape(N, n, k + 1, heads, -1)
+        key, value = (F.linear(h, w, b).reshape(N * n, d).index_select(0, rows).reshape(N, n, k + 1, heads, e)
                       for w, b in ((w_k, b_k), (w_v, b_v)))  # projected, then gathered
         offset = torch.cat([torch.zeros_like(relative[..., :1, :]), relative], 2)  # (N, n, K + 1, 2)
         # position(offset) = offset @ W_p.T + b_p, through W_k: per head a 2-vector (b_p's part is the same for
         # every key of a query, and the softmax drops it).
-        pos_k = torch.einsum("bnhe,hec->bnhc", q, (w_k @ self.position.weight).reshape(heads, d // heads, 2))
+        pos_k = torch.einsum("bnhe,hec->bnhc", q, through(w_k))
         scores = (q.unsqueeze(2) * key).sum(-1).transpose(2, 3) + pos_k @ offset.transpose(-1, -2)  # (N, n, heads, K + 1)
         masked = torch.cat([torch.zeros_like(valid[..., :1]), ~valid], 2)  # (N, n, K + 1)
         weights = scores.masked_fill(masked.unsqueeze(2), float("-inf")).softmax(-1)  # (N, n, heads, K + 1)
         mean_offset = weights @ offset  # (N, n, heads, 2)
         read = ((weights.transpose(2, 3).unsqueeze(-1) * value).sum(2)
-                + torch.einsum("bnhc,hec->bnhe", mean_offset, (w_v @ self.position.weight).reshape(heads, d // heads, 2))
+                + torch.einsum("bnhc,hec->bnhe", mean_offset, through(w_v))
                 ).reshape(N, n, d) + w_v @ self.position.bias
         read = self.attention.out_proj(read)
         h = self.norm1(h + read)
