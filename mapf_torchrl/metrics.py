@@ -9,7 +9,9 @@ All functions read the env's own keys at the end of an episode, i.e. the
 * ``makespan``: the largest of those arrival steps;
 * ``collisions``: cancelled moves during the episode.
 
-:func:`pogema_metrics` gives POGEMA's own versions, which count unsolved episodes too.
+:func:`pogema_metrics` gives POGEMA's own versions, which count unsolved episodes too. Why an episode
+failed: :func:`move_outcomes` (what each agent's move runs into) and :func:`loop_period` (whether the
+episode ended in a loop its deterministic policy can never leave).
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ import statistics
 
 import torch
 from tensordict import TensorDictBase
+
+from .envs.dynamics import STAY, action_deltas
 
 
 def episode_metrics(final: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -54,6 +58,59 @@ def pogema_metrics(final: TensorDictBase) -> dict[str, torch.Tensor]:
         "makespan": cost.max(-1).values,
         "ep_length": length.squeeze(-1),
     }
+
+
+#: What an agent's chosen move runs into (:func:`move_outcomes`), in order of precedence.
+MOVE_OUTCOMES = ("stays", "into a block", "swap", "same cell", "into an agent on its goal", "into a staying agent",
+                 "into a moving agent", "free")
+
+
+def move_outcomes(positions: torch.Tensor, actions: torch.Tensor, at_goal: torch.Tensor,
+                  blocked: torch.Tensor) -> torch.Tensor:
+    """``(*B, n)`` long indices into :data:`MOVE_OUTCOMES`: what each agent's move in one step runs into.
+
+    The first that holds: it stays; its target is a block or off the map; it swaps cells with another agent;
+    another agent targets the same cell; the target holds an agent that stays, on its goal or not; the
+    target holds an agent that moves (under a collision that agent is blocked too: a chain or a cycle); else
+    its target is free.
+
+    Args:
+        positions: ``(*B, n, 2)`` long (row, col) before the step.
+        actions: ``(*B, n)`` long action ids.
+        at_goal: ``(*B, n)`` bool.
+        blocked: ``(*B, H, W)`` bool, the env's ``"grid"``.
+    """
+    H, W = blocked.shape[-2:]
+    target = positions + action_deltas(positions.device)[actions]
+    inside = (target >= 0).all(-1) & (target[..., 0] < H) & (target[..., 1] < W)
+    flat = (target[..., 0] * W + target[..., 1]).clamp(0, H * W - 1)
+    into_block = ~inside | blocked.flatten(-2).gather(-1, flat)
+    other = ~torch.eye(positions.shape[-2], dtype=torch.bool, device=positions.device)  # (n, n): j != i
+    stays = actions == STAY
+    # [i, j]: i and a moving j target one cell; i targets j's cell
+    same = (target.unsqueeze(-2) == target.unsqueeze(-3)).all(-1) & other & ~stays.unsqueeze(-2)
+    occupied = (target.unsqueeze(-2) == positions.unsqueeze(-3)).all(-1) & other
+    swap = (occupied & occupied.transpose(-1, -2)).any(-1)
+    by_staying = occupied & stays.unsqueeze(-2)
+    tests = (stays, into_block, swap, same.any(-1), (by_staying & at_goal.unsqueeze(-2)).any(-1),
+             by_staying.any(-1), occupied.any(-1), torch.ones_like(stays))
+    return torch.stack(tests, -1).to(torch.uint8).argmax(-1)  # the first test that holds
+
+
+def loop_period(positions: torch.Tensor) -> torch.Tensor:
+    """``(*B,)`` long: how many steps back an episode last stood where it ends, with the same previous cells.
+
+    ``positions`` ``(*B, T + 1, n, 2)`` holds the start and every step's configuration. A policy whose
+    observation is a function of the configuration and the one before it (``observation=fov``) and that acts
+    greedily repeats such a period forever: 1 is a deadlock (nobody moves), more a livelock; 0: the last pair
+    of configurations is new, so the episode was still going somewhere.
+    """
+    cur, prev = positions[..., 1:, :, :], positions[..., :-1, :, :]  # pairs (configuration, the one before)
+    seen = ((cur == cur[..., -1:, :, :]).flatten(-2).all(-1) & (prev == prev[..., -1:, :, :]).flatten(-2).all(-1))
+    seen = seen[..., :-1]  # the earlier pairs only
+    steps = torch.arange(1, seen.shape[-1] + 1, device=positions.device)
+    last = (seen * steps).amax(-1)  # the latest earlier pair (1-based), 0 where none
+    return torch.where(last > 0, seen.shape[-1] + 1 - last, 0)
 
 
 # Summaries over runs or seeds (the benchmarks' tables): None and NaN (no solved episode; JSON null) are skipped.

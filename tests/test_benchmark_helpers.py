@@ -1,11 +1,23 @@
-"""The summaries the benchmarks share (mapf_torchrl.metrics) and the atomic JSON writer (mapf_torchrl.utils)."""
+"""The summaries the benchmarks share (mapf_torchrl.metrics), why an episode failed, and the atomic JSON writer."""
 
 from __future__ import annotations
 
 import json
 import math
 
-from mapf_torchrl.metrics import finite, first_reaching, format_mean_std, mean_std, median
+import torch
+
+from mapf_torchrl.envs.dynamics import resolve_moves
+from mapf_torchrl.metrics import (
+    MOVE_OUTCOMES,
+    finite,
+    first_reaching,
+    format_mean_std,
+    loop_period,
+    mean_std,
+    median,
+    move_outcomes,
+)
 from mapf_torchrl.utils import write_json_atomic
 
 
@@ -39,3 +51,51 @@ def test_write_json_atomic_writes_strict_json(tmp_path):
     assert text.endswith("\n") and "NaN" not in text
     assert json.loads(text) == {"x": None, "rows": [[1, 2]], "path": str(tmp_path)}
     assert [p.name for p in path.parent.iterdir()] == ["out.json"]  # no temp file left behind
+
+
+def test_move_outcomes_name_each_kind_of_move():
+    blocked = torch.zeros(5, 5, dtype=torch.bool)
+    blocked[0, 4] = True
+    # up 0, down 1, right 2, left 3, stay 4
+    cells_actions = [((0, 0), 2), ((0, 1), 3),  # a swap
+                     ((2, 0), 2), ((2, 2), 3),  # both into (2, 1)
+                     ((4, 4), 4), ((4, 3), 2),  # into an agent staying on its goal
+                     ((1, 4), 0),  # into the block
+                     ((4, 0), 4), ((3, 0), 1),  # into an agent that stays off its goal
+                     ((3, 2), 2), ((3, 3), 2)]  # following an agent that moves, which moves into a free cell
+    positions = torch.tensor([c for c, _ in cells_actions])
+    actions = torch.tensor([a for _, a in cells_actions])
+    at_goal = torch.zeros(len(actions), dtype=torch.bool)
+    at_goal[4] = True
+    kinds = [MOVE_OUTCOMES[k] for k in move_outcomes(positions, actions, at_goal, blocked)]
+    assert kinds == ["swap", "swap", "same cell", "same cell", "stays", "into an agent on its goal", "into a block",
+                     "stays", "into a staying agent", "into a moving agent", "free"]
+
+
+def test_move_outcomes_agree_with_the_classic_rule():
+    """Random states: the outcomes that cancel a move under the classic rule never move, a free move always does."""
+    g = torch.Generator().manual_seed(0)
+    B, n, H, W = 512, 6, 4, 4
+    blocked = torch.rand(B, H, W, generator=g) < 0.2
+    cells = torch.stack([torch.randperm(H * W, generator=g)[:n] for _ in range(B)])
+    blocked.view(B, -1).scatter_(1, cells, False)
+    positions = torch.stack([cells // W, cells % W], -1)
+    actions = torch.randint(0, 5, (B, n), generator=g)
+    kinds = move_outcomes(positions, actions, torch.rand(B, n, generator=g) < 0.3, blocked)
+    moved = (resolve_moves(positions, actions, blocked)[0] != positions).any(-1)
+    index = {k: i for i, k in enumerate(MOVE_OUTCOMES)}
+    for kind in ("stays", "into a block", "swap", "same cell", "into an agent on its goal", "into a staying agent"):
+        assert not moved[kinds == index[kind]].any(), kind
+    assert moved[kinds == index["free"]].all()
+    assert all((kinds == i).any() for i in index.values())  # every kind occurs
+
+
+def test_loop_period_finds_deadlocks_and_livelocks():
+    start, a, b = [0, 0], [0, 1], [0, 2]
+    path = lambda *cells: torch.tensor([[c] for c in cells])  # (T + 1, n = 1, 2)
+    assert int(loop_period(path(start, a, a, a))) == 1  # the last two steps stand still
+    assert int(loop_period(path(start, a, b, a, b))) == 2  # (b, a) came two steps before
+    assert int(loop_period(path(start, a, b))) == 0
+    assert int(loop_period(path(start, a, a))) == 0  # (a, a) is new: the step before came from start
+    both = torch.stack([path(start, a, a, a), path(start, a, b, a, a)[1:]])  # a batch of two
+    assert loop_period(both).tolist() == [1, 0]
