@@ -252,7 +252,8 @@ class EnvConfig:
 
 @dataclasses.dataclass
 class ObservationConfig:
-    #: seed (flat seed encoding), channels or distance (stacked planes), fov (a local window per agent)
+    #: seed (flat seed encoding), channels or distance (stacked planes), fov (a local window per agent),
+    #: fov_priority (fov and the others' lower indices)
     name: str = ranged("seed", one_of(registry("envs.observations", "OBSERVATIONS")))
 
 

@@ -81,16 +81,20 @@ class CompactObservations(Transform):
         return (value * self.scale).round_().to(torch.uint8)
 
 
-#: ``observation=fov`` channels stored as int8 by :class:`CompactFov` (``cost_to_go`` in whole steps); the
-#: ``others_cost_to_go`` channel (``log_distance`` of a whole number of steps) is stored as that number.
-FOV_INT8_CHANNELS = (0, 1, 2, 3, 5, 6, 7)
+#: ``observation=fov`` channels: all but ``others_cost_to_go`` are stored as int8 by :class:`CompactFov`
+#: (``cost_to_go`` in whole steps); that one (``log_distance`` of a whole number of steps) as that number.
 FOV_COST_CHANNEL, FOV_DISTANCE_CHANNEL = 2, 4
 
 
+def fov_int8_channels(channels: int) -> list[int]:
+    """The int8-stored channels of a ``channels``-channel window (``fov``: 8, ``fov_priority``: 9)."""
+    return [c for c in range(channels) if c != FOV_DISTANCE_CHANNEL]
+
+
 def encode_fov(view: torch.Tensor, radius: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(…, 8, S, S)`` float32 fov windows → int8 planes ``(…, 7, S, S)`` and int16 distances ``(…, S, S)``."""
-    planes = view[..., FOV_INT8_CHANNELS, :, :].clone()
-    planes[..., FOV_INT8_CHANNELS.index(FOV_COST_CHANNEL), :, :] *= radius
+    """``(…, C, S, S)`` float32 fov windows → int8 planes ``(…, C − 1, S, S)``, int16 distances ``(…, S, S)``."""
+    planes = view[..., fov_int8_channels(view.shape[-3]), :, :].clone()
+    planes[..., FOV_COST_CHANNEL, :, :] *= radius  # the cost channel comes before the distance one
     distance = torch.expm1(view[..., FOV_DISTANCE_CHANNEL, :, :].double() * 4).round_()
     return planes.round_().to(torch.int8), distance.to(torch.int16)
 
@@ -99,8 +103,9 @@ def decode_fov(planes: torch.Tensor, distance: torch.Tensor, radius: int) -> tor
     """The inverse of :func:`encode_fov`, bit for bit: the env's own float32 operations on the stored integers."""
     from .envs.observations import log_distance
 
-    out = planes.new_zeros(planes.shape[:-3] + (len(FOV_INT8_CHANNELS) + 1,) + planes.shape[-2:], dtype=torch.float32)
-    out[..., FOV_INT8_CHANNELS, :, :] = planes.to(torch.float32)
+    channels = planes.shape[-3] + 1
+    out = planes.new_zeros(planes.shape[:-3] + (channels,) + planes.shape[-2:], dtype=torch.float32)
+    out[..., fov_int8_channels(channels), :, :] = planes.to(torch.float32)
     out[..., FOV_COST_CHANNEL, :, :] /= radius
     out[..., FOV_DISTANCE_CHANNEL, :, :] = log_distance(distance.to(torch.float32))
     return out

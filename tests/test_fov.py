@@ -10,11 +10,14 @@ from torchrl.envs.utils import check_env_specs
 from mapf_torchrl.envs import MAPFEnv
 from mapf_torchrl.envs.dynamics import ACTION_DELTAS
 from mapf_torchrl.envs.grid import UNREACHABLE, bfs_distance_map
-from mapf_torchrl.envs.observations import FOV_CHANNELS, FOV_FAR, FOV_SCALARS
+from mapf_torchrl.envs.observations import FOV_CHANNELS, FOV_FAR, FOV_SCALARS, get_observation
 
 
-def reference_view(grid, positions, goals, previous, i, r):
-    """Agent ``i``'s window and scalars, one cell at a time, from the definitions in FovObservation."""
+def reference_view(grid, positions, goals, previous, i, r, priority=False):
+    """Agent ``i``'s window and scalars, one cell at a time, from the definitions in FovObservation.
+
+    ``priority``: ``observation=fov_priority``'s 9th channel too (FovPriorityObservation).
+    """
     H, W = grid.shape
     n, size = len(positions), 2 * r + 1
     dist = [bfs_distance_map(grid, tuple(g)).astype(float) for g in goals]
@@ -32,7 +35,7 @@ def reference_view(grid, positions, goals, previous, i, r):
                 best, best_d = a, d_at(j, row + dr, col + dc)
         return ACTION_DELTAS[best]
 
-    view = np.zeros((len(FOV_CHANNELS), size, size))
+    view = np.zeros((len(FOV_CHANNELS) + priority, size, size))
     pr, pc = positions[i]
     here = dist[i][pr, pc]
     for wr in range(size):
@@ -49,6 +52,8 @@ def reference_view(grid, positions, goals, previous, i, r):
                     view[1, wr, wc] = 1.0
                     view[4, wr, wc] = math.log1p(dist[j][row, col]) / 4
                     view[5, wr, wc], view[6, wr, wc] = best_move(j)
+                    if priority and j < i:
+                        view[8, wr, wc] = 1.0
     off = np.asarray(goals[i]) - np.asarray(positions[i])
     reach = np.abs(off).max()
     shown = np.round(off * r / reach).astype(int) if reach > r else off
@@ -67,9 +72,11 @@ def check_against_reference(env, td, previous):
         goals = td["goals"].reshape(batch, -1, 2)[b].tolist()
         prev = previous.reshape(batch, -1, 2)[b].tolist()
         for i in range(env.num_agents):
-            view, scalar = reference_view(grid, positions, goals, prev, i, env.fov_radius)
+            view, scalar = reference_view(grid, positions, goals, prev, i, env.fov_radius,
+                                          priority=env.observation == "fov_priority")
             got = views.reshape(batch, env.num_agents, *views.shape[-3:])[b, i].numpy()
-            for c, name in enumerate(FOV_CHANNELS):
+            assert got.shape == view.shape
+            for c, name in enumerate(get_observation(env.observation).channels):
                 np.testing.assert_allclose(got[c], view[c], atol=1e-6, err_msg=f"channel {name}, agent {i}, env {b}")
             np.testing.assert_allclose(scalars.reshape(batch, env.num_agents, -1)[b, i].numpy(), scalar, atol=1e-6)
 
@@ -85,21 +92,38 @@ def rollout_checked(env, steps, seed=0):
         check_against_reference(env, td, previous)
 
 
-def test_corners_and_borders_match_reference():
+@pytest.mark.parametrize("observation", ["fov", "fov_priority"])
+def test_corners_and_borders_match_reference(observation):
     grid = np.zeros((6, 7), dtype=int)
     grid[2, 3] = grid[3, 1] = grid[0, 5] = 1
     starts = [(0, 0), (5, 6), (0, 6), (5, 0), (3, 3)]
     goals = [(5, 5), (0, 1), (4, 3), (2, 6), (3, 4)]
     for radius in (1, 2, 4):
-        env = MAPFEnv(grid, starts, goals, action_mode="factored", observation="fov", fov_radius=radius)
+        env = MAPFEnv(grid, starts, goals, action_mode="factored", observation=observation, fov_radius=radius)
         rollout_checked(env, steps=6, seed=radius)
 
 
 @pytest.mark.parametrize("radius", [1, 3])
-def test_random_instances_match_reference(radius):
-    env = MAPFEnv.random(9, 8, 4, density=0.2, batch_size=(3,), action_mode="factored", observation="fov",
+@pytest.mark.parametrize("observation", ["fov", "fov_priority"])
+def test_random_instances_match_reference(radius, observation):
+    env = MAPFEnv.random(9, 8, 4, density=0.2, batch_size=(3,), action_mode="factored", observation=observation,
                          fov_radius=radius, seed=1)
     rollout_checked(env, steps=5)
+
+
+def test_priority_channel_tells_a_symmetric_standoff_apart():
+    """Two agents face to face in a corridor read the same fov windows mirrored; fov_priority's differ."""
+    grid = np.ones((3, 6), dtype=int)
+    grid[1] = 0
+    for observation, apart in (("fov", False), ("fov_priority", True)):
+        env = MAPFEnv(grid, [(1, 2), (1, 3)], [(1, 5), (1, 0)], action_mode="factored", observation=observation,
+                      fov_radius=2)
+        view = env.reset()["agents", "observation"]
+        mirrored = view[1].flip(-1)
+        mirrored[FOV_CHANNELS.index("others_move_col")] *= -1
+        assert torch.equal(view[0], mirrored) != apart
+    first = view[:, -1]
+    assert first[0].sum() == 0 and first[1].sum() == 1 and first[1, 2, 1] == 1  # agent 0, left of agent 1
 
 
 def test_goal_far_outside_window_is_projected_onto_border():
@@ -121,11 +145,13 @@ def test_shape_depends_only_on_radius():
 
 
 @pytest.mark.parametrize("batch_size", [(), (3,)])
-def test_check_env_specs(batch_size):
-    env = MAPFEnv.random(8, 8, 3, batch_size=batch_size, action_mode="factored", observation="fov",
+@pytest.mark.parametrize("observation", ["fov", "fov_priority"])
+def test_check_env_specs(batch_size, observation):
+    env = MAPFEnv.random(8, 8, 3, batch_size=batch_size, action_mode="factored", observation=observation,
                          action_mask=True, seed=0)
     check_env_specs(env, seed=0)
-    assert env.observation_spec["agents", "observation"].shape[-3:] == (len(FOV_CHANNELS), 11, 11)
+    assert env.observation_spec["agents", "observation"].shape[-3:] == (len(FOV_CHANNELS) + (observation != "fov"),
+                                                                       11, 11)
 
 
 def test_bad_input():
@@ -133,6 +159,8 @@ def test_bad_input():
         MAPFEnv.random(6, 6, 2, observation="fov")
     with pytest.raises(ValueError, match="fov_radius must be >= 1"):
         MAPFEnv.random(6, 6, 2, observation="fov", action_mode="factored", fov_radius=0)
+    with pytest.raises(ValueError, match="observation=fov_priority is a per-agent view"):
+        MAPFEnv.random(6, 6, 2, observation="fov_priority")
 
 
 def test_partial_reset_keeps_the_others_previous_positions():
@@ -147,8 +175,8 @@ def test_partial_reset_keeps_the_others_previous_positions():
     check_against_reference(env, out[:1], out["positions"][:1])  # element 0 is new: previous = now
 
 
-@pytest.mark.parametrize("radius", [1, 3, 5])
-def test_replay_codec_is_exact_and_smaller(radius):
+@pytest.mark.parametrize("radius,observation", [(1, "fov"), (3, "fov"), (5, "fov"), (3, "fov_priority")])
+def test_replay_codec_is_exact_and_smaller(radius, observation):
     """The fov replay stores int8 planes and int16 distances, and samples back the env's float32 windows."""
     from tensordict import TensorDict
     from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
@@ -157,7 +185,7 @@ def test_replay_codec_is_exact_and_smaller(radius):
     from mapf_torchrl.samplers import CompactFov
 
     env = MAPFEnv(source=RandomInstances(16, 16, 6, 0.25, chunk=16, min_size=8), batch_size=(4,), seed=0,
-                  action_mode="factored", observation="fov", fov_radius=radius)
+                  action_mode="factored", observation=observation, fov_radius=radius)
     td, frames = env.reset(), []
     for _ in range(12):
         td = env.rand_step(td)
@@ -174,7 +202,7 @@ def test_replay_codec_is_exact_and_smaller(radius):
     assert data["agents", "observation"].dtype == torch.float32, "the caller's batch is left as it was"
     size = 2 * radius + 1
     assert stored["agents", "observation"][0].numel() + 2 * stored["agents", "observation_distance"][0].numel() \
-        == env.num_agents * 9 * size * size  # bytes a cell: 7 int8 planes + a 2-byte distance, against float32's 32
+        == env.num_agents * (len(get_observation(observation).channels) + 1) * size * size  # int8 planes + 2 bytes
     sample = rb.sample()
     for key in keys:
         assert torch.equal(sample[key], data[key]), key

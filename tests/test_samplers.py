@@ -38,8 +38,9 @@ def test_sampling_follows_priorities_and_updates():
 
 
 @pytest.mark.parametrize("overrides", [("algo=dqn",), ("algo=dqn", "observation=channels"), ("algo=iql",),
-                                       ("algo=iql", "observation=fov", "model=comm")],
-                         ids=["seed", "channels", "distance_per_agent", "fov"])
+                                       ("algo=iql", "observation=fov", "model=comm"),
+                                       ("algo=iql", "observation=fov_priority", "model=comm")],
+                         ids=["seed", "channels", "distance_per_agent", "fov", "fov_priority"])
 def test_replay_stores_observations_compactly_and_samples_them_exactly(overrides):
     """Planes and seed codes go in as uint8, fov windows as int8 planes (CompactFov); all come out as collected."""
     from mapf_torchrl import builders as B
@@ -54,7 +55,7 @@ def test_replay_stores_observations_compactly_and_samples_them_exactly(overrides
     stored = learner.replay.storage._storage
     obs_keys = [k for k in learner.replay_keys if "observation" in (k if isinstance(k, tuple) else (k,))]
     assert obs_keys
-    want = torch.int8 if "observation=fov" in overrides else torch.uint8
+    want = torch.int8 if any(o.startswith("observation=fov") for o in overrides) else torch.uint8
     assert all(stored[k].dtype == want for k in obs_keys)
     sample = learner.replay.sample()
     collected = td.reshape(-1)[sample["index"]]

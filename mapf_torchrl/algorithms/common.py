@@ -26,7 +26,7 @@ from torchrl.objectives import HardUpdate, LossModule, SoftUpdate, ValueEstimato
 from ..exploration import EXPLORATIONS
 from ..comm import make_comm_actor
 from ..models import make_agent_qnet, make_qnet, model_kwargs
-from ..envs.observations import MAX_COMPACT_AGENTS, get_observation
+from ..envs.observations import MAX_COMPACT_AGENTS, get_observation, is_local_view
 from ..samplers import CompactFov, CompactObservations, make_replay
 from .dqfd import DEMO_KEY, LargeMarginLoss
 
@@ -81,9 +81,10 @@ class Algorithm:
         elif cfg.model.agent_id:
             raise ValueError(f"model.agent_id=true is for the per-agent algos (iql, vdn, qmix), not algo={cls.name}")
         model_kwargs(cfg.model)  # a model value this model does not read
-        if (cfg.observation.name == "fov") != (cfg.model.name == "comm"):
-            raise ValueError(f"observation=fov and model=comm go together (the comm network reads the local views "
-                             f"and their scalars), got observation={cfg.observation.name} model={cfg.model.name}")
+        if is_local_view(cfg.observation.name) != (cfg.model.name == "comm"):
+            raise ValueError(f"observation=fov and model=comm go together (so do fov_priority and comm: the comm "
+                             f"network reads the local views and their scalars), got observation={cfg.observation.name} "
+                             f"model={cfg.model.name}")
         if cfg.model.name == "comm":
             if cls.action_mode != "factored":
                 raise ValueError(f"observation=fov model=comm act per agent: use algo=iql, vdn or qmix, not "
@@ -179,7 +180,7 @@ class Algorithm:
 
 def compact_observations(env, keys) -> CompactObservations | CompactFov | None:
     """The exact replay codec of the env's observation keys among ``keys``, where its encoding allows one."""
-    if env.observation == "fov":
+    if is_local_view(env.observation):
         return CompactFov([k for k in keys if isinstance(k, tuple) and k[-1] == "observation" and "agents" in k],
                           env.fov_radius)
     scale = get_observation(env.observation).replay_scale

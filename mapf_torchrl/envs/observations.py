@@ -166,9 +166,14 @@ def get_observation(name: str, fov_radius: int | None = None) -> Observation:
     """``OBSERVATIONS[name]`` (for ``fov``, of radius ``fov_radius`` when given); ``ValueError`` for unknown names."""
     if name not in OBSERVATIONS:
         raise ValueError(f"unknown observation {name!r}; choose one of {sorted(OBSERVATIONS)}")
-    if name == "fov" and fov_radius is not None:
-        return FovObservation(fov_radius)
+    if isinstance(OBSERVATIONS[name], FovObservation) and fov_radius is not None:
+        return type(OBSERVATIONS[name])(fov_radius)
     return OBSERVATIONS[name]
+
+
+def is_local_view(name: str) -> bool:
+    """Whether observation ``name`` is an agent-centric window of the ``fov`` family (``fov``, ``fov_priority``)."""
+    return isinstance(OBSERVATIONS.get(name), FovObservation)
 
 
 # --------------------------------------------------------------------------- fov: local views
@@ -235,6 +240,7 @@ class FovObservation(SeedObservation):
 
     name = "fov"
     replay_scale = None  # cost-to-go and log-distances are not whole steps (the root seed codes would be)
+    channels = FOV_CHANNELS
 
     def __init__(self, radius: int = DEFAULT_FOV_RADIUS):
         if int(radius) < 1:
@@ -243,7 +249,7 @@ class FovObservation(SeedObservation):
 
     def agent_shape(self, height, width):
         size = 2 * self.radius + 1
-        return (len(FOV_CHANNELS), size, size)
+        return (len(self.channels), size, size)
 
     def views(
         self, blocked: torch.Tensor, dist: torch.Tensor, goals: torch.Tensor, positions: torch.Tensor,
@@ -296,4 +302,30 @@ class FovObservation(SeedObservation):
         return window.reshape(N, n, len(FOV_CHANNELS), size, size), scalars
 
 
+class FovPriorityObservation(FovObservation):
+    """``fov`` and a 9th channel, ``others_first``: 1 on each other agent in the window with a lower index.
+
+    The index is a tie-break every agent can read (PIBT's and prioritized planning's fixed priorities): two
+    agents in a symmetric standoff see different windows, so a deterministic policy can let one of them pass.
+    Scalars as ``fov``.
+    """
+
+    name = "fov_priority"
+    channels = FOV_CHANNELS + ("others_first",)
+
+    def views(self, blocked, dist, goals, positions, previous):
+        """:meth:`FovObservation.views` with ``others_first`` appended: ``(N, n, 9, 2r + 1, 2r + 1)`` windows."""
+        window, scalars = super().views(blocked, dist, goals, positions, previous)
+        N, n = positions.shape[:2]
+        H, W = blocked.shape[-2:]
+        flat, inside = window_cells(positions, self.radius, H, W)  # (N, n, K)
+        rank = torch.arange(1, n + 1, device=positions.device, dtype=torch.float32)  # index + 1; 0: no agent
+        ids = torch.zeros(N, H * W, device=positions.device).scatter_(
+            1, positions[..., 0] * W + positions[..., 1], rank.expand(N, n))
+        seen = ids.gather(1, flat.reshape(N, -1)).reshape(flat.shape) * inside
+        first = ((seen > 0) & (seen < rank.unsqueeze(-1))).to(torch.float32)  # the centre (its own rank) reads 0
+        return torch.cat([window, first.reshape(window.shape[:2] + (1,) + window.shape[-2:])], 2), scalars
+
+
 OBSERVATIONS["fov"] = FovObservation()
+OBSERVATIONS["fov_priority"] = FovPriorityObservation()
