@@ -5,7 +5,8 @@ symmetric agents apart unless the demonstrations carry a convention (the lower i
 further to go goes first, ...). For every demonstration step where an agent not on its goal waits
 (expert action ``stay``) next to another agent (Manhattan distance at most ``--radius``; the nearest, the lowest
 index among equals), this counts whether that neighbour has the lower or the higher index, and whether the
-waiter has more, fewer or as many steps to go (the ``observation=fov`` scalar ``log_distance``)::
+waiter has more, fewer or as many steps to go (the ``observation=fov`` scalar ``log_distance``;
+:func:`~mapf_torchrl.metrics.wait_conventions`)::
 
     python benchmarks/demo_conventions.py DEMOS_DIR [DEMOS_DIR ...] --out benchmarks/results/demo_conventions.json
 
@@ -27,24 +28,6 @@ def main() -> None:
         sys.exit(f"error: {e}")
 
 
-def waits(positions, actions, scalars, radius: int) -> dict[str, int]:
-    """The counts over one shard: ``positions`` (T, n, 2), ``actions`` (T, n), fov ``scalars`` (T, n, 4)."""
-    import torch
-
-    from mapf_torchrl.envs.dynamics import STAY
-
-    n = positions.shape[1]
-    gap = (positions.unsqueeze(2) - positions.unsqueeze(1)).abs().sum(-1)  # (T, n, n) Manhattan
-    gap = gap.masked_fill(torch.eye(n, dtype=torch.bool), radius + 1)
-    near, other = gap.min(-1)  # the nearest other agent, lowest index among equals
-    w = (actions == STAY) & (scalars[..., 1] == 0) & (near <= radius)
-    me = torch.arange(n).expand_as(other)
-    togo, theirs = scalars[..., 0], scalars[..., 0].gather(-1, other)
-    return {"waits": int(w.sum()), "neighbour_lower_index": int((other < me)[w].sum()),
-            "neighbour_higher_index": int((other > me)[w].sum()), "waiter_further": int((togo > theirs)[w].sum()),
-            "waiter_nearer": int((togo < theirs)[w].sum()), "equal_distance": int((togo == theirs)[w].sum())}
-
-
 def run() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dirs", nargs="+", type=Path, metavar="DEMOS_DIR", help="python -m mapf_torchrl.demos outputs")
@@ -58,6 +41,7 @@ def run() -> None:
 
     from mapf_torchrl.demos import read_manifest
     from mapf_torchrl.envs.observations import is_local_view
+    from mapf_torchrl.metrics import WAIT_COUNTS, wait_conventions
     from mapf_torchrl.utils import provenance, write_json_atomic
 
     rows = []
@@ -70,14 +54,14 @@ def run() -> None:
         for shard in manifest["shards"]:
             if shard["transitions"]:
                 td = TensorDict.load_memmap(path / shard["name"])
-                counts.update(waits(td["positions"], td["agents", "action"], td["agents", "scalars"], args.radius))
+                scalars = td["agents", "scalars"]  # FOV_SCALARS: log_distance to go, at_goal, ...
+                counts.update(wait_conventions(td["positions"], td["agents", "action"], scalars[..., 1] > 0,
+                                               scalars[..., 0], args.radius))
         rows.append({"dir": path.name, "planner": manifest["planner"], "dagger": manifest["dagger"] is not None,
                      "transitions": manifest["transitions"], **counts})
-    keys = ("waits", "neighbour_lower_index", "neighbour_higher_index", "waiter_further", "waiter_nearer",
-            "equal_distance")
-    print("| dir | planner | " + " | ".join(keys) + " |\n|" + "---|" * (2 + len(keys)))
+    print("| dir | planner | " + " | ".join(WAIT_COUNTS) + " |\n|" + "---|" * (2 + len(WAIT_COUNTS)))
     for r in rows:
-        print(f"| {r['dir']} | {r['planner']} | " + " | ".join(str(r.get(k, 0)) for k in keys) + " |")
+        print(f"| {r['dir']} | {r['planner']} | " + " | ".join(str(r.get(k, 0)) for k in WAIT_COUNTS) + " |")
     out = args.out or Path(__file__).parent / "results" / "demo_conventions.json"
     write_json_atomic(out, {**provenance(), "args": {"dirs": [str(d) for d in args.dirs], "radius": args.radius,
                                                      "out": str(out)}, "rows": rows})

@@ -116,6 +116,36 @@ def loop_period(positions: torch.Tensor) -> torch.Tensor:
 # Summaries over runs or seeds (the benchmarks' tables): None and NaN (no solved episode; JSON null) are skipped.
 
 
+#: The counts of :func:`wait_conventions`, in order.
+WAIT_COUNTS = ("waits", "neighbour_lower_index", "neighbour_higher_index", "waiter_further", "waiter_nearer",
+               "equal_distance")
+
+
+def wait_conventions(positions: torch.Tensor, actions: torch.Tensor, at_goal: torch.Tensor, to_go: torch.Tensor,
+                     radius: int = 2) -> dict[str, int]:
+    """Who waits beside whom: the yielding conventions a set of joint steps carries.
+
+    A wait is an agent not on its goal whose action is ``stay`` with another agent within ``radius`` (Manhattan);
+    its neighbour is the nearest such agent, the lowest index among equals. Counts (:data:`WAIT_COUNTS`) the waits,
+    those whose neighbour has a lower / higher index, and those where the waiter has further / less far / as far
+    to go.
+
+    Args:
+        positions: ``(T, n, 2)`` long (row, col); actions: ``(T, n)``; at_goal: ``(T, n)`` bool.
+        to_go: ``(T, n)`` any increasing function of each agent's distance to go.
+    """
+    n = positions.shape[1]
+    gap = (positions.unsqueeze(2) - positions.unsqueeze(1)).abs().sum(-1)  # (T, n, n)
+    gap = gap.masked_fill(torch.eye(n, dtype=torch.bool, device=gap.device), radius + 1)
+    near, other = gap.min(-1)
+    w = (actions == STAY) & ~at_goal & (near <= radius)
+    me = torch.arange(n, device=gap.device).expand_as(other)
+    theirs = to_go.gather(-1, other)
+    counts = (w, (other < me) & w, (other > me) & w, (to_go > theirs) & w, (to_go < theirs) & w,
+              (to_go == theirs) & w)
+    return {k: int(c.sum()) for k, c in zip(WAIT_COUNTS, counts)}
+
+
 def finite(values) -> list[float]:
     """The values that are numbers, as floats: ``None`` and NaN dropped."""
     return [float(v) for v in values if v is not None and not math.isnan(v)]

@@ -7,7 +7,7 @@ import math
 
 import torch
 
-from mapf_torchrl.envs.dynamics import resolve_moves
+from mapf_torchrl.envs.dynamics import STAY, resolve_moves
 from mapf_torchrl.metrics import (
     MOVE_OUTCOMES,
     finite,
@@ -17,6 +17,7 @@ from mapf_torchrl.metrics import (
     mean_std,
     median,
     move_outcomes,
+    wait_conventions,
 )
 from mapf_torchrl.utils import write_json_atomic
 
@@ -99,3 +100,16 @@ def test_loop_period_finds_deadlocks_and_livelocks():
     assert int(loop_period(path(start, a, a))) == 0  # (a, a) is new: the step before came from start
     both = torch.stack([path(start, a, a, a), path(start, a, b, a, a)[1:]])  # a batch of two
     assert loop_period(both).tolist() == [1, 0]
+
+
+def test_wait_conventions_count_who_waits_beside_whom():
+    # Step 0: agent 1 waits beside agent 0 (a lower index, less far to go); agent 2 waits alone (none within 2);
+    # agent 0 moves. Step 1: agent 0 waits beside agent 1 (higher index, as far to go); agent 2 waits on its goal.
+    positions = torch.tensor([[[0, 0], [0, 1], [5, 5]], [[1, 0], [1, 2], [5, 5]]])
+    actions = torch.tensor([[1, STAY, STAY], [STAY, 1, STAY]])
+    at_goal = torch.tensor([[False, False, False], [False, False, True]])
+    to_go = torch.tensor([[2.0, 3.0, 4.0], [3.0, 3.0, 0.0]])
+    assert wait_conventions(positions, actions, at_goal, to_go) == {
+        "waits": 2, "neighbour_lower_index": 1, "neighbour_higher_index": 1, "waiter_further": 1,
+        "waiter_nearer": 0, "equal_distance": 1}
+    assert wait_conventions(positions, actions, at_goal, to_go, radius=0)["waits"] == 0
