@@ -323,6 +323,40 @@ def per_agent_table(*names: str, only: dict[str, tuple[str, ...]] | None = None)
     return "\n".join(lines) + "\n"
 
 
+def failure_anatomy_table(name: str = "failure_anatomy.json") -> str:
+    """RESULTS.md: how the failed episodes end and what their unfinished agents run into (``failure_anatomy.py``)."""
+    data = read_result(name)
+    kinds = list(data["rows"][0]["last_moves"])
+    lines = [(f"{measured(data)}: {data['args']['episodes']} held-out instances per row (seed {data['args']['seed']}), "
+              "pure greedy policy. Failed episodes by how they end (a deadlock or a livelock the deterministic "
+              "policy repeats forever, or still moving); then the last move of each agent not on its goal, as a "
+              "share of those agents:"), "",
+             "| agents | collisions | run | failed | deadlock / livelock / moving | unfinished agents | "
+             + " | ".join(kinds) + " |", "|---:|---|---|---:|---|---:|" + "---:|" * len(kinds)]
+    for r in data["rows"]:
+        left = max(r["unfinished_agents"], 1)
+        lines.append(f"| {r['agents']} | {r['collisions']} | `{r['run']}` | {r['failed']} | {r['end_deadlock']} / {r['end_livelock']} / "
+                     f"{r['end_moving']} | {r['unfinished_agents']} | "
+                     + " | ".join(f"{r['last_moves'][k] / left:.0%}" for k in kinds) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def demo_conventions_table(name: str = "demo_conventions.json") -> str:
+    """RESULTS.md: who waits beside whom in the planners' demonstrations (``demo_conventions.py``)."""
+    data = read_result(name)
+    lines = [(f"{measured(data)}: every demonstration step where an agent not on its goal waits within "
+              f"{data['args']['radius']} cells (Manhattan) of another agent, against that nearest agent:"), "",
+             "| demonstrations | planner | transitions | waits | the neighbour's index lower / higher | "
+             "the waiter has further / less far / as far to go |", "|---|---|---:|---:|---|---|"]
+    for r in data["rows"]:
+        waits = max(r["waits"], 1)
+        lines.append(f"| `{r['dir']}`{' (a DAgger round)' if r['dagger'] else ''} | {r['planner']} | "
+                     f"{r['transitions']:,} | {r['waits']:,} | {r['neighbour_lower_index'] / waits:.0%} / "
+                     f"{r['neighbour_higher_index'] / waits:.0%} | {r['waiter_further'] / waits:.0%} / "
+                     f"{r['waiter_nearer'] / waits:.0%} / {r['equal_distance'] / waits:.0%} |")
+    return "\n".join(lines) + "\n"
+
+
 def comm_cost_table(name: str = "comm_cost.json") -> str:
     """RESULTS.md: CPU ms per env step of the fov views, CommQNet and the PIBT shield against n (``comm_cost.py``)."""
     data = read_result(name)
@@ -514,6 +548,18 @@ TABLES = {
     "comm-cost-mha:table": (RESULTS_MD, lambda: comm_cost_table("comm_cost_mha.json")),
     "comm-cost-projected:table": (RESULTS_MD, lambda: comm_cost_table("comm_cost_projected.json")),
     "replay-memory:table": (RESULTS_MD, replay_memory_table),
+    "failure-anatomy:table": (RESULTS_MD, failure_anatomy_table),
+    "demo-conventions:table": (RESULTS_MD, demo_conventions_table),
+    "per-agent-lacam:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_bc_cosine.json", "per_agent_random_10x10_lacam.json",
+        "per_agent_random_10x10_lacam_dagger.json",
+        only={"per_agent_random_10x10_bc_cosine.json": ("iql iql-bc7200cos-dagger2-mixed",)})),
+    "per-agent-priority:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_cbs_priority.json")),
+    "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
+        ("LaCAM", "iql-bc7200cos-lacam-mixed"),
+        ("LaCAM, `observation=fov_priority`", "iql-bc7200cos-lacam-prio-mixed"),
+        ("LaCAM, two DAgger rounds", "iql-bc7200cos-lacam-dagger2-mixed")))),
 }
 
 

@@ -53,6 +53,7 @@ TINY = (
 #: Group options that need others beside them: the cnn reads planes; the local views and the comm
 #: network go together, with a per-agent algo.
 OPTION_NEEDS = {("model", "cnn"): ("observation=distance",), ("observation", "fov"): ("algo=iql", "model=comm"),
+                ("observation", "fov_priority"): ("algo=iql", "model=comm"),
                 ("model", "comm"): ("algo=iql", "observation=fov"),
                 ("env", "random_mixed"): ("algo=iql",),  # 8 agents: 5^8 joint actions are past the joint dqn
                 # an existing directory is all that composing checks (test_demos.py pretrains on real ones)
