@@ -11,7 +11,8 @@ All functions read the env's own keys at the end of an episode, i.e. the
 
 :func:`pogema_metrics` gives POGEMA's own versions, which count unsolved episodes too. Why an episode
 failed: :func:`move_outcomes` (what each agent's move runs into) and :func:`loop_period` (whether the
-episode ended in a loop its deterministic policy can never leave).
+episode ended in a loop its deterministic policy can never leave); what yielding rule a plan's waits follow:
+:func:`wait_conventions`.
 """
 
 from __future__ import annotations
@@ -113,9 +114,6 @@ def loop_period(positions: torch.Tensor) -> torch.Tensor:
     return torch.where(last > 0, seen.shape[-1] + 1 - last, 0)
 
 
-# Summaries over runs or seeds (the benchmarks' tables): None and NaN (no solved episode; JSON null) are skipped.
-
-
 #: The counts of :func:`wait_conventions`, in order.
 WAIT_COUNTS = ("waits", "neighbour_lower_index", "neighbour_higher_index", "waiter_further", "waiter_nearer",
                "equal_distance")
@@ -144,6 +142,9 @@ def wait_conventions(positions: torch.Tensor, actions: torch.Tensor, at_goal: to
     counts = (w, (other < me) & w, (other > me) & w, (to_go > theirs) & w, (to_go < theirs) & w,
               (to_go == theirs) & w)
     return {k: int(c.sum()) for k, c in zip(WAIT_COUNTS, counts)}
+
+
+# Summaries over runs or seeds (the benchmarks' tables): None and NaN (no solved episode; JSON null) are skipped.
 
 
 def finite(values) -> list[float]:

@@ -209,8 +209,8 @@ class MAPFEnv(EnvBase):
         self._obs_kind = get_observation(observation, fov_radius=int(fov_radius))
         self._fov = isinstance(self._obs_kind, FovObservation)
         if self._fov and not self.factored:
-            raise ValueError(f"observation={observation} is a per-agent view: it needs action_mode='factored' (iql, vdn, qmix), "
-                             "not the joint action space")
+            raise ValueError(f"observation={observation} is a per-agent view: it needs action_mode='factored' "
+                             "(iql, vdn, qmix), not the joint action space")
         super().__init__(device=device, batch_size=batch_size)
         if self.device is None:
             self._device = torch.device("cpu")

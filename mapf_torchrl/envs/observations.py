@@ -163,7 +163,8 @@ OBSERVATIONS: dict[str, Observation] = {
 
 
 def get_observation(name: str, fov_radius: int | None = None) -> Observation:
-    """``OBSERVATIONS[name]`` (for ``fov``, of radius ``fov_radius`` when given); ``ValueError`` for unknown names."""
+    """``OBSERVATIONS[name]`` (for the ``fov`` family, of radius ``fov_radius`` when given); ``ValueError`` for unknown
+    names."""
     if name not in OBSERVATIONS:
         raise ValueError(f"unknown observation {name!r}; choose one of {sorted(OBSERVATIONS)}")
     if isinstance(OBSERVATIONS[name], FovObservation) and fov_radius is not None:
