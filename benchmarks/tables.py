@@ -554,7 +554,8 @@ TABLES = {
         "per_agent_random_10x10_bc_cosine.json", "per_agent_random_10x10_lacam.json",
         "per_agent_random_10x10_lacam_dagger.json",
         only={"per_agent_random_10x10_bc_cosine.json": ("iql iql-bc7200cos-dagger2-mixed",)})),
-    "per-agent-priority:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_cbs_priority.json")),
+    "per-agent-priority:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_cbs_priority.json",
+                                                                      "per_agent_random_10x10_lacam_priority_s1.json")),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),
