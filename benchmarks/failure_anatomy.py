@@ -78,14 +78,11 @@ def run() -> None:
 
     from mapf_torchrl.cli import compose_config
     from mapf_torchrl.metrics import MOVE_OUTCOMES
-    from mapf_torchrl.runs import load_run
+    from mapf_torchrl.runs import load_per_agent_runs
     from mapf_torchrl.utils import provenance, write_json_atomic
 
     torch.set_num_threads(1)
-    runs = [load_run(r, key="RUN_DIR") for r in args.runs]
-    for path, r in zip(args.runs, runs):
-        if r.algo.action_mode != "factored":
-            raise ValueError(f"{path} is algo={r.cfg.algo.name}: only per-agent runs play another agent count")
+    runs = load_per_agent_runs(args.runs)
     rows = []
     for n, collisions, (path, r) in itertools.product(args.agents, args.collisions, zip(args.runs, runs)):
         env_cfg = compose_config(f"env={args.env}", f"env.num_agents={n}", f"env.collisions={collisions}").env

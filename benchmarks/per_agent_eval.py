@@ -48,14 +48,11 @@ def run() -> None:
     from mapf_torchrl.evaluation import OptimumCache, evaluate
     from mapf_torchrl.planners import default_cache_dir
     from mapf_torchrl.policies import ShortestPathPolicy
-    from mapf_torchrl.runs import load_run
+    from mapf_torchrl.runs import load_per_agent_runs
     from mapf_torchrl.utils import provenance, write_json_atomic
 
     torch.set_num_threads(1)
-    runs = [load_run(r, key="RUN_DIR") for r in args.runs]
-    for path, r in zip(args.runs, runs):
-        if r.algo.action_mode != "factored":
-            raise ValueError(f"{path} is algo={r.cfg.algo.name}: only per-agent runs play another agent count")
+    runs = load_per_agent_runs(args.runs)
     rows, optimum = [], OptimumCache(args.cbs_time_limit, "lacam", cache_dir=default_cache_dir())
 
     def measure(n: int, label: str, policy, env, shield: str | None, extra: dict) -> None:

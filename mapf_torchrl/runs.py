@@ -96,6 +96,19 @@ def load_run(run_dir: str | Path, key: str = "run_dir") -> Run:
     return Run(Path(run_dir), cfg, ckpt, key)
 
 
+def load_per_agent_runs(run_dirs, key: str = "RUN_DIR") -> list[Run]:
+    """:func:`load_run` of each of ``run_dirs``, each a per-agent run (the only kind that plays any agent count).
+
+    Raises:
+        ValueError: as :func:`load_run`, or a run of a joint algorithm (``dqn``).
+    """
+    runs = [load_run(r, key=key) for r in run_dirs]
+    for path, r in zip(run_dirs, runs):
+        if r.algo.action_mode != "factored":
+            raise ValueError(f"{path} is algo={r.cfg.algo.name}: only per-agent runs play another agent count")
+    return runs
+
+
 #: The per-agent model shipped in the package: ``policy=pretrained`` in ``evaluate`` and ``benchmark``.
 #: Its MODEL.md says how it was trained and what it measured.
 PRETRAINED = "pretrained"

@@ -7,7 +7,7 @@ import torch
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from conftest import compose_train
-from mapf_torchrl.runs import load_run
+from mapf_torchrl.runs import load_per_agent_runs, load_run
 
 
 def test_load_run_unpacks_to_config_env_factory_and_the_trained_actor(trained_run):
@@ -29,3 +29,8 @@ def test_load_run_refuses_an_env_its_network_cannot_play(trained_run, tmp_path):
         run.make_env(env=three)
     with pytest.raises(ValueError, match="no such run directory"):
         load_run(tmp_path / "nowhere")
+
+
+def test_load_per_agent_runs_refuses_a_joint_run(trained_run):
+    with pytest.raises(ValueError, match="is algo=dqn: only per-agent runs play another agent count"):
+        load_per_agent_runs([trained_run.run_dir])
