@@ -1,12 +1,13 @@
 """Planner demonstrations: CBS / LaCAM plans replayed through MAPFEnv into transitions on disk.
 
-``python -m mapf_torchrl.demos env=<option> planner=cbs|lacam|auto instances=N out=<dir> [workers=K] [seed=S]``
+``python -m mapf_torchrl.demos env=<option> planner=cbs|lacam|auto|prioritized instances=N out=<dir> [workers=K] [seed=S]``
 (any training override too: ``experiment=random_mixed``, ``observation=``, ``heuristic=``, ``algo=``).
 
 Instances are drawn from the ``train`` part of the env option's stream (never the held-out part, never the
 POGEMA evaluation sets), ``seed`` fixing which. Each is planned (``auto``: CBS up to ``cbs_max_agents`` agents,
-LaCAM above and where CBS runs out of ``planner_time_limit``; an instance without a plan within the limit is
-skipped and counted), and the plan is replayed through :class:`~mapf_torchrl.envs.MAPFEnv` with the config's
+LaCAM above and where CBS runs out of ``planner_time_limit``; ``prioritized``: prioritized planning in index
+order, a teacher whose every yield goes the same way, the higher index giving way; an instance without a plan
+within the limit is skipped and counted), and the plan is replayed through :class:`~mapf_torchrl.envs.MAPFEnv` with the config's
 observation, reward and action layout: every step becomes a transition in the env's own keys, those the
 algorithm's loss reads (``Algorithm.replay_keys``). A replay must end with every agent on its goal at the
 plan's sum of costs; anything else is an error, not a skipped instance.
@@ -71,7 +72,7 @@ from .utils import write_json_atomic
 
 MANIFEST = "manifest.json"
 FORMAT = 1
-PLANNERS = ("auto", "cbs", "lacam")
+PLANNERS = ("auto", "cbs", "lacam", "prioritized")
 DAGGER_STATES = ("uniform", "delta")
 
 
@@ -91,7 +92,8 @@ class DemosBuildConfig(TrainConfig):
     """What ``demos`` reads: the training config (env, observation, reward, algo) and the keys below."""
 
     out: str = MISSING  #: the demonstrations directory (made, or resumed where it stopped)
-    planner: str = ranged("auto", one_of(*PLANNERS))  #: auto: CBS up to cbs_max_agents, LaCAM above and after CBS
+    #: auto: CBS up to cbs_max_agents, LaCAM above and after CBS; prioritized: in index order (lower first)
+    planner: str = ranged("auto", one_of(*PLANNERS))
     instances: int = ranged(1000, COUNT)  #: training instances to plan
     workers: int = ranged(1, COUNT)  #: planner processes (joblib)
     planner_time_limit: float = ranged(10.0, greater_than(0))  #: seconds per instance for each planner

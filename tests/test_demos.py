@@ -485,3 +485,26 @@ def test_plan_chunk_runs_as_a_ray_task(tmp_path):
     assert all(p.solved for p in direct) and any((tmp_path / "ray").iterdir())
     assert [(p.algorithm, p.sum_of_costs, [list(map(tuple, path)) for path in p.paths]) for p in remote] == [
         (p.algorithm, p.sum_of_costs, [list(map(tuple, path)) for path in p.paths]) for p in direct]
+
+
+def test_prioritized_teacher_lets_the_lower_index_ignore_the_higher(tmp_path):
+    """planner=prioritized plans in index order: agents 0..k-1 move as if agents k.. were absent, and every plan
+    replays through the env (build checks its SOC)."""
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.demos import draw_instances
+    from mapf_torchrl.envs.grid import Instance
+
+    overrides = ("experiment=random_mixed", "env.num_agents=5", "env.height=10", "env.width=10", "env.density=0.2",
+                 "planner=prioritized", f"cache_dir={tmp_path / 'cache'}")
+    cfg = demos_cfg(tmp_path / "d", *overrides, "instances=8", "chunk=8")
+    instances = draw_instances(B.make_source(cfg.env, "train"), 8, torch.Generator().manual_seed(cfg.seed))
+    plans = plan_chunk(instances, cfg)
+    solved = [(inst, plan) for inst, plan in zip(instances, plans) if plan.solved]
+    assert len(solved) >= 6 and {plan.algorithm for _, plan in solved} == {"prioritized"}
+    for k in (1, 2, 4):
+        firsts = [Instance(inst.grid, inst.starts[:k], inst.goals[:k]) for inst, _ in solved]
+        alone = plan_chunk(firsts, cfg)
+        assert [[list(map(tuple, path)) for path in p.paths] for p in alone] == [
+            [list(map(tuple, path)) for path in plan.paths[:k]] for _, plan in solved]
+    manifest = build(cfg, tmp_path / "d")
+    assert manifest["planner"] == "prioritized" and manifest["solved"] == len(solved)
