@@ -556,6 +556,19 @@ TABLES = {
         only={"per_agent_random_10x10_bc_cosine.json": ("iql iql-bc7200cos-dagger2-mixed",)})),
     "per-agent-priority:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_cbs_priority.json",
                                                                       "per_agent_random_10x10_lacam_priority_s1.json")),
+    "per-agent-prioritized:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_prioritized.json")),
+    "per-agent-prioritized-rounds:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_prioritized_rounds.json")),
+    "per-agent-prioritized-ft:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_bc_cosine.json", "per_agent_random_10x10_fine_tune.json",
+        "per_agent_random_10x10_prioritized_ft.json",
+        only={"per_agent_random_10x10_bc_cosine.json": ("iql iql-bc7200cos-dagger2-mixed",),
+              "per_agent_random_10x10_fine_tune.json": ("iql iql-ft-dagger2-mixed",)})),
+    "pogema-prioritized:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
+        ("LaCAM, `observation=fov_priority`", "iql-bc7200cos-lacam-prio-mixed"),
+        ("prioritized, three DAgger rounds", "iql-bc7200cos-pp-dagger3-mixed"),
+        ("prioritized, `observation=fov_priority`, three DAgger rounds", "iql-bc7200cos-pp-prio-dagger3-mixed")))),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

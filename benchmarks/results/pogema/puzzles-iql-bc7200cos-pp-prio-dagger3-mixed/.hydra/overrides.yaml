@@ -1,0 +1,4 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-bc7200cos-pp-prio-dagger3-mixed
+- reference=none
+- progress=false
