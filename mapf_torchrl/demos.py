@@ -6,8 +6,8 @@
 Instances are drawn from the ``train`` part of the env option's stream (never the held-out part, never the
 POGEMA evaluation sets), ``seed`` fixing which. Each is planned (``auto``: CBS up to ``cbs_max_agents`` agents,
 LaCAM above and where CBS runs out of ``planner_time_limit``; ``prioritized``: prioritized planning in index
-order, a teacher whose every yield goes the same way, the higher index giving way; an instance without a plan
-within the limit is skipped and counted), and the plan is replayed through :class:`~mapf_torchrl.envs.MAPFEnv` with the config's
+order, a teacher whose every yield goes the same way, the higher index giving way; ``fallback=<planner>`` plans
+the instances ``planner`` leaves unsolved; an instance without a plan within the limit is skipped and counted), and the plan is replayed through :class:`~mapf_torchrl.envs.MAPFEnv` with the config's
 observation, reward and action layout: every step becomes a transition in the env's own keys, those the
 algorithm's loss reads (``Algorithm.replay_keys``). A replay must end with every agent on its goal at the
 plan's sum of costs; anything else is an error, not a skipped instance.
@@ -64,7 +64,7 @@ from . import builders as B
 from .algorithms import get_algo
 from .algorithms.common import compact_observations
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
-from .config import COUNT, TrainConfig, at_least, demo_paths, greater_than, one_of, ranged, validate
+from .config import COUNT, TrainConfig, at_least, demo_paths, greater_than, one_of, optional, ranged, validate
 from .config import CROSS_CHECKS, cross_check
 from .envs.grid import Instance
 from .envs.instances import instance_hash
@@ -94,6 +94,8 @@ class DemosBuildConfig(TrainConfig):
     out: str = MISSING  #: the demonstrations directory (made, or resumed where it stopped)
     #: auto: CBS up to cbs_max_agents, LaCAM above and after CBS; prioritized: in index order (lower first)
     planner: str = ranged("auto", one_of(*PLANNERS))
+    #: the planner (chain) for the instances ``planner`` leaves unsolved, e.g. planner=prioritized fallback=auto
+    fallback: Optional[str] = ranged(None, optional(one_of(*PLANNERS), "to skip them"))
     instances: int = ranged(1000, COUNT)  #: training instances to plan
     workers: int = ranged(1, COUNT)  #: planner processes (joblib)
     planner_time_limit: float = ranged(10.0, greater_than(0))  #: seconds per instance for each planner
@@ -140,9 +142,16 @@ def demo_config(cfg) -> dict:
 
 
 def chains(cfg, n: int) -> list[tuple[str, ...]]:
-    if cfg.planner == "auto":
-        return [("cbs", "lacam") if n <= cfg.cbs_max_agents else ("lacam",)]
-    return [(cfg.planner,)]
+    """The planners that plan an instance of ``n`` agents, each where those before it found no plan."""
+
+    def chain(planner: str | None) -> tuple[str, ...]:
+        if planner is None:
+            return ()
+        if planner == "auto":
+            return ("cbs", "lacam") if n <= cfg.cbs_max_agents else ("lacam",)
+        return (planner,)
+
+    return [tuple(dict.fromkeys(chain(cfg.planner) + chain(cfg.fallback)))]
 
 
 def plan_chunk(instances: list[Instance], cfg) -> list:
@@ -325,7 +334,7 @@ def build(cfg, out: Path) -> dict:
     learner = get_algo(cfg).build(env)
     keys = list(learner.replay_keys)
     codec = compact_observations(env, keys)
-    manifest = {"format": FORMAT, "planner": cfg.planner, "seed": cfg.seed, "instances": cfg.instances,
+    manifest = {"format": FORMAT, "planner": cfg.planner, "fallback": cfg.fallback, "seed": cfg.seed, "instances": cfg.instances,
                 "env": OmegaConf.to_container(cfg.env), "config": demo_config(cfg),
                 "keys": [list(k) if isinstance(k, tuple) else k for k in keys], "chunk": cfg.chunk,
                 "dagger": _dagger_entry(cfg), "shards": [], "transitions": 0, "solved": 0, "skipped": 0,
@@ -335,7 +344,7 @@ def build(cfg, out: Path) -> dict:
         done = json.loads(path.read_text())
         if sorted(map(str, done.get("keys") or [])) == sorted(map(str, manifest["keys"])):
             done["keys"] = manifest["keys"]  # in another order: manifests before replay_keys was sorted
-        mismatch = [k for k in ("format", "planner", "seed", "env", "config", "keys", "chunk", "dagger")
+        mismatch = [k for k in ("format", "planner", "fallback", "seed", "env", "config", "keys", "chunk", "dagger")
                     if done.get(k) != manifest[k]]
         if mismatch:
             raise ValueError(f"out={out} holds demonstrations of another {', '.join(mismatch)}: "

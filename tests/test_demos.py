@@ -409,6 +409,7 @@ def test_demo_ratio_decays_linearly():
 @pytest.mark.parametrize("args,needle", [
     (["env=seed_2", "instances=2"], "out=<demonstrations dir> is required"),
     (["env=seed_2", "planner=astar", "out={tmp}/d"], "planner=astar"),
+    (["env=seed_2", "fallback=astar", "out={tmp}/d"], "fallback=astar"),
     (["env=pogema", "env.set=puzzles", "out={tmp}/d"], "never from the benchmark's"),
     (["env=seed_2", "dagger.policy=pretrained", "out={tmp}/d"], "dagger.policy=pretrained plays observation=fov"),
     (["env=seed_2", "dagger.policy={tmp}/nowhere", "out={tmp}/d"], "dagger.policy="),
@@ -508,3 +509,20 @@ def test_prioritized_teacher_lets_the_lower_index_ignore_the_higher(tmp_path):
             [list(map(tuple, path)) for path in plan.paths[:k]] for _, plan in solved]
     manifest = build(cfg, tmp_path / "d")
     assert manifest["planner"] == "prioritized" and manifest["solved"] == len(solved)
+
+
+def test_fallback_plans_what_prioritized_planning_cannot(tmp_path):
+    """Two agents swap ends of a corridor with a pocket: agent 0 must wait while agent 1 steps into the pocket, and in
+    prioritized planning agent 0 never waits for a later one; fallback=auto (CBS here) plans it, without it is
+    left unsolved."""
+    import numpy as np
+
+    from mapf_torchrl.envs.grid import Instance
+
+    corridor = Instance(np.array([[0, 0, 0], [1, 0, 1]], dtype=bool), np.array([[0, 0], [0, 2]]),
+                        np.array([[0, 2], [0, 0]]))
+    overrides = ("env=seed_2", "planner=prioritized", f"cache_dir={tmp_path / 'cache'}")
+    alone, = plan_chunk([corridor], demos_cfg(tmp_path / "d", *overrides))
+    backed, = plan_chunk([corridor], demos_cfg(tmp_path / "d", *overrides, "fallback=auto"))
+    assert not alone.solved and alone.algorithm == "prioritized"
+    assert backed.solved and backed.algorithm == "cbs" and backed.sum_of_costs == 7
