@@ -205,13 +205,13 @@ def pogema_results(runs) -> str:
     return "\n".join(lines)
 
 
-def pogema_csr_table(rows: tuple[tuple[str, str], ...]) -> str:
-    """RESULTS: per-agent runs side by side, pure CSR on each set and agent count, and its sum over all of them.
+def pogema_csr_table(rows: tuple[tuple[str, str], ...], sets: tuple[str, ...] = ("puzzles", "random", "mazes")) -> str:
+    """RESULTS: per-agent runs side by side, pure CSR on each of ``sets`` and agent count, and its sum over them.
 
     ``rows``: (label, run name); each run's benchmark on each set is the one without ``loop_break`` or a shield.
     """
     runs = load_runs()
-    suites = [s for s in ("puzzles", "random", "mazes") if s in runs]
+    suites = [s for s in sets if s in runs]
     counts = {s: sorted({x["num_agents"] for r in runs[s] for x in r["summary"]}) for s in suites}
     lines = ["| run | " + " | ".join(f"`{s}` " + " / ".join(map(str, counts[s])) for s in suites) + " | sum |",
              "|---|" + "---|" * len(suites) + "---:|"]
@@ -569,6 +569,15 @@ TABLES = {
         ("LaCAM, `observation=fov_priority`", "iql-bc7200cos-lacam-prio-mixed"),
         ("prioritized, three DAgger rounds", "iql-bc7200cos-pp-dagger3-mixed"),
         ("prioritized, `observation=fov_priority`, three DAgger rounds", "iql-bc7200cos-pp-prio-dagger3-mixed")))),
+    "per-agent-prioritized-fallback:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_prioritized.json", "per_agent_random_10x10_prioritized_fallback.json",
+        only={"per_agent_random_10x10_prioritized.json": ("iql iql-bc3600cos-pp-mixed",
+                                                          "iql iql-bc3600cos-pp-prio-mixed")})),
+    "pogema-prioritized-fallback:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("prioritized", "iql-bc3600cos-pp-mixed"),
+        ("prioritized, `observation=fov_priority`", "iql-bc3600cos-pp-prio-mixed"),
+        ("prioritized then CBS / LaCAM, `observation=fov_priority`", "iql-bc3600cos-ppfb-prio-mixed")),
+        sets=("puzzles",))),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

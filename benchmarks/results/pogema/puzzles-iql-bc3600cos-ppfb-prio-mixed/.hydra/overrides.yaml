@@ -1,0 +1,4 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-bc3600cos-ppfb-prio-mixed
+- reference=none
+- progress=false
