@@ -550,7 +550,8 @@ TABLES = {
     "replay-memory:table": (RESULTS_MD, replay_memory_table),
     "failure-anatomy:table": (RESULTS_MD, failure_anatomy_table),
     "demo-conventions:table": (RESULTS_MD, demo_conventions_table),
-    "failure-anatomy-prioritized:table": (RESULTS_MD, lambda: failure_anatomy_table("failure_anatomy_prioritized.json")),
+    "failure-anatomy-prioritized:table": (RESULTS_MD,
+                                          lambda: failure_anatomy_table("failure_anatomy_prioritized.json")),
     "per-agent-lacam:table": (RESULTS_MD, lambda: per_agent_table(
         "per_agent_random_10x10_bc_cosine.json", "per_agent_random_10x10_lacam.json",
         "per_agent_random_10x10_lacam_dagger.json",
