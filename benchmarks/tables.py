@@ -335,8 +335,8 @@ def failure_anatomy_table(name: str = "failure_anatomy.json") -> str:
              + " | ".join(kinds) + " |", "|---:|---|---|---:|---|---:|" + "---:|" * len(kinds)]
     for r in data["rows"]:
         left = max(r["unfinished_agents"], 1)
-        lines.append(f"| {r['agents']} | {r['collisions']} | `{r['run']}` | {r['failed']} | {r['end_deadlock']} / {r['end_livelock']} / "
-                     f"{r['end_moving']} | {r['unfinished_agents']} | "
+        lines.append(f"| {r['agents']} | {r['collisions']} | `{r['run']}` | {r['failed']} | "
+                     f"{r['end_deadlock']} / {r['end_livelock']} / {r['end_moving']} | {r['unfinished_agents']} | "
                      + " | ".join(f"{r['last_moves'][k] / left:.0%}" for k in kinds) + " |")
     return "\n".join(lines) + "\n"
 

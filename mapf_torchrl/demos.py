@@ -142,17 +142,11 @@ def demo_config(cfg) -> dict:
             "heuristic_weight": cfg.heuristic.weight, "gamma": cfg.gamma, "collisions": cfg.env.collisions}
 
 
-def chains(cfg, n: int) -> list[tuple[str, ...]]:
+def planner_chain(cfg, n: int) -> tuple[str, ...]:
     """The planners that plan an instance of ``n`` agents, each where those before it found no plan."""
-
-    def chain(planner: str | None) -> tuple[str, ...]:
-        if planner is None:
-            return ()
-        if planner == "auto":
-            return ("cbs", "lacam") if n <= cfg.cbs_max_agents else ("lacam",)
-        return (planner,)
-
-    return [tuple(dict.fromkeys(chain(cfg.planner) + chain(cfg.fallback)))]
+    names = [cfg.planner] + ([cfg.fallback] if cfg.fallback is not None else [])
+    auto = ("cbs", "lacam") if n <= cfg.cbs_max_agents else ("lacam",)
+    return tuple(dict.fromkeys(a for name in names for a in (auto if name == "auto" else (name,))))
 
 
 def plan_chunk(instances: list[Instance], cfg) -> list:
@@ -162,7 +156,7 @@ def plan_chunk(instances: list[Instance], cfg) -> list:
     from .benchmark import plans
     from .planners import chain_plans
 
-    chain = chains(cfg, instances[0].num_agents)[0]
+    chain = planner_chain(cfg, instances[0].num_agents)
     settings = SimpleNamespace(cache_dir=cfg.cache_dir, planner_time_limit=cfg.planner_time_limit,
                                workers=cfg.workers, exhaustive_max_configurations=0, progress=False)
     return chain_plans([chain] * len(instances),

@@ -14,6 +14,11 @@ from mapf_torchrl.cli import compose_config
 from mapf_torchrl.demos import MANIFEST, build, load_demos, plan_chunk, replay_plans
 
 
+def cells(paths) -> list[list[tuple]]:
+    """A plan's paths as lists of (row, col) tuples, for comparing plans."""
+    return [list(map(tuple, path)) for path in paths]
+
+
 def demos_cfg(out, *overrides):
     return compose_config(*overrides, f"out={out}", "progress=false", "workers=1", config_name="demos")
 
@@ -484,8 +489,8 @@ def test_plan_chunk_runs_as_a_ray_task(tmp_path):
         ray.shutdown()
     direct = plan_chunk(instances, demos_cfg("unused", *cfg_overrides(), f"cache_dir={tmp_path / 'here'}"))
     assert all(p.solved for p in direct) and any((tmp_path / "ray").iterdir())
-    assert [(p.algorithm, p.sum_of_costs, [list(map(tuple, path)) for path in p.paths]) for p in remote] == [
-        (p.algorithm, p.sum_of_costs, [list(map(tuple, path)) for path in p.paths]) for p in direct]
+    assert [(p.algorithm, p.sum_of_costs, cells(p.paths)) for p in remote] == [
+        (p.algorithm, p.sum_of_costs, cells(p.paths)) for p in direct]
 
 
 def test_prioritized_teacher_lets_the_lower_index_ignore_the_higher(tmp_path):
@@ -505,8 +510,7 @@ def test_prioritized_teacher_lets_the_lower_index_ignore_the_higher(tmp_path):
     for k in (1, 2, 4):
         firsts = [Instance(inst.grid, inst.starts[:k], inst.goals[:k]) for inst, _ in solved]
         alone = plan_chunk(firsts, cfg)
-        assert [[list(map(tuple, path)) for path in p.paths] for p in alone] == [
-            [list(map(tuple, path)) for path in plan.paths[:k]] for _, plan in solved]
+        assert [cells(p.paths) for p in alone] == [cells(plan.paths[:k]) for _, plan in solved]
     manifest = build(cfg, tmp_path / "d")
     assert manifest["planner"] == "prioritized" and manifest["solved"] == len(solved)
 
