@@ -6,8 +6,10 @@
 Instances are drawn from the ``train`` part of the env option's stream (never the held-out part, never the
 POGEMA evaluation sets), ``seed`` fixing which. Each is planned (``auto``: CBS up to ``cbs_max_agents`` agents,
 LaCAM above and where CBS runs out of ``planner_time_limit``; ``prioritized``: prioritized planning in index
-order, a teacher whose every yield goes the same way, the higher index giving way; ``fallback=<planner>`` plans
-the instances ``planner`` leaves unsolved; an instance without a plan within the limit is skipped and counted),
+order, a teacher whose every yield goes the same way, the higher index giving way; ``prioritized_farthest``: the
+same with the agent furthest from its goal first, an order the ``fov`` windows show; ``fallback=<planner>``
+plans the instances ``planner`` leaves unsolved; an instance without a plan within the limit is skipped and
+counted),
 and the plan is replayed through :class:`~mapf_torchrl.envs.MAPFEnv` with the config's observation, reward and
 action layout: every step becomes a transition in the env's own keys, those the algorithm's loss reads
 (``Algorithm.replay_keys``). A replay must end with every agent on its goal at the plan's sum of costs; anything
@@ -73,7 +75,7 @@ from .utils import write_json_atomic
 
 MANIFEST = "manifest.json"
 FORMAT = 1
-PLANNERS = ("auto", "cbs", "lacam", "prioritized")
+PLANNERS = ("auto", "cbs", "lacam", "prioritized", "prioritized_farthest")
 DAGGER_STATES = ("uniform", "delta")
 
 
@@ -93,7 +95,8 @@ class DemosBuildConfig(TrainConfig):
     """What ``demos`` reads: the training config (env, observation, reward, algo) and the keys below."""
 
     out: str = MISSING  #: the demonstrations directory (made, or resumed where it stopped)
-    #: auto: CBS up to cbs_max_agents, LaCAM above and after CBS; prioritized: in index order (lower first)
+    #: auto: CBS up to cbs_max_agents, LaCAM above and after CBS; prioritized: in index order (lower first);
+    #: prioritized_farthest: the furthest from its goal first, ties by index
     planner: str = ranged("auto", one_of(*PLANNERS))
     #: the planner (chain) for the instances ``planner`` leaves unsolved, e.g. planner=prioritized fallback=auto
     fallback: Optional[str] = ranged(None, optional(one_of(*PLANNERS), "to skip them"))

@@ -515,6 +515,35 @@ def test_prioritized_teacher_lets_the_lower_index_ignore_the_higher(tmp_path):
     assert manifest["planner"] == "prioritized" and manifest["solved"] == len(solved)
 
 
+def test_farthest_first_teacher_plans_the_furthest_agents_as_if_alone(tmp_path):
+    """planner=prioritized_farthest orders the agents by their distance to go, the furthest first (ties by index):
+    the k furthest move as if the others were absent, and every plan replays through the env."""
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.demos import draw_instances
+    from mapf_torchrl.envs.grid import Instance, bfs_distance_map
+    from mapf_torchrl.planners import farthest_first
+
+    overrides = ("experiment=random_mixed", "env.num_agents=5", "env.height=10", "env.width=10", "env.density=0.2",
+                 "planner=prioritized_farthest", f"cache_dir={tmp_path / 'cache'}")
+    cfg = demos_cfg(tmp_path / "d", *overrides, "instances=8", "chunk=8")
+    instances = draw_instances(B.make_source(cfg.env, "train"), 8, torch.Generator().manual_seed(cfg.seed))
+    plans = plan_chunk(instances, cfg)
+    solved = [(inst, plan) for inst, plan in zip(instances, plans) if plan.solved]
+    assert len(solved) >= 6 and {plan.algorithm for _, plan in solved} == {"prioritized_farthest"}
+    orders = [farthest_first(inst) for inst, _ in solved]
+    assert any(list(order) != sorted(order) for order in orders)  # not the index order on these instances
+    for (inst, _), order in zip(solved, orders):
+        to_go = [bfs_distance_map(inst.grid, inst.goals[a])[tuple(inst.starts[a])] for a in order]
+        assert to_go == sorted(to_go, reverse=True)
+    for k in (1, 2, 4):
+        firsts = [Instance(inst.grid, inst.starts[o[:k]], inst.goals[o[:k]]) for (inst, _), o in zip(solved, orders)]
+        alone = plan_chunk(firsts, cfg)
+        assert [cells(p.paths) for p in alone] == [cells([plan.paths[a] for a in o[:k]])
+                                                   for (_, plan), o in zip(solved, orders)]
+    manifest = build(cfg, tmp_path / "d")
+    assert manifest["planner"] == "prioritized_farthest" and manifest["solved"] == len(solved)
+
+
 def test_fallback_plans_what_prioritized_planning_cannot(tmp_path):
     """Two agents swap ends of a corridor with a pocket: agent 0 must wait while agent 1 steps into the pocket, and in
     prioritized planning agent 0 never waits for a later one; fallback=auto (CBS here) plans it, without it is

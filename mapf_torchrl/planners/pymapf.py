@@ -1,5 +1,8 @@
 """The pymapf adapters: optimal CBS (:func:`solve_optimal`) and its fast suboptimal solvers (:func:`solve_suboptimal`).
 
+:func:`solve_prioritized_farthest` is pymapf's prioritized planning in another fixed order: the agent with
+the furthest to go first.
+
 Each runs one pymapf solver on a validated instance, checks the paths it returns
 (:func:`~mapf_torchrl.planners.plan.validate_plan`) and reports the result, or the budget it ran out of,
 as a :class:`~mapf_torchrl.planners.plan.Plan` (see that module for the failure policy).
@@ -7,11 +10,14 @@ as a :class:`~mapf_torchrl.planners.plan.Plan` (see that module for the failure 
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import re
 import time
 
-from ..envs.grid import Instance, validate_instance
+import numpy as np
+
+from ..envs.grid import Instance, bfs_distance_map, validate_instance
 from .plan import Plan, PlanningError, _finish, _solved_plan, _validate_plan
 
 #: Default CBS node budget: large enough that ``time_limit`` is the cap that binds in practice.
@@ -185,3 +191,32 @@ def solve_suboptimal(
     else:
         reason = f"{name} found no plan: {why}"
     return _finish(Plan(status, name, reason, runtime), strict, "solve_suboptimal")
+
+
+def farthest_first(inst: Instance) -> np.ndarray:
+    """The agents by decreasing BFS distance from start to goal, ties by index (a stable sort)."""
+    to_go = [bfs_distance_map(inst.grid, goal)[tuple(start)] for start, goal in zip(inst.starts, inst.goals)]
+    return np.argsort(-np.asarray(to_go), kind="stable")
+
+
+def solve_prioritized_farthest(grid, starts, goals, time_limit: float | None = None, *, strict: bool = False) -> Plan:
+    """Prioritized planning with the furthest to go first: each agent plans around those further from their goals.
+
+    A fixed priority an agent's view can show (the ``fov`` windows carry each neighbour's distance to go), where
+    pymapf's ``"prioritized"`` plans in index order. The agents are renumbered by :func:`farthest_first`,
+    planned, and the paths handed back in the instance's order. ``time_limit`` is unused (as ``"prioritized"``).
+
+    Returns:
+        A :class:`Plan` with algorithm ``"prioritized_farthest"``, status ``"feasible"`` or unsolved.
+    """
+    inst = validate_instance(grid, starts, goals)
+    order = farthest_first(inst)
+    plan = solve_suboptimal(inst.grid, inst.starts[order], inst.goals[order], "prioritized", time_limit,
+                            strict=strict)
+    paths = None
+    if plan.paths is not None:
+        paths = [None] * len(order)
+        for k, agent in enumerate(order):
+            paths[agent] = plan.paths[k]
+    reason = plan.reason.replace("prioritized", "prioritized_farthest", 1)
+    return dataclasses.replace(plan, algorithm="prioritized_farthest", reason=reason, paths=paths)
