@@ -580,6 +580,24 @@ TABLES = {
         ("prioritized, `observation=fov_priority`", "iql-bc3600cos-pp-prio-mixed"),
         ("prioritized then CBS / LaCAM, `observation=fov_priority`", "iql-bc3600cos-ppfb-prio-mixed")),
         sets=("puzzles",))),
+    "per-agent-farthest:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_prioritized.json", "per_agent_random_10x10_farthest.json",
+        only={"per_agent_random_10x10_prioritized.json": ("iql iql-bc3600cos-pp-mixed",
+                                                          "iql iql-bc3600cos-pp-prio-mixed")})),
+    "per-agent-farthest-rounds:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_farthest_rounds.json")),
+    "per-agent-farthest-ft:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_fine_tune.json", "per_agent_random_10x10_prioritized_ft.json",
+        "per_agent_random_10x10_farthest_ft.json",
+        only={"per_agent_random_10x10_fine_tune.json": ("iql iql-ft-dagger2-mixed",),
+              "per_agent_random_10x10_prioritized_ft.json": ("iql iql-ft3600-pp-dagger3-mixed",)})),
+    "pogema-farthest:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("the shipped model: CBS, two DAgger rounds, 18,000 steps", "iql-ft-dagger2-mixed"),
+        ("prioritized, three DAgger rounds, 7,200 steps", "iql-bc7200cos-pp-dagger3-mixed"),
+        ("furthest first, three DAgger rounds, 7,200 + 3,600 steps", "iql-ft3600-ppf-dagger3-mixed"),
+        ("the same, `observation=fov_priority`", "iql-ft3600-ppf-prio-dagger3-mixed")))),
+    "failure-anatomy-farthest:table": (RESULTS_MD,
+                                       lambda: failure_anatomy_table("failure_anatomy_farthest.json")),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

@@ -1,0 +1,4 @@
+- suite=mazes
+- policy=benchmarks/results/pogema/runs/iql-ft3600-ppf-dagger3-mixed
+- reference=none
+- progress=false

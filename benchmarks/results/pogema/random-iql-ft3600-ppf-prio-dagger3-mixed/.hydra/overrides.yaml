@@ -1,0 +1,4 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql-ft3600-ppf-prio-dagger3-mixed
+- reference=none
+- progress=false
