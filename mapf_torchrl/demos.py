@@ -3,17 +3,16 @@
 ``python -m mapf_torchrl.demos env=<option> planner=cbs|lacam|auto instances=N out=<dir> [workers=K] [seed=S]``
 (any training override too: ``experiment=random_mixed``, ``observation=``, ``heuristic=``, ``algo=``).
 
-Instances are drawn from the ``train`` part of the env option's stream (never the held-out part, never the
-POGEMA evaluation sets), ``seed`` fixing which. Each is planned (``auto``: CBS up to ``cbs_max_agents`` agents,
-LaCAM above and where CBS runs out of ``planner_time_limit``; ``prioritized``: prioritized planning in index
-order, a teacher whose every yield goes the same way, the higher index giving way; ``prioritized_farthest``: the
-same with the agent furthest from its goal first, an order the ``fov`` windows show; ``fallback=<planner>``
-plans the instances ``planner`` leaves unsolved; an instance without a plan within the limit is skipped and
-counted),
-and the plan is replayed through :class:`~mapf_torchrl.envs.MAPFEnv` with the config's observation, reward and
-action layout: every step becomes a transition in the env's own keys, those the algorithm's loss reads
-(``Algorithm.replay_keys``). A replay must end with every agent on its goal at the plan's sum of costs; anything
-else is an error, not a skipped instance.
+Instances are drawn from the ``train`` part of the env option's stream (never the held-out part, never the POGEMA
+evaluation sets), ``seed`` fixing which. Each is planned (``auto``: CBS up to ``cbs_max_agents`` agents, LaCAM above
+and where CBS runs out of ``planner_time_limit``; ``prioritized``: prioritized planning in index order, a teacher
+whose every yield goes the same way, the higher index giving way; ``prioritized_farthest``: the same with the agent
+furthest from its goal first, an order the ``fov`` windows show; ``fallback=<planner>`` plans the instances
+``planner`` leaves unsolved; an instance without a plan within the limit is skipped and counted), and the plan is
+replayed through :class:`~mapf_torchrl.envs.MAPFEnv` with the config's observation, reward and action layout: every
+step becomes a transition in the env's own keys, those the algorithm's loss reads (``Algorithm.replay_keys``). A
+replay must end with every agent on its goal at the plan's sum of costs; anything else is an error, not a skipped
+instance.
 
 On disk, ``out/``:
 

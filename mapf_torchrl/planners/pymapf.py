@@ -213,10 +213,6 @@ def solve_prioritized_farthest(grid, starts, goals, time_limit: float | None = N
     order = farthest_first(inst)
     plan = solve_suboptimal(inst.grid, inst.starts[order], inst.goals[order], "prioritized", time_limit,
                             strict=strict)
-    paths = None
-    if plan.paths is not None:
-        paths = [None] * len(order)
-        for k, agent in enumerate(order):
-            paths[agent] = plan.paths[k]
+    paths = None if plan.paths is None else [plan.paths[k] for k in np.argsort(order)]
     reason = plan.reason.replace("prioritized", "prioritized_farthest", 1)
     return dataclasses.replace(plan, algorithm="prioritized_farthest", reason=reason, paths=paths)
