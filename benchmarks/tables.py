@@ -582,6 +582,7 @@ TABLES = {
         sets=("puzzles",))),
     "per-agent-farthest:table": (RESULTS_MD, lambda: per_agent_table(
         "per_agent_random_10x10_prioritized.json", "per_agent_random_10x10_farthest.json",
+        "per_agent_random_10x10_farthest_s1.json",
         only={"per_agent_random_10x10_prioritized.json": ("iql iql-bc3600cos-pp-mixed",
                                                           "iql iql-bc3600cos-pp-prio-mixed")})),
     "per-agent-farthest-rounds:table": (RESULTS_MD, lambda: per_agent_table(
