@@ -589,7 +589,7 @@ TABLES = {
         "per_agent_random_10x10_farthest_rounds.json")),
     "per-agent-farthest-ft:table": (RESULTS_MD, lambda: per_agent_table(
         "per_agent_random_10x10_fine_tune.json", "per_agent_random_10x10_prioritized_ft.json",
-        "per_agent_random_10x10_farthest_ft.json",
+        "per_agent_random_10x10_farthest_ft.json", "per_agent_random_10x10_farthest_round4.json",
         only={"per_agent_random_10x10_fine_tune.json": ("iql iql-ft-dagger2-mixed",),
               "per_agent_random_10x10_prioritized_ft.json": ("iql iql-ft3600-pp-dagger3-mixed",)})),
     "pogema-farthest:table": (RESULTS_MD, lambda: pogema_csr_table((
