@@ -596,7 +596,8 @@ TABLES = {
         ("the shipped model: CBS, two DAgger rounds, 18,000 steps", "iql-ft-dagger2-mixed"),
         ("prioritized, three DAgger rounds, 7,200 steps", "iql-bc7200cos-pp-dagger3-mixed"),
         ("furthest first, three DAgger rounds, 7,200 + 3,600 steps", "iql-ft3600-ppf-dagger3-mixed"),
-        ("the same, `observation=fov_priority`", "iql-ft3600-ppf-prio-dagger3-mixed")))),
+        ("the same, `observation=fov_priority`", "iql-ft3600-ppf-prio-dagger3-mixed"),
+        ("furthest first, `fov`, a fourth round + 1,800 steps", "iql-ft1800-ppf-dagger4-mixed")))),
     "failure-anatomy-farthest:table": (RESULTS_MD,
                                        lambda: failure_anatomy_table("failure_anatomy_farthest.json")),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
