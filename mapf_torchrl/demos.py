@@ -1,6 +1,7 @@
 """Planner demonstrations: CBS / LaCAM plans replayed through MAPFEnv into transitions on disk.
 
-``python -m mapf_torchrl.demos env=<option> planner=cbs|lacam|auto instances=N out=<dir> [workers=K] [seed=S]``
+``python -m mapf_torchrl.demos env=<option> planner=cbs|lacam|auto|prioritized|prioritized_farthest
+instances=N out=<dir> [workers=K] [seed=S] [fallback=<planner>]``
 (any training override too: ``experiment=random_mixed``, ``observation=``, ``heuristic=``, ``algo=``).
 
 Instances are drawn from the ``train`` part of the env option's stream (never the held-out part, never the POGEMA

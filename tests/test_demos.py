@@ -493,55 +493,40 @@ def test_plan_chunk_runs_as_a_ray_task(tmp_path):
         (p.algorithm, p.sum_of_costs, cells(p.paths)) for p in direct]
 
 
-def test_prioritized_teacher_lets_the_lower_index_ignore_the_higher(tmp_path):
-    """planner=prioritized plans in index order: agents 0..k-1 move as if agents k.. were absent, and every plan
-    replays through the env (build checks its SOC)."""
-    from mapf_torchrl import builders as B
-    from mapf_torchrl.demos import draw_instances
-    from mapf_torchrl.envs.grid import Instance
+@pytest.mark.parametrize("planner", ["prioritized", "prioritized_farthest"])
+def test_prioritized_teachers_plan_their_first_agents_as_if_alone(tmp_path, planner):
+    """planner=prioritized plans in index order, planner=prioritized_farthest the furthest from its goal first (ties
+    by index): the first k agents of that order move as if the others were absent, and every plan replays through
+    the env (build checks its SOC)."""
+    import numpy as np
 
-    overrides = ("experiment=random_mixed", "env.num_agents=5", "env.height=10", "env.width=10", "env.density=0.2",
-                 "planner=prioritized", f"cache_dir={tmp_path / 'cache'}")
-    cfg = demos_cfg(tmp_path / "d", *overrides, "instances=8", "chunk=8")
-    instances = draw_instances(B.make_source(cfg.env, "train"), 8, torch.Generator().manual_seed(cfg.seed))
-    plans = plan_chunk(instances, cfg)
-    solved = [(inst, plan) for inst, plan in zip(instances, plans) if plan.solved]
-    assert len(solved) >= 6 and {plan.algorithm for _, plan in solved} == {"prioritized"}
-    for k in (1, 2, 4):
-        firsts = [Instance(inst.grid, inst.starts[:k], inst.goals[:k]) for inst, _ in solved]
-        alone = plan_chunk(firsts, cfg)
-        assert [cells(p.paths) for p in alone] == [cells(plan.paths[:k]) for _, plan in solved]
-    manifest = build(cfg, tmp_path / "d")
-    assert manifest["planner"] == "prioritized" and manifest["solved"] == len(solved)
-
-
-def test_farthest_first_teacher_plans_the_furthest_agents_as_if_alone(tmp_path):
-    """planner=prioritized_farthest orders the agents by their distance to go, the furthest first (ties by index):
-    the k furthest move as if the others were absent, and every plan replays through the env."""
     from mapf_torchrl import builders as B
     from mapf_torchrl.demos import draw_instances
     from mapf_torchrl.envs.grid import Instance, bfs_distance_map
     from mapf_torchrl.planners import farthest_first
 
     overrides = ("experiment=random_mixed", "env.num_agents=5", "env.height=10", "env.width=10", "env.density=0.2",
-                 "planner=prioritized_farthest", f"cache_dir={tmp_path / 'cache'}")
+                 f"planner={planner}", f"cache_dir={tmp_path / 'cache'}")
     cfg = demos_cfg(tmp_path / "d", *overrides, "instances=8", "chunk=8")
     instances = draw_instances(B.make_source(cfg.env, "train"), 8, torch.Generator().manual_seed(cfg.seed))
     plans = plan_chunk(instances, cfg)
     solved = [(inst, plan) for inst, plan in zip(instances, plans) if plan.solved]
-    assert len(solved) >= 6 and {plan.algorithm for _, plan in solved} == {"prioritized_farthest"}
-    orders = [farthest_first(inst) for inst, _ in solved]
-    assert any(list(order) != sorted(order) for order in orders)  # not the index order on these instances
-    for (inst, _), order in zip(solved, orders):
-        to_go = [bfs_distance_map(inst.grid, inst.goals[a])[tuple(inst.starts[a])] for a in order]
-        assert to_go == sorted(to_go, reverse=True)
+    assert len(solved) >= 6 and {plan.algorithm for _, plan in solved} == {planner}
+    if planner == "prioritized":
+        orders = [np.arange(inst.num_agents) for inst, _ in solved]
+    else:
+        orders = [farthest_first(inst) for inst, _ in solved]
+        assert any(list(order) != sorted(order) for order in orders)  # not the index order on these instances
+        for (inst, _), order in zip(solved, orders):
+            to_go = [bfs_distance_map(inst.grid, inst.goals[a])[tuple(inst.starts[a])] for a in order]
+            assert to_go == sorted(to_go, reverse=True)
     for k in (1, 2, 4):
         firsts = [Instance(inst.grid, inst.starts[o[:k]], inst.goals[o[:k]]) for (inst, _), o in zip(solved, orders)]
         alone = plan_chunk(firsts, cfg)
         assert [cells(p.paths) for p in alone] == [cells([plan.paths[a] for a in o[:k]])
                                                    for (_, plan), o in zip(solved, orders)]
     manifest = build(cfg, tmp_path / "d")
-    assert manifest["planner"] == "prioritized_farthest" and manifest["solved"] == len(solved)
+    assert manifest["planner"] == planner and manifest["solved"] == len(solved)
 
 
 def test_fallback_plans_what_prioritized_planning_cannot(tmp_path):
