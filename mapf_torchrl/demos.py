@@ -1,14 +1,16 @@
 """Planner demonstrations: CBS / LaCAM plans replayed through MAPFEnv into transitions on disk.
 
-``python -m mapf_torchrl.demos env=<option> planner=cbs|lacam|auto|prioritized|prioritized_farthest
-instances=N out=<dir> [workers=K] [seed=S] [fallback=<planner>]``
+``python -m mapf_torchrl.demos env=<option> planner=cbs|lacam|auto|prioritized|prioritized_farthest|shielded
+instances=N out=<dir> [workers=K] [seed=S] [fallback=<planner>] [teacher=<run dir>]``
 (any training override too: ``experiment=random_mixed``, ``observation=``, ``heuristic=``, ``algo=``).
 
 Instances are drawn from the ``train`` part of the env option's stream (never the held-out part, never the POGEMA
 evaluation sets), ``seed`` fixing which. Each is planned (``auto``: CBS up to ``cbs_max_agents`` agents, LaCAM above
 and where CBS runs out of ``planner_time_limit``; ``prioritized``: prioritized planning in index order, a teacher
 whose every yield goes the same way, the higher index giving way; ``prioritized_farthest``: the same with the agent
-furthest from its goal first, an order the ``fov`` windows show; ``fallback=<planner>`` plans the instances
+furthest from its goal first, an order the ``fov`` windows show; ``shielded``: no planner but a policy, ``teacher=<run
+dir>``'s greedy moves executed by the PIBT shield, which keeps them where they collide with nothing (expert
+iteration, :func:`shielded_plans`); ``fallback=<planner>`` plans the instances
 ``planner`` leaves unsolved; an instance without a plan within the limit is skipped and counted), and the plan is
 replayed through :class:`~mapf_torchrl.envs.MAPFEnv` with the config's observation, reward and action layout: every
 step becomes a transition in the env's own keys, those the algorithm's loss reads (``Algorithm.replay_keys``). A
@@ -76,6 +78,8 @@ from .utils import write_json_atomic
 MANIFEST = "manifest.json"
 FORMAT = 1
 PLANNERS = ("auto", "cbs", "lacam", "prioritized", "prioritized_farthest")
+#: teachers made of a policy: ``shielded``, its greedy moves executed by the PIBT shield (``shield=pibt``)
+TEACHERS = ("shielded",)
 DAGGER_STATES = ("uniform", "delta")
 
 
@@ -96,8 +100,10 @@ class DemosBuildConfig(TrainConfig):
 
     out: str = MISSING  #: the demonstrations directory (made, or resumed where it stopped)
     #: auto: CBS up to cbs_max_agents, LaCAM above and after CBS; prioritized: in index order (lower first);
-    #: prioritized_farthest: the furthest from its goal first, ties by index
-    planner: str = ranged("auto", one_of(*PLANNERS))
+    #: prioritized_farthest: the furthest from its goal first, ties by index; shielded: ``teacher`` through PIBT
+    planner: str = ranged("auto", one_of(*PLANNERS, *TEACHERS))
+    #: planner=shielded: the run dir (or pretrained) whose greedy moves the PIBT shield executes; null: dagger.policy
+    teacher: Optional[str] = None
     #: the planner (chain) for the instances ``planner`` leaves unsolved, e.g. planner=prioritized fallback=auto
     fallback: Optional[str] = ranged(None, optional(one_of(*PLANNERS), "to skip them"))
     instances: int = ranged(1000, COUNT)  #: training instances to plan
@@ -131,6 +137,21 @@ def _dagger_base(cfg) -> None:
         read_manifest(Path(base), "dagger.base")
 
 
+@cross_check(DemosBuildConfig)
+def _teacher(cfg) -> None:
+    if cfg.teacher is not None and cfg.planner != "shielded":
+        raise ValueError(f"teacher={cfg.teacher} is the policy of planner=shielded: give planner=shielded, "
+                         "or no teacher")
+    if cfg.planner != "shielded":
+        return
+    if cfg.teacher is None and cfg.dagger.policy is None:
+        raise ValueError("planner=shielded plays a policy through the PIBT shield: give teacher=<run dir> "
+                         "(or dagger.policy=<run dir>, which then teaches itself)")
+    if get_algo(cfg).action_mode != "factored":
+        raise ValueError(f"planner=shielded ranks each agent's moves by its own Q-values: algo={cfg.algo.name} "
+                         "chooses joint actions; use a factored algo (iql, vdn, qmix)")
+
+
 def read_manifest(path: Path, key: str) -> dict:
     """The manifest of the demonstrations in ``path``; a ``ValueError`` naming option ``key`` where there is none."""
     if not (path / MANIFEST).is_file():
@@ -146,8 +167,9 @@ def demo_config(cfg) -> dict:
 
 
 def planner_chain(cfg, n: int) -> tuple[str, ...]:
-    """The planners that plan an instance of ``n`` agents, each where those before it found no plan."""
-    names = [cfg.planner] + ([cfg.fallback] if cfg.fallback is not None else [])
+    """The planners that plan an instance of ``n`` agents, each where those before it found no plan (with
+    ``planner=shielded``, where the teacher found none: the fallback's only)."""
+    names = [name for name in (cfg.planner, cfg.fallback) if name in PLANNERS]
     auto = ("cbs", "lacam") if n <= cfg.cbs_max_agents else ("lacam",)
     return tuple(dict.fromkeys(a for name in names for a in (auto if name == "auto" else (name,))))
 
@@ -172,26 +194,29 @@ def draw_instances(source, count: int, generator) -> list[Instance]:
     return [Instance(b.numpy(), s.numpy(), g.numpy()) for b, s, g in zip(blocked, starts, goals)]
 
 
-def dagger_policy(cfg, env):
-    """The actor of ``dagger.policy`` for ``env``; a ``ValueError`` where it reads another observation."""
+def policy_of(cfg, env, key: str = "dagger.policy"):
+    """The actor of the run option ``key`` names (``dagger.policy``, ``teacher``) for ``env``; a ``ValueError``
+    where that run reads another observation."""
     from .runs import load_run, policy_dir
 
-    run = load_run(policy_dir(cfg.dagger.policy), key="dagger.policy")
+    where = OmegaConf.select(cfg, key)
+    run = load_run(policy_dir(where), key=key)
     theirs, ours = demo_config(run.cfg), demo_config(cfg)
     wrong = [f"{k}={theirs[k]} (these demonstrations: {ours[k]})" for k in ("observation", "fov_radius", "action_mode")
              if theirs[k] != ours[k]]
     if wrong:
-        raise ValueError(f"dagger.policy={cfg.dagger.policy} plays " + ", ".join(wrong))
+        raise ValueError(f"{key}={where} plays " + ", ".join(wrong))
     return run.make_actor(env)
 
 
-def policy_episodes(cfg, instances: list[Instance], actor) -> tuple[TensorDict, torch.Tensor, torch.Tensor]:
-    """``actor``'s greedy episode on each instance, played to its end.
+def policy_episodes(cfg, instances: list[Instance], actor,
+                    shield: str | None = None) -> tuple[TensorDict, torch.Tensor, torch.Tensor]:
+    """``actor``'s greedy episode on each instance (through ``shield``, e.g. ``"pibt"``), played to its end.
 
     Returns:
         ``(rollout, actions, length)``: the ``(B, T)`` rollout (positions, arrival steps, and the next step's
-        arrival steps and ``terminated``), its moves as ``(B, T, n)`` per-agent actions, and each episode's
-        length (its steps up to and including the first done one).
+        positions, arrival steps and ``terminated``), its moves as ``(B, T, n)`` per-agent actions, and each
+        episode's length (its steps up to and including the first done one).
     """
     from .envs.dynamics import decode_joint_action
     from .envs.instances import InstancePool
@@ -199,14 +224,55 @@ def policy_episodes(cfg, instances: list[Instance], actor) -> tuple[TensorDict, 
 
     env = B.make_env(cfg, num_envs=len(instances), seed=0, source=InstancePool(instances, sequential=True, pad=True))
     keys = ["positions", "arrival_step", env.action_key, ("next", "done"), ("next", "terminated"),
-            ("next", "arrival_step")]
-    rollout, _ = greedy_rollout(actor, env, keys=keys)
+            ("next", "positions"), ("next", "arrival_step")]
+    rollout, _ = greedy_rollout(actor, env, shield=shield, keys=keys)
     actions = rollout[env.action_key] if env.factored else decode_joint_action(rollout[env.action_key], env.num_agents)
     done = rollout["next", "done"].squeeze(-1)
     return rollout, actions, torch.where(done.any(1), done.long().argmax(1) + 1, done.shape[1])
 
 
-def dagger_instances(cfg, instances: list[Instance], episodes, generator) -> tuple[list[Instance], list, list | None]:
+def shielded_plans(cfg, instances: list[Instance], actor) -> list:
+    """``actor``'s greedy episodes through the PIBT shield, as the plans of ``planner=shielded``.
+
+    Expert iteration (Anthony et al., 2017) with PIBT as the search: where the policy's own first choices conflict
+    with nothing, the shield keeps them, so the plans differ from the policy only where its agents would collide,
+    and there PIBT's priorities decide (:mod:`~mapf_torchrl.shield`). Each episode starts from its instance afresh
+    (no history). An episode that leaves an agent off its goal after ``env.max_steps`` gives a ``failed`` plan.
+    """
+    from .planners import Plan, path_costs, trim_path
+
+    start = time.perf_counter()
+    rollout, _, length = policy_episodes(cfg, instances, actor, shield="pibt")
+    seconds = (time.perf_counter() - start) / len(instances)
+    home = rollout["next", "terminated"].squeeze(-1).gather(1, (length - 1).unsqueeze(1)).squeeze(1).tolist()
+    plans = []
+    for b, steps in enumerate(length.tolist()):
+        if not home[b]:
+            plans.append(Plan("failed", "shielded", f"agents off their goals after {steps} shielded steps", seconds))
+            continue
+        cells = torch.cat([rollout["positions"][b, :1], rollout["next", "positions"][b, :steps]]).transpose(0, 1)
+        paths = [trim_path([tuple(c) for c in path]) for path in cells.tolist()]
+        costs = path_costs(paths)
+        plans.append(Plan("feasible", "shielded", "the policy's moves through the PIBT shield", seconds,
+                          sum(costs), max(costs), paths))
+    return plans
+
+
+def teach(cfg, instances: list[Instance], teacher=None) -> list:
+    """Each instance's plan: by the planner chain (:func:`plan_chunk`), or with ``planner=shielded`` by ``teacher``'s
+    :func:`shielded_plans`, the ``fallback`` chain planning those it leaves unsolved."""
+    if teacher is None:
+        return plan_chunk(instances, cfg)
+    plans = shielded_plans(cfg, instances, teacher)
+    left = [k for k, plan in enumerate(plans) if not plan.solved]
+    if cfg.fallback is not None and left:
+        for k, plan in zip(left, plan_chunk([instances[k] for k in left], cfg)):
+            plans[k] = plan
+    return plans
+
+
+def dagger_instances(cfg, instances: list[Instance], episodes, generator,
+                     teacher=None) -> tuple[list[Instance], list, list | None]:
     """Each instance from a configuration its policy's episode (:func:`policy_episodes`) reached on it.
 
     With ``dagger.states=uniform`` the configuration after ``t`` of its moves, ``t`` uniform in ``[1, L - 1]``
@@ -221,7 +287,7 @@ def dagger_instances(cfg, instances: list[Instance], episodes, generator) -> tup
     rollout, actions, length = episodes
     plans = None
     if cfg.dagger.states == "delta":
-        t, plans = delta_steps(cfg, instances, rollout, length)
+        t, plans = delta_steps(cfg, instances, rollout, length, teacher)
     else:
         u = torch.rand(len(instances), generator=generator)
         t = torch.where(length > 1, 1 + (u * (length - 1)).long(), 0).tolist()
@@ -230,7 +296,8 @@ def dagger_instances(cfg, instances: list[Instance], episodes, generator) -> tup
     return reached, [None if t[b] is None else actions[b, : t[b]] for b in range(len(instances))], plans
 
 
-def delta_steps(cfg, instances: list[Instance], rollout, length: torch.Tensor) -> tuple[list[int | None], list]:
+def delta_steps(cfg, instances: list[Instance], rollout, length: torch.Tensor,
+                teacher=None) -> tuple[list[int | None], list]:
     """Per episode, the step before its worst one, as MAPF-GPT-DDG's delta data generation picks it.
 
     ``dagger.candidates`` configurations of each episode, evenly spaced from its start to its last step, or to
@@ -247,8 +314,8 @@ def delta_steps(cfg, instances: list[Instance], rollout, length: torch.Tensor) -
     positions, arrival = rollout["positions"], rollout["arrival_step"]
     span = torch.minimum(length, first_loop(positions)).tolist()
     steps = [sorted(set(torch.linspace(0, s - 1, cfg.dagger.candidates).round().long().tolist())) for s in span]
-    plans = iter(plan_chunk([Instance(inst.grid, positions[b, t].numpy(), inst.goals)
-                             for b, inst in enumerate(instances) for t in steps[b]], cfg))
+    plans = iter(teach(cfg, [Instance(inst.grid, positions[b, t].numpy(), inst.goals)
+                             for b, inst in enumerate(instances) for t in steps[b]], teacher))
     last = (length - 1).unsqueeze(1)
     solved = rollout["next", "terminated"].squeeze(-1).gather(1, last).squeeze(1).tolist()  # all agents home
     chosen, kept = [], []
@@ -328,11 +395,13 @@ def build(cfg, out: Path) -> dict:
         raise ValueError("env.kind=pogema is the POGEMA evaluation set: demonstrations come from training "
                          "instances (random, movingai, instances files), never from the benchmark's")
     env = B.make_env(cfg, num_envs=1)
-    actor = dagger_policy(cfg, env) if cfg.dagger.policy is not None else None
+    actor = policy_of(cfg, env) if cfg.dagger.policy is not None else None
+    teacher = None if cfg.planner not in TEACHERS else actor if cfg.teacher is None else policy_of(cfg, env, "teacher")
     learner = get_algo(cfg).build(env)
     keys = list(learner.replay_keys)
     codec = compact_observations(env, keys)
-    manifest = {"format": FORMAT, "planner": cfg.planner, "fallback": cfg.fallback, "seed": cfg.seed,
+    manifest = {"format": FORMAT, "planner": cfg.planner, "fallback": cfg.fallback, "teacher": _teacher_entry(cfg),
+                "seed": cfg.seed,
                 "instances": cfg.instances, "env": OmegaConf.to_container(cfg.env), "config": demo_config(cfg),
                 "keys": [list(k) if isinstance(k, tuple) else k for k in keys], "chunk": cfg.chunk,
                 "dagger": _dagger_entry(cfg), "shards": [], "transitions": 0, "solved": 0, "skipped": 0,
@@ -342,8 +411,8 @@ def build(cfg, out: Path) -> dict:
         done = json.loads(path.read_text())
         if sorted(map(str, done.get("keys") or [])) == sorted(map(str, manifest["keys"])):
             done["keys"] = manifest["keys"]  # in another order: manifests before replay_keys was sorted
-        mismatch = [k for k in ("format", "planner", "fallback", "seed", "env", "config", "keys", "chunk", "dagger")
-                    if done.get(k) != manifest[k]]
+        mismatch = [k for k in ("format", "planner", "fallback", "teacher", "seed", "env", "config", "keys", "chunk",
+                                "dagger") if done.get(k) != manifest[k]]
         if mismatch:
             raise ValueError(f"out={out} holds demonstrations of another {', '.join(mismatch)}: "
                              "resume with the same settings, or choose another out=")
@@ -370,9 +439,9 @@ def build(cfg, out: Path) -> dict:
             rollout_seconds, start = time.perf_counter() - start, time.perf_counter()
             # its own generator per shard, so a resume draws the same states
             instances, prefixes, chunk_plans = dagger_instances(
-                cfg, starts, episodes, torch.Generator().manual_seed(cfg.seed * 100003 + k))
+                cfg, starts, episodes, torch.Generator().manual_seed(cfg.seed * 100003 + k), teacher)
         if chunk_plans is None:
-            chunk_plans = plan_chunk(instances, cfg)
+            chunk_plans = teach(cfg, instances, teacher)
         seconds = time.perf_counter() - start  # with delta, every candidate's plan
         undegraded = [] if prefixes is None else [b for b in range(count) if prefixes[b] is None]
         offset = [0 if prefixes is None or prefixes[b] is None else len(prefixes[b]) for b in range(count)]
@@ -406,6 +475,10 @@ def build(cfg, out: Path) -> dict:
     if bar is not None:
         bar.close()
     return manifest
+
+
+def _teacher_entry(cfg) -> str | None:
+    return None if cfg.planner not in TEACHERS else str(cfg.teacher if cfg.teacher is not None else cfg.dagger.policy)
 
 
 def _dagger_entry(cfg) -> dict | None:

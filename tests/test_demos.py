@@ -156,7 +156,7 @@ def dagger_round(fov_demos, tmp_path_factory):
 
 def test_dagger_plans_from_configurations_the_policy_reached(fov_demos, dagger_round):
     from mapf_torchrl import builders as B
-    from mapf_torchrl.demos import dagger_policy, draw_instances
+    from mapf_torchrl.demos import draw_instances, policy_of
     from mapf_torchrl.envs.instances import InstancePool, instance_hash
     from mapf_torchrl.evaluation import greedy_rollout
 
@@ -165,7 +165,7 @@ def test_dagger_plans_from_configurations_the_policy_reached(fov_demos, dagger_r
     assert manifest["policy_seconds"] == manifest["shards"][0]["policy_seconds"] > 0  # apart from the planner's
     drawn = draw_instances(B.make_source(cfg.env, "train"), 8, torch.Generator().manual_seed(1))
     env = B.make_env(cfg, num_envs=8, seed=0, source=InstancePool(drawn, sequential=True, pad=True))
-    rollout, _ = greedy_rollout(dagger_policy(cfg, env), env)
+    rollout, _ = greedy_rollout(policy_of(cfg, env), env)
     done = rollout["next", "done"].squeeze(-1)
     planned = manifest["shards"][0]["hashes"]
     later, seen = 0, []
@@ -246,7 +246,7 @@ def test_delta_states_skip_only_episodes_the_policy_solved_at_the_optimum():
     """``dagger.states=delta``: an episode is left out only where the policy lost nothing (by the theorem that the
     SOC of a takeover at the start is the optimum), never where it failed; the others restart where it played."""
     from mapf_torchrl import builders as B
-    from mapf_torchrl.demos import dagger_instances, dagger_policy, draw_instances, policy_episodes
+    from mapf_torchrl.demos import dagger_instances, draw_instances, policy_episodes, policy_of
     from mapf_torchrl.envs.instances import InstancePool
     from mapf_torchrl.evaluation import greedy_rollout
 
@@ -255,7 +255,7 @@ def test_delta_states_skip_only_episodes_the_policy_solved_at_the_optimum():
                     "dagger.candidates=3")
     drawn = draw_instances(B.make_source(cfg.env, "train"), 12, torch.Generator().manual_seed(0))
     env = B.make_env(cfg, num_envs=len(drawn), seed=0, source=InstancePool(drawn, sequential=True, pad=True))
-    actor = dagger_policy(cfg, env)
+    actor = policy_of(cfg, env)
     reached, prefixes, plans = dagger_instances(cfg, drawn, policy_episodes(cfg, drawn, actor), torch.Generator())
     rollout, final = greedy_rollout(actor, env)
     optimum = [p.sum_of_costs for p in plan_chunk(drawn, cfg)]
@@ -423,6 +423,11 @@ def test_demo_ratio_decays_linearly():
     (["env=seed_2", "dagger.states=delta", "out={tmp}/d"], "dagger.states=delta picks states a policy reaches"),
     (["env=seed_2", "dagger.states=worst", "out={tmp}/d"], "dagger.states"),
     (["env=seed_2", "dagger.candidates=1", "out={tmp}/d"], "dagger.candidates"),
+    (["env=seed_2", "planner=shielded", "out={tmp}/d"], "planner=shielded plays a policy through the PIBT shield"),
+    (["env=seed_2", "teacher=pretrained", "out={tmp}/d"], "teacher=pretrained is the policy of planner=shielded"),
+    (["env=seed_2", "planner=shielded", "teacher=pretrained", "out={tmp}/d"], "use a factored algo"),
+    (["env=seed_2", "algo=iql", "planner=shielded", "teacher=pretrained", "out={tmp}/d"],
+     "teacher=pretrained plays observation=fov"),
 ])
 def test_demos_bad_input_is_one_error_line(args, needle, tmp_path):
     args = [a.format(tmp=tmp_path) for a in args]
@@ -544,3 +549,43 @@ def test_fallback_plans_what_prioritized_planning_cannot(tmp_path):
     backed, = plan_chunk([corridor], demos_cfg(tmp_path / "d", *overrides, "fallback=auto"))
     assert not alone.solved and alone.algorithm == "prioritized"
     assert backed.solved and backed.algorithm == "cbs" and backed.sum_of_costs == 7
+
+
+def test_shielded_teacher_is_the_policy_where_it_collides_with_nothing_and_pibt_where_it_would(tmp_path):
+    """planner=shielded: the teacher's greedy moves through the PIBT shield. Its plans are valid MAPF plans; where the
+    pure policy's episode reaches every goal without a cancelled move, the plan is that episode; it solves
+    instances the pure policy does not; and with fallback= the planner chain plans what the teacher leaves."""
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.demos import draw_instances, policy_episodes, policy_of, teach
+    from mapf_torchrl.planners import validate_plan
+
+    overrides = ("experiment=random_mixed", "env.num_agents=8", "env.height=10", "env.width=10", "planner=shielded",
+                 "teacher=pretrained", "planner_time_limit=2", f"cache_dir={tmp_path / 'cache'}")
+    cfg = demos_cfg(tmp_path / "d", *overrides, "instances=16", "chunk=16")
+    drawn = draw_instances(B.make_source(cfg.env, "train"), 16, torch.Generator().manual_seed(cfg.seed))
+    actor = policy_of(cfg, B.make_env(cfg, num_envs=1), "teacher")
+    plans = teach(cfg, drawn, actor)
+    pure, _, length = policy_episodes(cfg, drawn, actor)
+    last = (length - 1).unsqueeze(1)
+    home = pure["next", "terminated"].squeeze(-1).gather(1, last).squeeze(1)
+    # a move the env cancelled leaves the agent where it was although it asked to move
+    moved = (pure["next", "positions"] != pure["positions"]).any(-1)
+    asked = pure["agents", "action"] != 4
+    clean = ~((asked & ~moved).any(-1) & (torch.arange(pure.shape[1]) < length.unsqueeze(1))).any(1)
+    for b, (inst, plan) in enumerate(zip(drawn, plans)):
+        if plan.solved:
+            assert plan.algorithm == "shielded"
+            validate_plan(inst.grid, inst.starts, inst.goals, plan.paths)
+        if bool(home[b] & clean[b]):
+            steps = int(length[b])
+            assert plan.solved and plan.sum_of_costs == int(pure["next", "arrival_step"][b, steps - 1].sum())
+    assert sum(p.solved for p in plans) > int(home.sum()), "the shield solves what the pure policy does not"
+    assert bool((home & clean).any()) and not bool(home.all())
+    manifest = build(cfg, tmp_path / "d")  # every plan replayed through the env at its SOC
+    assert manifest["teacher"] == "pretrained" and manifest["solved"] == sum(p.solved for p in plans)
+    alone = teach(demos_cfg(tmp_path / "d", *overrides, "env.max_steps=6"), drawn[:6], actor)
+    backed = teach(demos_cfg(tmp_path / "d", *overrides, "env.max_steps=6", "fallback=auto"), drawn[:6], actor)
+    assert {p.algorithm for p in alone} == {"shielded"} and not all(p.solved for p in alone)
+    assert all(p.solved for p in backed)
+    assert [p.algorithm == "shielded" for p in backed] == [p.solved for p in alone]
+    assert {p.algorithm for p in backed} - {"shielded"} <= {"cbs", "lacam"}

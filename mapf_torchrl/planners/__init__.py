@@ -15,7 +15,7 @@ The package owns planning without learning, in four modules:
 
 from .exact import EXHAUSTIVE_MAX_AGENTS, exhaustive_fits, exhaustive_optimal, joint_configurations
 from .plan import (STATUSES, Plan, PlanningError, PlanningWarning, path_costs, plan_to_actions, plan_to_joint_actions,
-                   validate_plan)
+                   trim_path, validate_plan)
 from .pymapf import (DEFAULT_CBS_EXPANSIONS, farthest_first, solve_optimal, solve_prioritized_farthest,
                      solve_suboptimal, suboptimal_solvers)
 from .reference import (cached_plan_path, chain_plans, default_cache_dir, goes_on, plan_cache_key, reference_plan,
@@ -46,5 +46,6 @@ __all__ = [
     "solve_prioritized_farthest",
     "solve_suboptimal",
     "suboptimal_solvers",
+    "trim_path",
     "validate_plan",
 ]

@@ -111,7 +111,7 @@ class Plan:
         return self.paths
 
 
-def _trim(path: list[Cell]) -> list[Cell]:
+def trim_path(path: list[Cell]) -> list[Cell]:
     """Drop trailing waits on the final cell (the agent parks there anyway)."""
     end = len(path) - 1
     while end > 0 and path[end] == path[end - 1]:
@@ -121,7 +121,7 @@ def _trim(path: list[Cell]) -> list[Cell]:
 
 def path_costs(paths: Sequence[Sequence[Cell]]) -> list[int]:
     """Each agent's MAPF cost: the last step it arrives at its final cell (trailing waits free)."""
-    return [len(_trim([tuple(c) for c in p])) - 1 for p in paths]
+    return [len(trim_path([tuple(c) for c in p])) - 1 for p in paths]
 
 
 def _check_paths(paths) -> list[list[Cell]]:
@@ -230,6 +230,6 @@ def _finish(plan: Plan, strict: bool, caller: str) -> Plan:
 
 
 def _solved_plan(status: str, algorithm: str, reason: str, runtime: float, paths, expansions: int) -> Plan:
-    paths = [_trim(p) for p in _check_paths(paths)]
+    paths = [trim_path(p) for p in _check_paths(paths)]
     costs = [len(p) - 1 for p in paths]
     return Plan(status, algorithm, reason, runtime, sum(costs), max(costs), paths, int(expansions))
