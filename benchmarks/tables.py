@@ -357,6 +357,19 @@ def demo_conventions_table(name: str = "demo_conventions.json") -> str:
     return "\n".join(lines) + "\n"
 
 
+def teacher_agreement_table(name: str = "teacher_agreement.json") -> str:
+    """RESULTS.md: a round's expert actions against runs' greedy actions (``teacher_agreement.py``)."""
+    data = read_result(name)
+    lines = [(f"{measured(data)}: the {data['planner']} round `{Path(data['args']['demos']).name}`'s own "
+              "transitions, the agent-steps whose demonstrated action is not the run's greedy action:"), "",
+             "| run | agent-steps | differing | transitions with one |", "|---|---:|---:|---:|"]
+    for r in data["rows"]:
+        share = r["differ"] / r["agent_steps"]
+        lines.append(f"| `{r['run']}` | {r['agent_steps']:,} | {r['differ']:,} ({share:.2%}) | "
+                     f"{r['transitions_differ']:,} of {r['transitions']:,} |")
+    return "\n".join(lines) + "\n"
+
+
 def comm_cost_table(name: str = "comm_cost.json") -> str:
     """RESULTS.md: CPU ms per env step of the fov views, CommQNet and the PIBT shield against n (``comm_cost.py``)."""
     data = read_result(name)
@@ -600,6 +613,17 @@ TABLES = {
         ("furthest first, `fov`, a fourth round + 1,800 steps", "iql-ft1800-ppf-dagger4-mixed")))),
     "failure-anatomy-farthest:table": (RESULTS_MD,
                                        lambda: failure_anatomy_table("failure_anatomy_farthest.json")),
+    "per-agent-shielded-rounds:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_shielded_rounds.json")),
+    "teacher-agreement:table": (RESULTS_MD, teacher_agreement_table),
+    "per-agent-shielded:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_farthest_round4.json", "per_agent_random_10x10_shielded.json",
+        "per_agent_random_10x10_shielded_wide.json")),
+    "pogema-shielded:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("the shipped model", "iql-ft-dagger2-mixed"),
+        ("furthest first, four rounds + 1,800 steps (above)", "iql-ft1800-ppf-dagger4-mixed"),
+        ("three shielded rounds on top", "iql-ft1800-ppf-dagger7-shield-mixed"),
+        ("a 7,200-step clone of all seven rounds, twice as wide", "iql-bc7200cos-sh7-wide-mixed")))),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

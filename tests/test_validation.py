@@ -30,7 +30,8 @@ RANGED = [(s, key, f, hint) for s in SCHEMAS for key, f, hint in checked_fields(
 
 #: Fields free of a declared range: booleans (their type says it all) and free text checked where it is read.
 UNRANGED = {"env.map", "env.scens", "env.rows", "env.path", "logger.project", "resume", "init", "run_dir",
-            "suite", "policy", "cache_dir", "demos.path", "out", "dagger.policy", "dagger.base"}
+            "suite", "policy", "cache_dir", "demos.path", "out", "dagger.policy", "dagger.base",
+            "teacher"}
 
 
 def _base_type(hint):

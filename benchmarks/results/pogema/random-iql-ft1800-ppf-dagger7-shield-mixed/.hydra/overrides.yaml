@@ -1,0 +1,4 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql-ft1800-ppf-dagger7-shield-mixed
+- reference=none
+- progress=false
