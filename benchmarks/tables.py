@@ -623,7 +623,8 @@ TABLES = {
         ("the shipped model", "iql-ft-dagger2-mixed"),
         ("furthest first, four rounds + 1,800 steps (above)", "iql-ft1800-ppf-dagger4-mixed"),
         ("three shielded rounds on top", "iql-ft1800-ppf-dagger7-shield-mixed"),
-        ("a 7,200-step clone of all seven rounds, twice as wide", "iql-bc7200cos-sh7-wide-mixed")))),
+        ("a 7,200-step clone of all seven rounds, twice as wide", "iql-bc7200cos-sh7-wide-mixed"),
+        ("the same + 1,800 steps", "iql-ft1800-sh7-wide-mixed")))),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),
