@@ -396,7 +396,8 @@ def build(cfg, out: Path) -> dict:
                          "instances (random, movingai, instances files), never from the benchmark's")
     env = B.make_env(cfg, num_envs=1)
     actor = policy_of(cfg, env) if cfg.dagger.policy is not None else None
-    teacher = None if cfg.planner not in TEACHERS else actor if cfg.teacher is None else policy_of(cfg, env, "teacher")
+    key = teacher_key(cfg)
+    teacher = None if key is None else actor if key == "dagger.policy" else policy_of(cfg, env, key)
     learner = get_algo(cfg).build(env)
     keys = list(learner.replay_keys)
     codec = compact_observations(env, keys)
@@ -477,8 +478,16 @@ def build(cfg, out: Path) -> dict:
     return manifest
 
 
+def teacher_key(cfg) -> str | None:
+    """The option naming the run that teaches (``teacher``, else ``dagger.policy``); ``None`` for a planner."""
+    if cfg.planner not in TEACHERS:
+        return None
+    return "teacher" if cfg.teacher is not None else "dagger.policy"
+
+
 def _teacher_entry(cfg) -> str | None:
-    return None if cfg.planner not in TEACHERS else str(cfg.teacher if cfg.teacher is not None else cfg.dagger.policy)
+    key = teacher_key(cfg)
+    return None if key is None else str(OmegaConf.select(cfg, key))
 
 
 def _dagger_entry(cfg) -> dict | None:
