@@ -370,6 +370,23 @@ def teacher_agreement_table(name: str = "teacher_agreement.json") -> str:
     return "\n".join(lines) + "\n"
 
 
+def paired_table(name: str) -> str:
+    """RESULTS.md: each row's SOC beside the joint rule's on the instances both solved (``per_agent_eval.py``)."""
+    data = read_result(name)
+    lines = [(f"{measured(data)}: {data['args']['episodes']} held-out instances per agent count (seed "
+              f"{data['args']['seed']}). SOC / optimal over each row's own solved instances, then over the ones "
+              "that row and the no-learning `joint` rule both solved, beside the rule's on those:"), "",
+             "| agents | policy | shield | success | SOC / optimal | both solved | SOC / optimal there | rule's there |",
+             "|---:|---|---|---:|---:|---:|---:|---:|"]
+    for r in data["rows"]:
+        if "vs_rule" in r:
+            p = r["vs_rule"]
+            lines.append(f"| {r['agents']} | {r['policy']} | {r['shield'] or '—'} | {r['success_rate']:.3f} | "
+                         f"{r['soc_ratio']:.3f} | {p['episodes']} | {p['soc_ratio']:.3f} | "
+                         f"{p['other_soc_ratio']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
 def comm_cost_table(name: str = "comm_cost.json") -> str:
     """RESULTS.md: CPU ms per env step of the fov views, CommQNet and the PIBT shield against n (``comm_cost.py``)."""
     data = read_result(name)

@@ -19,7 +19,7 @@ from torchrl.envs.utils import step_mdp
 from .envs.grid import Instance
 from .envs.mapf_env import MAPFEnv
 from .metrics import episode_metrics
-from .planners import Plan, cached_plan_path, chain_plans, solve, suboptimal_solvers
+from .planners import Plan, cached_plan_path, chain_plans, plan_cache_key, solve, suboptimal_solvers
 from .policies import LoopBreaker
 from .reporting import summarize_rows
 from .shield import make_shield
@@ -169,6 +169,7 @@ def evaluate(policy, env: MAPFEnv, episodes: int, optimum: OptimumCache | None =
                     opt_makespan=plan.makespan if plan.solved else None,
                     reference=plan.algorithm if plan.solved else None,
                     density=obstacle_density(grid),
+                    instance=plan_cache_key(Instance(grid, starts, goals)),
                 )
             )
     return summarize_rows(rows), first_rollout

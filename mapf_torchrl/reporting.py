@@ -2,10 +2,10 @@
 
 :func:`~mapf_torchrl.evaluation.evaluate` plays the episodes and writes one row per episode; this module owns
 what is made of those rows: the metrics (:func:`summarize_rows`, :func:`scalar_metrics` without the
-per-episode lists :data:`PER_EPISODE`), the line that says which planner gave the references
-(:func:`reference_note`), and the success and SOC/optimal tables per obstacle density and per optimal
-makespan (:func:`breakdown`, :data:`DENSITY_BINS`, :data:`MAKESPAN_BINS`; as markdown by
-:func:`breakdown_markdown`).
+per-episode lists :data:`PER_EPISODE`), two policies' SOC on the instances both solved (:func:`paired_soc`),
+the line that says which planner gave the references (:func:`reference_note`), and the success and
+SOC/optimal tables per obstacle density and per optimal makespan (:func:`breakdown`, :data:`DENSITY_BINS`,
+:data:`MAKESPAN_BINS`; as markdown by :func:`breakdown_markdown`).
 """
 
 from __future__ import annotations
@@ -15,29 +15,49 @@ import math
 import numpy as np
 
 
+def _mean(xs) -> float:
+    """The mean of ``xs``, nan where empty."""
+    return float(np.mean(xs)) if len(xs) else math.nan
+
+
 def summarize_rows(rows: list[dict]) -> dict:
     """Aggregate per-episode rows (see :func:`~mapf_torchrl.evaluation.evaluate`) into the reported metrics."""
-    mean = lambda xs: float(np.mean(xs)) if len(xs) else math.nan  # noqa: E731
     solved = [r for r in rows if r["success"]]
     ref = [r for r in solved if r["opt_soc"]]
     return {
         "episodes": len(rows),
-        "success_rate": mean([r["success"] for r in rows]),
-        "csr": mean([r["success"] for r in rows]),
-        "isr": mean([r["isr"] for r in rows]),
-        "sum_of_costs": mean([r["soc"] for r in solved]),
-        "makespan": mean([r["makespan"] for r in solved]),
-        "optimal_sum_of_costs": mean([r["opt_soc"] for r in ref]) if ref else mean(
+        "success_rate": _mean([r["success"] for r in rows]),
+        "csr": _mean([r["success"] for r in rows]),
+        "isr": _mean([r["isr"] for r in rows]),
+        "sum_of_costs": _mean([r["soc"] for r in solved]),
+        "makespan": _mean([r["makespan"] for r in solved]),
+        "optimal_sum_of_costs": _mean([r["opt_soc"] for r in ref]) if ref else _mean(
             [r["opt_soc"] for r in rows if r["opt_soc"]]
         ),
-        "soc_ratio": mean([r["soc"] / r["opt_soc"] for r in ref]),
-        "makespan_ratio": mean([r["makespan"] / r["opt_makespan"] for r in ref if r["opt_makespan"]]),
-        "collisions_per_episode": mean([r["collisions"] for r in rows]),
-        "optimal_solved": mean([r["reference"] == "cbs" for r in rows]),
-        "reference_solved": mean([r["opt_soc"] is not None for r in rows]),
+        "soc_ratio": _mean([r["soc"] / r["opt_soc"] for r in ref]),
+        "makespan_ratio": _mean([r["makespan"] / r["opt_makespan"] for r in ref if r["opt_makespan"]]),
+        "collisions_per_episode": _mean([r["collisions"] for r in rows]),
+        "optimal_solved": _mean([r["reference"] == "cbs" for r in rows]),
+        "reference_solved": _mean([r["opt_soc"] is not None for r in rows]),
         "soc_ratios": [r["soc"] / r["opt_soc"] for r in ref],
         "rows": rows,
     }
+
+
+def paired_soc(rows: list[dict], other: list[dict]) -> dict:
+    """SOC / reference of two policies on the instances both solved (matched by their ``instance`` key).
+
+    A policy that solves more, and so harder, instances pays for them in its mean SOC ratio; on the
+    instances both solved the two ratios compare like with like.
+
+    Returns:
+        ``{"episodes", "soc_ratio", "other_soc_ratio"}``: how many instances both solved with a reference,
+        and each policy's mean per-episode ratio on them (nan where none).
+    """
+    theirs = {r["instance"]: r for r in other if r["success"] and r["opt_soc"]}
+    both = [(r, theirs[r["instance"]]) for r in rows if r["success"] and r["opt_soc"] and r["instance"] in theirs]
+    return {"episodes": len(both), "soc_ratio": _mean([a["soc"] / a["opt_soc"] for a, _ in both]),
+            "other_soc_ratio": _mean([b["soc"] / b["opt_soc"] for _, b in both])}
 
 
 def reference_note(metrics: dict) -> str:

@@ -15,7 +15,7 @@ from conftest import refused_in_process, run_cli, run_in_process, tiny
 from mapf_torchrl import compare as C
 from mapf_torchrl.evaluation import OptimumCache
 from mapf_torchrl.planners import Plan, chain_plans, reference_plan, validate_plan
-from mapf_torchrl.reporting import reference_note, summarize_rows
+from mapf_torchrl.reporting import paired_soc, reference_note, summarize_rows
 
 METRICS = ("success_rate", "sum_of_costs", "optimal_sum_of_costs", "soc_ratio", "makespan", "collisions_per_episode")
 
@@ -69,6 +69,21 @@ def test_metrics_count_each_reference():
     assert m["soc_ratio"] == pytest.approx((1.2 + 1.0) / 2)
     assert reference_note(m) == " | reference: CBS 33%, lacam 33%, none 33%"
     assert reference_note(summarize_rows(rows[:1])) == ""
+
+
+def test_paired_soc_compares_two_policies_on_the_instances_both_solved():
+    row = dict(isr=1.0, makespan=6, collisions=0, density=0.0, opt_makespan=5, reference="cbs")
+    mine = [{**row, "instance": "a", "success": True, "soc": 11, "opt_soc": 10},
+            {**row, "instance": "b", "success": True, "soc": 30, "opt_soc": 20},  # the other failed it
+            {**row, "instance": "c", "success": True, "soc": 12, "opt_soc": None},  # no reference
+            {**row, "instance": "d", "success": False, "soc": 0, "opt_soc": 10}]
+    other = [{**row, "instance": "d", "success": True, "soc": 10, "opt_soc": 10},
+             {**row, "instance": "a", "success": True, "soc": 10, "opt_soc": 10},  # order does not matter
+             {**row, "instance": "b", "success": False, "soc": 0, "opt_soc": 20},
+             {**row, "instance": "c", "success": True, "soc": 12, "opt_soc": None}]
+    assert paired_soc(mine, other) == {"episodes": 1, "soc_ratio": pytest.approx(1.1), "other_soc_ratio": 1.0}
+    assert summarize_rows(mine)["soc_ratio"] == pytest.approx((1.1 + 1.5) / 2), "the plain mean takes b in"
+    assert paired_soc(mine, other[2:])["episodes"] == 0 and math.isnan(paired_soc(mine, other[2:])["soc_ratio"])
 
 
 def test_reference_note_never_rounds_a_share_to_0_or_100_percent():

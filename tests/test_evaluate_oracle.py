@@ -13,9 +13,11 @@ import yaml
 
 from conftest import run_cli
 from mapf_torchrl.envs.dynamics import STAY, encode_joint_action
+from mapf_torchrl.envs.grid import Instance
 from mapf_torchrl.envs.instances import RandomInstances
 from mapf_torchrl.envs.mapf_env import MAPFEnv
 from mapf_torchrl.evaluation import OptimumCache, evaluate, obstacle_density
+from mapf_torchrl.planners import plan_cache_key
 
 BATCH, EPISODES, SEED = 4, 10, 7  # 3 batches, the last one only half used
 
@@ -107,6 +109,7 @@ def test_cbs_plans_played_through_evaluate_score_the_optimum_on_their_own_instan
         assert (row["soc"], row["opt_soc"]) == (plan.sum_of_costs, plan.sum_of_costs)
         assert (row["makespan"], row["opt_makespan"]) == (plan.makespan, plan.makespan)
         assert row["density"] == obstacle_density(inst[0]) and row["reference"] == "cbs"
+        assert row["instance"] == plan_cache_key(Instance(*inst)), "rows name their instance, to pair two policies"
 
     again, _ = evaluate(PlanPlayer(env, plans), env, EPISODES, optimum, seed=SEED, keep_rollout=False)
     assert again["rows"] == metrics["rows"], "the same seed, the same episodes"
