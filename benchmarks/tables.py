@@ -370,20 +370,29 @@ def teacher_agreement_table(name: str = "teacher_agreement.json") -> str:
     return "\n".join(lines) + "\n"
 
 
-def paired_table(name: str) -> str:
-    """RESULTS.md: each row's SOC beside the joint rule's on the instances both solved (``per_agent_eval.py``)."""
-    data = read_result(name)
-    lines = [(f"{measured(data)}: {data['args']['episodes']} held-out instances per agent count (seed "
-              f"{data['args']['seed']}). SOC / optimal over each row's own solved instances, then over the ones "
-              "that row and the no-learning `joint` rule both solved, beside the rule's on those:"), "",
-             "| agents | policy | shield | success | SOC / optimal | both solved | SOC / optimal there | rule's there |",
-             "|---:|---|---|---:|---:|---:|---:|---:|"]
-    for r in data["rows"]:
-        if "vs_rule" in r:
-            p = r["vs_rule"]
-            lines.append(f"| {r['agents']} | {r['policy']} | {r['shield'] or '—'} | {r['success_rate']:.3f} | "
-                         f"{r['soc_ratio']:.3f} | {p['episodes']} | {p['soc_ratio']:.3f} | "
-                         f"{p['other_soc_ratio']:.3f} |")
+def paired_table(*names: str) -> str:
+    """RESULTS.md: each row's SOC beside the joint rule's on the instances both solved (``per_agent_eval.py``).
+
+    Pure greedy rows only (the shielded ones are in :func:`per_agent_table`). Several results files (each
+    measured on the same held-out set) make one table, by agent count; the rule's row, the same in each, once.
+    """
+    results = [read_result(name) for name in names]
+    captions = [f"{measured(data)}: {data['args']['episodes']} held-out instances per agent count (seed "
+                f"{data['args']['seed']})" for data in results]
+    lines = [";\n".join(captions) + ". Pure greedy policies: SOC / optimal over each row's own solved instances, "
+             "then over the ones that row and the no-learning `joint` rule both solved, beside the rule's on those:",
+             "",
+             "| agents | policy | success | SOC / optimal | both solved | SOC / optimal there | rule's there |",
+             "|---:|---|---:|---:|---:|---:|---:|"]
+    rows = {}
+    for data in results:
+        for r in data["rows"]:
+            if "vs_rule" in r and r["shield"] is None and r["policy"] != "rule (independent)":
+                rows.setdefault((r["agents"], r["policy"]), r)
+    for r in sorted(rows.values(), key=lambda r: r["agents"]):  # stable: each agent count in file order
+        p = r["vs_rule"]
+        lines.append(f"| {r['agents']} | {r['policy']} | {r['success_rate']:.3f} | "
+                     f"{r['soc_ratio']:.3f} | {p['episodes']} | {p['soc_ratio']:.3f} | {p['other_soc_ratio']:.3f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -642,6 +651,17 @@ TABLES = {
         ("three shielded rounds on top", "iql-ft1800-ppf-dagger7-shield-mixed"),
         ("a 7,200-step clone of all seven rounds, twice as wide", "iql-bc7200cos-sh7-wide-mixed"),
         ("the same + 1,800 steps", "iql-ft1800-sh7-wide-mixed")))),
+    "per-agent-wider:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_wider.json", "per_agent_random_10x10_cbs_wide.json",
+        only={"per_agent_random_10x10_cbs_wide.json": ("iql iql-bc7200cos-cbs2-wide-mixed",)})),
+    "per-agent-paired:table": (RESULTS_MD, lambda: paired_table(
+        "per_agent_random_10x10_paired.json", "per_agent_random_10x10_wider.json",
+        "per_agent_random_10x10_cbs_wide.json")),
+    "pogema-wider:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("the shipped model", "iql-ft-dagger2-mixed"),
+        ("seven rounds, 128 wide, + 1,800 steps (above)", "iql-ft1800-sh7-wide-mixed"),
+        ("the same, 192 wide", "iql-ft1800-sh7-w192-mixed"),
+        ("the shipped model's CBS demonstrations, 128 wide", "iql-bc7200cos-cbs2-wide-mixed")))),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

@@ -1,0 +1,4 @@
+- suite=mazes
+- policy=benchmarks/results/pogema/runs/iql-bc7200cos-cbs2-wide-mixed
+- reference=none
+- progress=false
