@@ -65,7 +65,6 @@ def run() -> None:
     rows, optimum = [], OptimumCache(args.cbs_time_limit, "lacam", cache_dir=default_cache_dir())
     rule_episodes = {}  # agents -> the joint rule's per-episode rows, to pair every other row with
 
-
     def measure(n: int, label: str, policy, env, shield: str | None, extra: dict) -> None:
         start = time.perf_counter()
         m, _ = evaluate(policy, env, args.episodes, optimum, seed=args.seed, keep_rollout=False, shield=shield)
@@ -100,7 +99,8 @@ def run() -> None:
                 measure(n, f"{c.algo.name} {path.name}", actor, env, shield, extra)
     print(f"\nmeasured {datetime.date.today()} | env={args.env} | held-out: {args.episodes} episodes, seed {args.seed}\n")
     print("| agents | policy | shield | success | SOC / optimal | makespan | collisions/ep | CBS solved "
-          "| SOC / optimal where the rule also solved: this, rule (instances) |\n|---|---|---|---|---|---|---|---|---|")
+          "| SOC / optimal where the joint rule also solved: this, rule (instances) |\n"
+          "|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         p = r.get("vs_rule")
         both = f"{p['soc_ratio']:.3f}, {p['other_soc_ratio']:.3f} ({p['episodes']})" if p else "—"
