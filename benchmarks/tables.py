@@ -277,6 +277,12 @@ def shortest_path_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+def held_out_caption(data: dict) -> str:
+    """How a ``per_agent_eval.py`` results file was measured, and on how many held-out instances."""
+    return (f"{measured(data)}: {data['args']['episodes']} held-out instances per agent count (seed "
+            f"{data['args']['seed']})")
+
+
 def per_agent_table(*names: str, only: dict[str, tuple[str, ...]] | None = None) -> str:
     """Per-agent runs on held-out random 10×10 at several agent counts, pure and shielded (``per_agent_eval.py``).
 
@@ -292,8 +298,7 @@ def per_agent_table(*names: str, only: dict[str, tuple[str, ...]] | None = None)
         policies += [p for p in dict.fromkeys(r["policy"] for r in mine) if p not in policies]
         rows.update({(r["agents"], r["policy"], r["shield"]): r for r in mine})
         trained.update({r["policy"]: (r, data) for r in mine if r.get("run")})
-        captions.append(f"{measured(data)}: {data['args']['episodes']} held-out instances per agent count (seed "
-                        f"{data['args']['seed']})")
+        captions.append(held_out_caption(data))
     lines = [";\n".join(captions) + ". Success / SOC over the CBS optimum, pure greedy policy; in brackets through "
              "`shield=pibt`, a hybrid reported apart:", "",
              "| agents | " + " | ".join(policies) + " |", "|---|" + "---|" * len(policies)]
@@ -377,8 +382,7 @@ def paired_table(*names: str) -> str:
     measured on the same held-out set) make one table, by agent count; the rule's row, the same in each, once.
     """
     results = [read_result(name) for name in names]
-    captions = [f"{measured(data)}: {data['args']['episodes']} held-out instances per agent count (seed "
-                f"{data['args']['seed']})" for data in results]
+    captions = [held_out_caption(data) for data in results]
     lines = [";\n".join(captions) + ". Pure greedy policies: SOC / optimal over each row's own solved instances, "
              "then over the ones that row and the no-learning `joint` rule both solved, beside the rule's on those:",
              "",
