@@ -5,6 +5,7 @@ For each agent count a random map (density 0.1, about 4 free cells per agent), b
     python benchmarks/comm_cost.py                    # n = 8, 64, 256
     python benchmarks/comm_cost.py --agents 8 32 --reps 50
     python benchmarks/comm_cost.py --json benchmarks/results/comm_cost.json   # RESULTS.md's table
+    python benchmarks/comm_cost.py --runs pretrained RUN_DIR    # trained runs' own networks instead
 
 Prints a markdown table of CPU milliseconds (``time.process_time``, so other processes on a busy
 machine inflate it less than wall time) per call.
@@ -14,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
+from pathlib import Path
 
 import torch
 
@@ -32,18 +35,43 @@ def cpu_ms(f, reps: int) -> float:
     return (time.process_time() - start) / reps * 1e3
 
 
+def run_nets(runs, radius: int) -> dict[str, CommQNet]:
+    """The trained :class:`CommQNet` of each run (``pretrained`` or a run dir), by the run's directory name.
+
+    Raises:
+        ValueError: a run that does not load, is not ``model=comm``, or reads another view radius than ``radius``.
+    """
+    from mapf_torchrl.runs import load_run, policy_dir
+
+    nets = {}
+    for name in runs:
+        run = load_run(policy_dir(name), key="--runs")
+        if run.cfg.model.name != "comm" or run.cfg.env.fov_radius != radius:
+            raise ValueError(f"--runs {name}: model={run.cfg.model.name}, env.fov_radius={run.cfg.env.fov_radius}; "
+                             f"this script times model=comm at --radius {radius}")
+        nets[Path(name).name] = next(m for m in run.actor.modules() if isinstance(m, CommQNet)).eval()
+    return nets
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--agents", type=int, nargs="+", default=[8, 64, 256])
     p.add_argument("--reps", type=int, default=20)
     p.add_argument("--radius", type=int, default=5)
+    p.add_argument("--runs", nargs="+", metavar="RUN", help="time these runs' networks (a run dir, or "
+                   "pretrained) instead of three untrained ones")
     p.add_argument("--json", metavar="OUT", help="also write the rows to this JSON file (atomically)")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     torch.manual_seed(0)
-    nets = {f"comm rounds={r}, conv={c}": CommQNet(comm_rounds=r, comm_radius=args.radius, conv_channels=c,
+    try:
+        nets = run_nets(args.runs, args.radius) if args.runs else {
+            f"comm rounds={r}, conv={c}": CommQNet(comm_rounds=r, comm_radius=args.radius, conv_channels=c,
                                                    view_shape=(8, 2 * args.radius + 1, 2 * args.radius + 1)).eval()
             for r, c in ((0, 32), (2, 32), (2, 16))}
+    except ValueError as e:  # no such run, a joint run, another radius
+        raise SystemExit(f"error: {e}") from None
+    load = os.getloadavg()  # CPU time, but other jobs still slow the caches: the table says how loaded they were
     print("| n | map | fov views | " + " | ".join(nets) + " | PIBT shield |")
     print("|---" * (4 + len(nets)) + "|")
     rows = []
@@ -68,8 +96,8 @@ def main(argv=None) -> None:
     if args.json:
         from mapf_torchrl.utils import provenance, write_json_atomic
 
-        write_json_atomic(args.json, {**provenance(), "radius": args.radius, "reps": args.reps,
-                                      "parameters": {k: sum(p.numel() for p in net.parameters())
+        write_json_atomic(args.json, {**provenance(), "load_average_at_start": load, "radius": args.radius,
+                                      "reps": args.reps, "parameters": {k: sum(p.numel() for p in net.parameters())
                                                      for k, net in nets.items()}, "rows": rows})
 
 

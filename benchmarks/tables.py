@@ -400,12 +400,21 @@ def paired_table(*names: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def load_note(data: dict) -> str:
+    """"load average a, b, c at the start", saying so where other jobs shared the 2 cores (a timing JSON's field)."""
+    load = data["load_average_at_start"]
+    busy = load[0] > 1.5  # more than the benchmark's own job on the 2 cores
+    return (f"load average {', '.join(f'{x:.2f}' for x in load)} at the start"
+            + (" (other jobs shared the 2 cores, so the times are pessimistic)" if busy else ""))
+
+
 def comm_cost_table(name: str = "comm_cost.json") -> str:
     """RESULTS.md: CPU ms per env step of the fov views, CommQNet and the PIBT shield against n (``comm_cost.py``)."""
     data = read_result(name)
     nets = list(data["parameters"])
+    load = f"; {load_note(data)}" if "load_average_at_start" in data else ""  # the first files did not record it
     lines = [f"{measured(data)}: CPU milliseconds per call (one thread, batch 1, mean of {data['reps']}), "
-             f"radius {data['radius']}:", "",
+             f"radius {data['radius']}{load}:", "",
              "| agents | map | fov views | " + " | ".join(f"`CommQNet` {k} ({data['parameters'][k]:,} parameters)"
                                                   for k in nets) + " | PIBT shield |",
              "|---:|---|---:|" + "---:|" * len(nets) + "---:|"]
@@ -419,11 +428,8 @@ def update_cost_table() -> str:
     data = read_result("update_cost.json")
     rows = {(r["algo"], r["agents"]): r for r in data["rows"]}
     batch = data["rows"][0]["batch_size"]
-    load = ", ".join(f"{x:.2f}" for x in data["load_average_at_start"])
-    busy = data["load_average_at_start"][0] > 1.5  # more than the benchmark's own job on the 2 cores
     lines = [f"{measured(data)}: batch {batch}, {data['threads']} thread(s), mean of {data['updates']} updates; "
-             f"load average {load} at the start"
-             f"{' (other jobs shared the 2 cores, so the times are pessimistic)' if busy else ''}:", "",
+             f"{load_note(data)}:", "",
              "| agents | `dqn` parameters | `dqn` Q-values / transition | `dqn` ms / update | `dqn` peak RSS MiB "
              "| `vdn` parameters | `vdn` ms / update | `vdn` peak RSS MiB |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -441,11 +447,8 @@ def update_cost_comm_table() -> str:
     data = read_result("update_cost_comm.json")
     algos = list(dict.fromkeys(r["algo"] for r in data["rows"]))
     rows = {(r["algo"], r["agents"]): r for r in data["rows"]}
-    load = ", ".join(f"{x:.2f}" for x in data["load_average_at_start"])
-    shared = data["load_average_at_start"][0] > 1.5
-    busy = " (other jobs shared the 2 cores, so the times are pessimistic)" if shared else ""
     lines = [f"{measured(data)}: random 10×10, batch {data['rows'][0]['batch_size']}, {data['threads']} thread(s), "
-             f"mean of {data['updates']} updates; load average {load} at the start{busy}:",
+             f"mean of {data['updates']} updates; {load_note(data)}:",
              "", "| agents | " + " | ".join(f"`{a}` ms / update | `{a}` peak RSS MiB" for a in algos) + " |",
              "|---:|" + "---:|---:|" * len(algos)]
     for n in sorted({n for _, n in rows}):

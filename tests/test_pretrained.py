@@ -148,3 +148,17 @@ def test_init_refusals(overrides, needle, tmp_path):
     with pytest.raises(ValueError, match=needle):
         train(compose_train(*overrides), tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_comm_cost_times_the_shipped_network_and_refuses_another_radius(tmp_path, capsys):
+    from conftest import load_benchmark
+
+    comm_cost = load_benchmark("comm_cost")
+    out = tmp_path / "cost.json"
+    comm_cost.main(["--runs", "pretrained", "--agents", "8", "--reps", "1", "--json", str(out)])
+    data = json.loads(out.read_text())
+    actor = load_run(PRETRAINED_DIR).actor
+    assert data["parameters"] == {"pretrained": sum(p.numel() for p in actor.parameters())}
+    assert [r["agents"] for r in data["rows"]] == [8] and data["rows"][0]["nets_ms"]["pretrained"] > 0
+    with pytest.raises(SystemExit, match="this script times model=comm at --radius 3"):
+        comm_cost.main(["--runs", "pretrained", "--radius", "3", "--agents", "8"])
