@@ -96,9 +96,9 @@ def main(argv=None) -> None:
     if args.json:
         from mapf_torchrl.utils import provenance, write_json_atomic
 
+        parameters = {k: sum(p.numel() for p in net.parameters()) for k, net in nets.items()}
         write_json_atomic(args.json, {**provenance(), "load_average_at_start": load, "radius": args.radius,
-                                      "reps": args.reps, "parameters": {k: sum(p.numel() for p in net.parameters())
-                                                     for k, net in nets.items()}, "rows": rows})
+                                      "reps": args.reps, "parameters": parameters, "rows": rows})
 
 
 if __name__ == "__main__":
