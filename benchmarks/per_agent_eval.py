@@ -11,9 +11,9 @@ every row, so each instance is solved once (``--cbs-time-limit``; LaCAM's plan w
         --out benchmarks/results/per_agent_random_10x10.json
 
 Where the joint rule plays too, each row also carries ``vs_rule``: its SOC / optimal and the joint rule's on the
-instances both solved (``reporting.paired_soc``), since a policy that solves more, harder, instances pays for
-them in its plain mean. Prints a markdown table and writes ``--out`` atomically (``benchmarks/tables.py``
-renders it).
+instances both solved, with the standard error of their per-instance difference (``reporting.paired_soc``),
+since a policy that solves more, harder, instances pays for them in its plain mean. Prints a markdown table and
+writes ``--out`` atomically (``benchmarks/tables.py`` renders it).
 """
 
 from __future__ import annotations
@@ -103,7 +103,8 @@ def run() -> None:
           "|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         p = r.get("vs_rule")
-        both = f"{p['soc_ratio']:.3f}, {p['other_soc_ratio']:.3f} ({p['episodes']})" if p else "—"
+        both = (f"{p['soc_ratio']:.3f}, {p['other_soc_ratio']:.3f} ({p['episodes']}; difference "
+                f"{p['soc_ratio'] - p['other_soc_ratio']:+.3f} ± {p['difference_se']:.3f})" if p else "—")
         print(f"| {r['agents']} | {r['policy']} | {r['shield'] or '—'} | {r['success_rate']:.3f} | {r['soc_ratio']:.3f} "
               f"| {r['makespan']:.2f} | {r['collisions_per_episode']:.2f} | {r['optimal_solved']:.0%} "
               f"| {both} |")

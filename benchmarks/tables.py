@@ -386,8 +386,9 @@ def paired_table(*names: str) -> str:
     lines = [";\n".join(captions) + ". Pure greedy policies: SOC / optimal over each row's own solved instances, "
              "then over the ones that row and the no-learning `joint` rule both solved, beside the rule's on those:",
              "",
-             "| agents | policy | success | SOC / optimal | both solved | SOC / optimal there | rule's there |",
-             "|---:|---|---:|---:|---:|---:|---:|"]
+             "| agents | policy | success | SOC / optimal | both solved | SOC / optimal there | rule's there "
+             "| difference ± standard error |",
+             "|---:|---|---:|---:|---:|---:|---:|---:|"]
     rows = {}
     for data in results:
         for r in data["rows"]:
@@ -395,8 +396,10 @@ def paired_table(*names: str) -> str:
                 rows.setdefault((r["agents"], r["policy"]), r)
     for r in sorted(rows.values(), key=lambda r: r["agents"]):  # stable: each agent count in file order
         p = r["vs_rule"]
-        lines.append(f"| {r['agents']} | {r['policy']} | {r['success_rate']:.3f} | "
-                     f"{r['soc_ratio']:.3f} | {p['episodes']} | {p['soc_ratio']:.3f} | {p['other_soc_ratio']:.3f} |")
+        diff = (f"{p['soc_ratio'] - p['other_soc_ratio']:+.3f} ± {p['difference_se']:.3f}"
+                if "difference_se" in p else "–")  # not in the files measured before it was recorded
+        lines.append(f"| {r['agents']} | {r['policy']} | {r['success_rate']:.3f} | {r['soc_ratio']:.3f} | "
+                     f"{p['episodes']} | {p['soc_ratio']:.3f} | {p['other_soc_ratio']:.3f} | {diff} |")
     return "\n".join(lines) + "\n"
 
 

@@ -51,13 +51,17 @@ def paired_soc(rows: list[dict], other: list[dict]) -> dict:
     instances both solved the two ratios compare like with like.
 
     Returns:
-        ``{"episodes", "soc_ratio", "other_soc_ratio"}``: how many instances both solved with a reference,
-        and each policy's mean per-episode ratio on them (nan where none).
+        ``{"episodes", "soc_ratio", "other_soc_ratio", "difference_se"}``: how many instances both solved with a
+        reference, each policy's mean per-episode ratio on them (nan where none), and the standard error of the
+        mean per-instance difference ``soc_ratio − other_soc_ratio`` (nan under two instances): a difference
+        within about two of it is noise.
     """
     theirs = {r["instance"]: r for r in other if r["success"] and r["opt_soc"]}
     both = [(r, theirs[r["instance"]]) for r in rows if r["success"] and r["opt_soc"] and r["instance"] in theirs]
-    return {"episodes": len(both), "soc_ratio": _mean([a["soc"] / a["opt_soc"] for a, _ in both]),
-            "other_soc_ratio": _mean([b["soc"] / b["opt_soc"] for _, b in both])}
+    mine = np.array([a["soc"] / a["opt_soc"] for a, _ in both])
+    their = np.array([b["soc"] / b["opt_soc"] for _, b in both])
+    se = float(np.std(mine - their, ddof=1) / math.sqrt(len(both))) if len(both) > 1 else math.nan
+    return {"episodes": len(both), "soc_ratio": _mean(mine), "other_soc_ratio": _mean(their), "difference_se": se}
 
 
 def reference_note(metrics: dict) -> str:

@@ -81,9 +81,17 @@ def test_paired_soc_compares_two_policies_on_the_instances_both_solved():
              {**row, "instance": "a", "success": True, "soc": 10, "opt_soc": 10},  # order does not matter
              {**row, "instance": "b", "success": False, "soc": 0, "opt_soc": 20},
              {**row, "instance": "c", "success": True, "soc": 12, "opt_soc": None}]
-    assert paired_soc(mine, other) == {"episodes": 1, "soc_ratio": pytest.approx(1.1), "other_soc_ratio": 1.0}
+    one = paired_soc(mine, other)
+    assert one["episodes"] == 1 and one["soc_ratio"] == pytest.approx(1.1) and one["other_soc_ratio"] == 1.0
+    assert math.isnan(one["difference_se"]), "no spread from one instance"
     assert summarize_rows(mine)["soc_ratio"] == pytest.approx((1.1 + 1.5) / 2), "the plain mean takes b in"
-    assert paired_soc(mine, other[2:])["episodes"] == 0 and math.isnan(paired_soc(mine, other[2:])["soc_ratio"])
+    none = paired_soc(mine, other[2:])
+    assert none["episodes"] == 0 and math.isnan(none["soc_ratio"]) and math.isnan(none["difference_se"])
+    # two instances both solved, differences 0.1 and 0.3: mean 0.2, sample std 0.1414, standard error 0.1
+    other[2] = {**row, "instance": "b", "success": True, "soc": 24, "opt_soc": 20}
+    two = paired_soc(mine, other)
+    assert two["episodes"] == 2 and two["soc_ratio"] - two["other_soc_ratio"] == pytest.approx(0.2)
+    assert two["difference_se"] == pytest.approx(0.1)
 
 
 def test_reference_note_never_rounds_a_share_to_0_or_100_percent():
