@@ -596,6 +596,7 @@ TABLES = {
     "projected-attention:table": (RESULTS_MD, projected_attention_table),
     "comm-cost-mha:table": (RESULTS_MD, lambda: comm_cost_table("comm_cost_mha.json")),
     "comm-cost-projected:table": (RESULTS_MD, lambda: comm_cost_table("comm_cost_projected.json")),
+    "comm-cost-runs:table": (RESULTS_MD, lambda: comm_cost_table("comm_cost_runs.json")),
     "replay-memory:table": (RESULTS_MD, replay_memory_table),
     "failure-anatomy:table": (RESULTS_MD, failure_anatomy_table),
     "demo-conventions:table": (RESULTS_MD, demo_conventions_table),
@@ -672,6 +673,13 @@ TABLES = {
         ("seven rounds, 128 wide, + 1,800 steps (above)", "iql-ft1800-sh7-wide-mixed"),
         ("the same, 192 wide", "iql-ft1800-sh7-w192-mixed"),
         ("the shipped model's CBS demonstrations, 128 wide", "iql-bc7200cos-cbs2-wide-mixed")))),
+    "per-agent-cbs-rounds:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_cbs_rounds.json")),
+    "per-agent-cbs-paired:table": (RESULTS_MD, lambda: paired_table("per_agent_random_10x10_cbs_rounds.json")),
+    "pogema-cbs-rounds:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("the shipped model", "iql-ft-dagger2-mixed"),
+        ("192 wide, furthest-first and shielded teachers (above)", "iql-ft1800-sh7-w192-mixed"),
+        ("CBS/LaCAM demonstrations, 128 wide (above)", "iql-bc7200cos-cbs2-wide-mixed"),
+        ("the same, 192 wide, + two CBS/LaCAM rounds", "iql-ft1800-auto4-w192-mixed")))),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),
