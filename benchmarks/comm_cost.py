@@ -39,16 +39,18 @@ def run_nets(runs, radius: int) -> dict[str, CommQNet]:
     """The trained :class:`CommQNet` of each run (``pretrained`` or a run dir), by the run's directory name.
 
     Raises:
-        ValueError: a run that does not load, is not ``model=comm``, or reads another view radius than ``radius``.
+        ValueError: a run that does not load, is not ``observation=fov model=comm``, or reads another view radius
+            than ``radius`` (the views timed are ``fov``'s at ``radius``).
     """
     from mapf_torchrl.runs import load_run, policy_dir
 
     nets = {}
     for name in runs:
         run = load_run(policy_dir(name), key="--runs")
-        if run.cfg.model.name != "comm" or run.cfg.env.fov_radius != radius:
-            raise ValueError(f"--runs {name}: model={run.cfg.model.name}, env.fov_radius={run.cfg.env.fov_radius}; "
-                             f"this script times model=comm at --radius {radius}")
+        kind = (run.cfg.observation.name, run.cfg.model.name, run.cfg.env.fov_radius)
+        if kind != ("fov", "comm", radius):
+            raise ValueError(f"--runs {name}: observation={kind[0]} model={kind[1]} env.fov_radius={kind[2]}; "
+                             f"this script times observation=fov model=comm at --radius {radius}")
         nets[Path(name).name] = next(m for m in run.actor.modules() if isinstance(m, CommQNet)).eval()
     return nets
 

@@ -160,5 +160,5 @@ def test_comm_cost_times_the_shipped_network_and_refuses_another_radius(tmp_path
     actor = load_run(PRETRAINED_DIR).actor
     assert data["parameters"] == {"pretrained": sum(p.numel() for p in actor.parameters())}
     assert [r["agents"] for r in data["rows"]] == [8] and data["rows"][0]["nets_ms"]["pretrained"] > 0
-    with pytest.raises(SystemExit, match="this script times model=comm at --radius 3"):
+    with pytest.raises(SystemExit, match="this script times observation=fov model=comm at --radius 3"):
         comm_cost.main(["--runs", "pretrained", "--radius", "3", "--agents", "8"])
