@@ -396,10 +396,9 @@ def paired_table(*names: str) -> str:
                 rows.setdefault((r["agents"], r["policy"]), r)
     for r in sorted(rows.values(), key=lambda r: r["agents"]):  # stable: each agent count in file order
         p = r["vs_rule"]
-        diff = (f"{p['soc_ratio'] - p['other_soc_ratio']:+.3f} ± {p['difference_se']:.3f}"
-                if "difference_se" in p else "–")  # not in the files measured before it was recorded
         lines.append(f"| {r['agents']} | {r['policy']} | {r['success_rate']:.3f} | {r['soc_ratio']:.3f} | "
-                     f"{p['episodes']} | {p['soc_ratio']:.3f} | {p['other_soc_ratio']:.3f} | {diff} |")
+                     f"{p['episodes']} | {p['soc_ratio']:.3f} | {p['other_soc_ratio']:.3f} | "
+                     f"{p['soc_ratio'] - p['other_soc_ratio']:+.3f} ± {p['difference_se']:.3f} |")
     return "\n".join(lines) + "\n"
 
 
