@@ -216,17 +216,63 @@ def pogema_csr_table(rows: tuple[tuple[str, str], ...], sets: tuple[str, ...] = 
     lines = ["| run | " + " | ".join(f"`{s}` " + " / ".join(map(str, counts[s])) for s in suites) + " | sum |",
              "|---|" + "---|" * len(suites) + "---:|"]
     for label, name in rows:
-        cells, total = [], 0.0
-        for s in suites:
-            pure = [r for r in runs[s] if policy_name(r) == name and not r["config"]["loop_break"]
-                    and not r["config"].get("shield")]
-            if len(pure) != 1:
-                raise SystemExit(f"error: {len(pure)} pure {s} benchmarks of {name} in {POGEMA_RESULTS}")
-            by_n = {x["num_agents"]: x["CSR"] for x in pure[0]["summary"]}
-            cells.append(" / ".join(f"{by_n[n]:.3f}" for n in counts[s]))
-            total += sum(by_n[n] for n in counts[s])
+        by_suite = pure_csr(runs, name, suites)
+        cells = [" / ".join(f"{by_suite[s][n]:.3f}" for n in counts[s]) for s in suites]
+        total = sum(by_suite[s][n] for s in suites for n in counts[s])
         lines.append(f"| {label} (`{name}`) | " + " | ".join(cells) + f" | {total:.3f} |")
     return "\n".join(lines) + "\n"
+
+
+def pure_csr(runs: dict[str, list[dict]], name: str, suites) -> dict[str, dict[int, float]]:
+    """``{set: {agent count: CSR}}`` of run ``name``'s one benchmark per set without ``loop_break`` or a shield."""
+    out = {}
+    for s in suites:
+        pure = [r for r in runs[s] if policy_name(r) == name and not r["config"]["loop_break"]
+                and not r["config"].get("shield")]
+        if len(pure) != 1:
+            raise SystemExit(f"error: {len(pure)} pure {s} benchmarks of {name} in {POGEMA_RESULTS}")
+        out[s] = {x["num_agents"]: x["CSR"] for x in pure[0]["summary"]}
+    return out
+
+
+def standing_table(rows: tuple[tuple[str, str, str, str | None], ...], agents=(2, 3, 4, 8),
+                   sets: tuple[str, ...] = ("puzzles", "random", "mazes"), published_names=README_PUBLISHED) -> str:
+    """README: the per-agent rows that matter side by side, pure: success / SOC over the CBS optimum on held-out
+    random 10×10 at each of ``agents`` (``per_agent_eval.py``), and the CSR summed over POGEMA's ``sets``.
+
+    ``rows``: (label, per_agent_eval results file, its policy name, the run's POGEMA benchmark name or ``None``);
+    then the sums of ``published_names`` that the benchmark publishes on every set and count.
+    """
+    runs = load_runs()
+    counts = {s: sorted({x["num_agents"] for r in runs[s] for x in r["summary"]}) for s in sets}
+    captions = []
+    lines = ["| policy | " + " | ".join(f"{n} agents" for n in agents) + " | POGEMA CSR sum |",
+             "|---|" + "---:|" * (len(agents) + 1)]
+    for label, name, policy, pogema in rows:
+        data = read_result(name)
+        if held_out_caption(data) not in captions:
+            captions.append(held_out_caption(data))
+        by_n = {r["agents"]: r for r in data["rows"] if r["policy"] == policy and r["shield"] is None}
+        if not by_n:
+            raise SystemExit(f"error: no pure rows of {policy!r} in benchmarks/results/{name}")
+        cells = []
+        for n in agents:
+            r = by_n.get(n)
+            soc = "" if r is None or r["soc_ratio"] is None else f" / {r['soc_ratio']:.3f}"
+            cells.append("–" if r is None else f"{r['success_rate']:.3f}{soc}")
+        total = "–"
+        if pogema is not None:
+            csr = pure_csr(runs, pogema, sets)
+            total = f"{sum(csr[s][n] for s in sets for n in counts[s]):.3f}"
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {total} |")
+    published = {s: published_rows(runs[s]) for s in sets}
+    for name in published_names:  # only where the benchmark publishes every agent count of every set
+        if all(n in published[s].get(name, {}) for s in sets for n in counts[s]):
+            total = sum(published[s][name][n]["CSR"] for s in sets for n in counts[s])
+            lines.append(f"| {name} (published) | " + " | ".join("–" for _ in agents) + f" | {total:.3f} |")
+    return (";\n".join(captions) + ". Pure greedy policies, success / SOC over the CBS optimum; the POGEMA column "
+            f"sums the pure CSR over {sum(len(counts[s]) for s in sets)} agent counts of `"
+            + "`, `".join(sets) + "`, the published rows' over the same instances:\n\n" + "\n".join(lines) + "\n")
 
 
 def throughput_table() -> str:
@@ -461,7 +507,8 @@ def update_cost_comm_table() -> str:
 
 
 def projected_attention_table() -> str:
-    """RESULTS.md: ``CommRound`` before and after projecting before the gather (``update_cost.py``, ``comm_cost.py``)."""
+    """RESULTS.md: ``CommRound`` before and after projecting before the gather (``update_cost.py``,
+    ``comm_cost.py``)."""
     before, after = read_result("update_cost_comm_mha.json"), read_result("update_cost_comm_projected.json")
     bc = [read_result(name) for name in ("bc_step_cost.json", "bc_step_cost_2t.json")]
     rows = {(when, r["algo"], r["agents"]): r["ms_per_update"]
@@ -531,6 +578,16 @@ TABLES = {
     "per-agent:table": (README, lambda: per_agent_table(
         "per_agent_random_10x10.json", "per_agent_random_10x10_fine_tune.json",
         only={"per_agent_random_10x10_fine_tune.json": (f"iql {SHIPPED_RUN}",)})),
+    "per-agent-standing:table": (README, lambda: standing_table((
+        ("the no-learning rule (`joint` up to 5 agents)", "per_agent_random_10x10_wider.json", "rule (joint)", "rule"),
+        (f"the shipped model (`{SHIPPED_RUN}`)", "per_agent_random_10x10_fine_tune.json", f"iql {SHIPPED_RUN}",
+         SHIPPED_RUN),
+        ("192 wide, furthest-first then shielded teachers (`iql-ft1800-sh7-w192-mixed`)",
+         "per_agent_random_10x10_wider.json", "iql iql-ft1800-sh7-w192-mixed", "iql-ft1800-sh7-w192-mixed"),
+        ("the same + an eighth round and two in crowds (`iql-ft1800-crowd2-w192-mixed`)",
+         "per_agent_random_10x10_crowd2.json", "iql iql-ft1800-crowd2-w192-mixed", "iql-ft1800-crowd2-w192-mixed"),
+        ("192 wide, CBS/LaCAM teachers (`iql-ft1800-auto4-w192-mixed`)", "per_agent_random_10x10_cbs_rounds.json",
+         "iql iql-ft1800-auto4-w192-mixed", "iql-ft1800-auto4-w192-mixed")))),
     "per-agent-mixers:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_mixers.json")),
     "per-agent-dagger:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_dagger.json")),
     "per-agent-dagger2:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_dagger2.json")),
@@ -549,7 +606,8 @@ TABLES = {
         only={"per_agent_random_10x10_bc_long.json": ("iql iql-bc14400-dagger2-mixed",)})),
     "pogema-fine-tune:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("start", "iql-bc14400-dagger2-mixed"), ("same demonstrations", "iql-ft-dagger2-mixed"),
-        ("same demonstrations, `seed=1`", "iql-ft-dagger2-mixed-s1"), ("+ a third DAgger round", "iql-ft-dagger3-mixed"),
+        ("same demonstrations, `seed=1`", "iql-ft-dagger2-mixed-s1"),
+        ("+ a third DAgger round", "iql-ft-dagger3-mixed"),
         ("+ 32-agent LaCAM plans", "iql-ft32-dagger2-mixed")))),
     "per-agent-dagger-states:table": (RESULTS_MD, lambda: per_agent_table(
         "per_agent_random_10x10_fine_tune.json", "per_agent_random_10x10_fine_tune_s1.json",
@@ -679,6 +737,15 @@ TABLES = {
         ("192 wide, furthest-first and shielded teachers (above)", "iql-ft1800-sh7-w192-mixed"),
         ("CBS/LaCAM demonstrations, 128 wide (above)", "iql-bc7200cos-cbs2-wide-mixed"),
         ("the same, 192 wide, + two CBS/LaCAM rounds", "iql-ft1800-auto4-w192-mixed")))),
+    "per-agent-crowd:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_crowd.json", "per_agent_random_10x10_crowd2.json")),
+    "per-agent-crowd-paired:table": (RESULTS_MD, lambda: paired_table(
+        "per_agent_random_10x10_crowd.json", "per_agent_random_10x10_crowd2.json")),
+    "pogema-crowd:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("the shipped model", "iql-ft-dagger2-mixed"),
+        ("192 wide, seven rounds + 1,800 steps (above)", "iql-ft1800-sh7-w192-mixed"),
+        ("+ a shielded round at 32 agents", "iql-ft1800-crowd32-w192-mixed"),
+        ("+ a second, at 32 and 64 agents", "iql-ft1800-crowd2-w192-mixed")))),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

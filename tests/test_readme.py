@@ -96,7 +96,8 @@ def test_every_link_into_results_md_names_one_of_its_headings():
     def slug(heading: str) -> str:  # GitHub's anchors: lower case, punctuation dropped, spaces to hyphens
         return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
 
-    results = (ROOT / "benchmarks" / "RESULTS.md").read_text().splitlines()
-    anchors = {slug(line.lstrip("#")) for line in results if line.startswith("#")}
+    results = (ROOT / "benchmarks" / "RESULTS.md").read_text()
+    anchors = {slug(line.lstrip("#")) for line in results.splitlines() if line.startswith("#")}
     links = re.findall(r"RESULTS\.md#([^)\s]+)\)", (ROOT / "README.md").read_text())
-    assert links and not sorted(set(links) - anchors), sorted(set(links) - anchors)
+    own = re.findall(r"\]\(#([^)\s]+)\)", results)  # RESULTS.md's links into itself (its contents)
+    assert links and own and not sorted(set(links + own) - anchors), sorted(set(links + own) - anchors)
