@@ -21,7 +21,7 @@ from torchrl.envs import Compose, RewardScaling, RewardSum, TransformedEnv
 from torchrl.record.loggers import TensorboardLogger, get_logger
 
 from .algorithms import get_algo
-from .envs import MAPFEnv, RandomInstances, parse_ascii_map, seed_instance, validate_instance
+from .envs import MAPFEnv, MazeInstances, RandomInstances, parse_ascii_map, seed_instance, validate_instance
 from .envs.instances import InstancePool, ScenarioInstances, movingai_pool
 from .envs.pogema import POGEMA_SETS, load_instances, pogema_benchmark
 
@@ -87,6 +87,8 @@ ENV_KINDS = {
     "ascii": _ascii_source,
     "random": lambda c, split: RandomInstances(c.height, c.width, c.num_agents, c.density, split=split,
                                                min_size=c.min_size, min_density=c.min_density),
+    "maze": lambda c, split: MazeInstances(c.height, c.width, c.num_agents, c.density, split=split,
+                                           min_size=c.min_size, min_density=c.min_density),
     "movingai": _movingai_source,
     "pogema": _pogema_source,
     "instances": _file_source,

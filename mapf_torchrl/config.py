@@ -212,20 +212,22 @@ PROBABILITY = between(0, 1)
 
 @dataclasses.dataclass
 class EnvConfig:
-    """Where instances come from (``kind``: seed, random, movingai, ascii, pogema or instances) and episode settings.
+    """Where instances come from (``kind``: seed, random, maze, movingai, ascii, pogema or instances) and episode
+    settings.
 
-    Random sources (``random``, and ``movingai`` with ``agents=random``) split their instances in
+    Random sources (``random``, ``maze``, and ``movingai`` with ``agents=random``) split their instances in
     two: training draws from the ``train`` part, evaluation from the held-out ``eval`` part.
     """
 
     kind: str = ranged("seed", one_of(registry("builders", "ENV_KINDS")))
     num_agents: int = ranged(2, COUNT)
-    height: int = ranged(10, at_least(3))  #: random: a walled grid (the outer ring blocked) needs 3 or more
+    height: int = ranged(10, at_least(3))  #: random, maze: a walled grid (the outer ring blocked) needs 3 or more
     width: int = ranged(10, at_least(3))
-    density: float = ranged(0.15, FRACTION)
-    #: random: mixed sizes, each map's sides drawn from [min_size, height] and [min_size, width] (null: fixed)
+    #: random: the obstacle density, below 1; maze: the seed density of its walls (POGEMA's mazes: up to 1)
+    density: float = ranged(0.15, PROBABILITY)
+    #: random, maze: mixed sizes, each map's sides drawn from [min_size, height] and [min_size, width] (null: fixed)
     min_size: Optional[int] = ranged(None, optional(at_least(3), "for maps of height x width only"))
-    #: random: mixed densities, each map's drawn from [min_density, density] (null: density only)
+    #: random, maze: mixed densities, each map's drawn from [min_density, density] (null: density only)
     min_density: Optional[float] = ranged(None, optional(FRACTION, "for the density only"))
     map: Optional[str] = None  #: MovingAI .map (a path, or a file name shipped in mapf_torchrl/data/movingai)
     scens: list[str] = field(default_factory=list)  #: MovingAI .scen files
@@ -597,8 +599,12 @@ def _curriculum_fits(cfg) -> None:
 @cross_check(TrainConfig)
 def _mixed_random_maps_fit(cfg) -> None:
     e = cfg.env
-    if (e.min_size is not None or e.min_density is not None) and e.kind != "random":
-        raise ValueError(f"env.min_size and env.min_density mix random maps: they need env.kind=random, got {e.kind}")
+    if (e.min_size is not None or e.min_density is not None) and e.kind not in ("random", "maze"):
+        raise ValueError(f"env.min_size and env.min_density mix random maps: they need env.kind=random or maze, "
+                         f"got {e.kind}")
+    if e.kind != "maze" and e.density >= 1:
+        raise ValueError(f"env.density={e.density}: must be in [0, 1) (a grid all blocks has no room for agents; a "
+                         "maze's seed density may be 1)")
     if e.min_size is not None and e.min_size > min(e.height, e.width):
         raise ValueError(f"env.min_size={e.min_size}: must be <= env.height and env.width ({e.height}x{e.width})")
     if e.min_density is not None and (e.min_density > e.density or e.curriculum_frames > 0):

@@ -104,8 +104,8 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
                          f"policy (iql, vdn, qmix); {key}={cfg[key]} is algo={run.cfg.algo.name}")
     env_cfg = run.cfg.env if cfg.env is None else cfg.env
     if cfg.density is not None:
-        if env_cfg.kind != "random":
-            raise ValueError(f"density= applies to random instances, the env is {env_cfg.kind!r}")
+        if env_cfg.kind not in ("random", "maze"):
+            raise ValueError(f"density= applies to random instances and mazes, the env is {env_cfg.kind!r}")
         env_cfg = OmegaConf.merge(env_cfg, {"density": cfg.density})
     seed = run.cfg.env.eval_seed if cfg.seed is None else cfg.seed
     env = run.make_env(num_envs=min(cfg.batch, cfg.episodes), seed=seed, device=B.resolve_device(cfg.device),

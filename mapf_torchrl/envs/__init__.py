@@ -10,7 +10,7 @@ from .dynamics import (
     resolve_moves,
 )
 from .grid import Instance, bfs_distance_map, movingai_instance, read_map, read_scen, validate_instance
-from .instances import InstancePool, InstanceSource, RandomInstances, parse_ascii_map, seed_instance
+from .instances import InstancePool, InstanceSource, MazeInstances, RandomInstances, parse_ascii_map, seed_instance
 from .mapf_env import MAPFEnv
 from .pogema import POGEMA_SETS, BenchmarkInstance, load_instances, pogema_benchmark, published_results
 from .rewards import HEURISTICS, RewardConfig, get_heuristic, register_heuristic
@@ -26,6 +26,7 @@ __all__ = [
     "InstancePool",
     "InstanceSource",
     "MAPFEnv",
+    "MazeInstances",
     "RandomInstances",
     "RewardConfig",
     "bfs_distance_map",

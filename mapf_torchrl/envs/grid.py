@@ -240,24 +240,116 @@ def sample_random_instances(
         ``blocked (count, H, W)`` bool, ``starts`` and ``goals`` ``(count, n, 2)`` long.
     """
     H, W, n = height, width, num_agents
-    blocked = torch.empty(count, H, W, dtype=torch.bool, device=device)
-    comp = torch.empty_like(blocked)
     # Drawn only when asked for, so the fixed-size stream stays the one it always was.
     outside = None
     if min_size is not None:
-        sides = [torch.randint(min_size, side + 1, (count,), generator=generator, device=device) for side in (H, W)]
-        rows, cols = torch.arange(H, device=device), torch.arange(W, device=device)
-        outside = (rows.view(1, H, 1) >= sides[0].view(-1, 1, 1) - 1) | (cols.view(1, 1, W) >= sides[1].view(-1, 1, 1) - 1)
+        sides = _sides(count, H, W, min_size, generator, device)
+        rows, cols = torch.arange(H, device=device).view(1, H, 1), torch.arange(W, device=device).view(1, 1, W)
+        outside = (rows >= sides[0].view(-1, 1, 1) - 1) | (cols >= sides[1].view(-1, 1, 1) - 1)
     top = density
     if min_density is not None:
         density = min_density + (density - min_density) * torch.rand(count, 1, 1, generator=generator, device=device)
-    todo = torch.arange(count, device=device)
-    for _ in range(MAX_REDRAWS):
+
+    def draw(todo):
         b = torch.rand(len(todo), H, W, generator=generator, device=device) < (
             density[todo] if torch.is_tensor(density) else density)
         b[:, 0, :] = b[:, -1, :] = b[:, :, 0] = b[:, :, -1] = True
-        if outside is not None:
-            b |= outside[todo]
+        return b if outside is None else b | outside[todo]
+
+    return _place_agents(count, H, W, n, draw, generator, device, f"density={top}")
+
+
+def sample_maze_instances(
+    count: int,
+    height: int,
+    width: int,
+    num_agents: int,
+    density: float,
+    generator: torch.Generator,
+    device: torch.device | str = "cpu",
+    *,
+    min_size: int | None = None,
+    min_density: float | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Sample ``count`` random mazes with agents, as :func:`sample_random_instances` samples random grids.
+
+    The generator of PRIMAL2 that POGEMA's ``mazes`` set was drawn with (pogema-toolbox's ``MazeGenerator``),
+    batched over maps: walls run along the even rows and columns of an odd-sided walled map; each of
+    ``area × density / k`` seeds, one after another, puts a pillar on a random even cell and walks ``k`` steps
+    of two cells from it (``k`` uniform in 1..8 per map), walling each step that lands on a free cell; it goes
+    straight on with weight 0.75–0.85 per map, each other way with the rest.
+
+    Args:
+        density: the largest seed density (POGEMA's ``obstacle_density``); each map's uniform in
+            ``[min_density or 0, density]``. Walls cover at most about 40 % of a map (POGEMA's mazes: 0–41 %).
+        min_size: mixed sizes, as for random grids; a map of an even side leaves its last row (column) blocked.
+            None: every map is ``height × width`` (made odd the same way).
+
+    Returns:
+        ``blocked (count, H, W)`` bool, ``starts`` and ``goals`` ``(count, n, 2)`` long.
+    """
+    H, W, n = height, width, num_agents
+    if not 0.0 <= density <= 1.0:
+        raise ValueError(f"a maze's density is a seed density in [0, 1], got {density}")
+
+    def draw(todo):
+        k = len(todo)
+        sides = (_sides(k, H, W, min_size, generator, device) if min_size is not None
+                 else (torch.full((k,), H, device=device), torch.full((k,), W, device=device)))
+        mh, mw = (side - 1 + side % 2 for side in sides)  # odd: the walls' lattice closes on the far ring
+        low = 0.0 if min_density is None else min_density
+        dens = low + (density - low) * torch.rand(k, generator=generator, device=device)
+        steps = torch.randint(1, MAZE_STEPS + 1, (k,), generator=generator, device=device)
+        straight = 0.75 + 0.1 * torch.rand(k, generator=generator, device=device)
+        # One seed after another, as PRIMAL2's: event t of a map is its seed t // (steps + 1)'s pillar (t at a
+        # multiple of steps + 1) or that seed's next step; the maps run side by side.
+        events = (mh * mw * dens / steps).long() * (steps + 1)
+        rows, cols = torch.arange(H, device=device), torch.arange(W, device=device)
+        inside = ((rows.view(1, H, 1) > 0) & (rows.view(1, H, 1) < mh.view(-1, 1, 1) - 1)
+                  & (cols.view(1, 1, W) > 0) & (cols.view(1, 1, W) < mw.view(-1, 1, 1) - 1))
+        b = ~inside
+        flat, base = b.view(-1), torch.arange(k, device=device) * H * W
+        y = x = last = torch.zeros(k, dtype=torch.long, device=device)
+        dy, dx = (torch.tensor(d, device=device) for d in ((0, 0, -2, 2), (-2, 2, 0, 0)))
+        for t in range(int(events.max()) if k else 0):
+            active, pillar = t < events, t % (steps + 1) == 0
+            py = 2 * (torch.rand(k, generator=generator, device=device) * (mh // 2)).long()
+            px = 2 * (torch.rand(k, generator=generator, device=device) * (mw // 2)).long()
+            ny, nx = y.unsqueeze(-1) + dy, x.unsqueeze(-1) + dx  # (k, 4): the steps of two cells
+            ok = (ny >= 0) & (ny < mh.view(-1, 1)) & (nx >= 0) & (nx < mw.view(-1, 1))
+            same = torch.arange(4, device=device) == last.unsqueeze(-1)
+            go = torch.multinomial(torch.where(same, straight.view(-1, 1), 1 - straight.view(-1, 1)) * ok, 1,
+                                   generator=generator)[:, 0]
+            ty, tx = ny.gather(1, go.view(-1, 1))[:, 0], nx.gather(1, go.view(-1, 1))[:, 0]
+            step = active & ~pillar
+            move = step & ~flat[base + ty * W + tx]
+            flat[(base + py * W + px)[active & pillar]] = True
+            flat[(base + ty * W + tx)[move]] = True
+            flat[(base + (y + ty) // 2 * W + (x + tx) // 2)[move]] = True
+            y = torch.where(pillar, py, torch.where(move, ty, y))
+            x = torch.where(pillar, px, torch.where(move, tx, x))
+            last = torch.where(pillar, -1, torch.where(step, go, last))
+        return b
+
+    return _place_agents(count, H, W, n, draw, generator, device, f"a maze density of up to {density}")
+
+
+MAZE_STEPS = 8  #: the most two-cell steps of a maze's wall walk (pogema-toolbox's ``wall_components_max``)
+
+
+def _sides(count, H, W, min_size, generator, device) -> list[torch.Tensor]:
+    """Each map's height and width, uniform in ``[min_size, H]`` and ``[min_size, W]``."""
+    return [torch.randint(min_size, side + 1, (count,), generator=generator, device=device) for side in (H, W)]
+
+
+def _place_agents(count, H, W, n, draw, generator, device, what) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Maps from ``draw(todo)`` (redrawn while the largest free component has fewer than ``2n`` cells), then
+    ``2n`` distinct starts and goals drawn uniformly from that component."""
+    blocked = torch.empty(count, H, W, dtype=torch.bool, device=device)
+    comp = torch.empty_like(blocked)
+    todo = torch.arange(count, device=device)
+    for _ in range(MAX_REDRAWS):
+        b = draw(todo)
         c = largest_component(~b)
         blocked[todo], comp[todo] = b, c
         todo = todo[c.view(len(todo), -1).sum(1) < 2 * n]
@@ -265,7 +357,7 @@ def sample_random_instances(
             break
     if len(todo):
         raise ValueError(
-            f"density={top} leaves fewer than {2 * n} connected free cells for "
+            f"{what} leaves fewer than {2 * n} connected free cells for "
             f"{n} agents' starts and goals in {MAX_REDRAWS} draws of a {H}x{W} grid; lower the density or the "
             f"agent count"
         )

@@ -24,6 +24,7 @@ from .grid import (
     movingai_instance,
     read_map,
     read_scen,
+    sample_maze_instances,
     sample_random_instances,
     validate_instance,
 )
@@ -233,8 +234,7 @@ class RandomInstances(InstanceStream):
 
     def __post_init__(self):
         self._check_split()
-        if not 0.0 <= self.density < 1.0:
-            raise ValueError(f"density must be in [0, 1), got {self.density}")
+        self._check_density()
         if not isinstance(self.num_agents, (int, np.integer)) or self.num_agents < 1:
             raise ValueError(f"num_agents must be a positive integer, got {self.num_agents!r}")
         if self.height < 3 or self.width < 3:
@@ -253,9 +253,32 @@ class RandomInstances(InstanceStream):
             )
         self.reseed()
 
+    def _check_density(self) -> None:
+        if not 0.0 <= self.density < 1.0:
+            raise ValueError(f"density must be in [0, 1), got {self.density}")
+
     def _draw(self, count, generator, device):
         return sample_random_instances(count, self.height, self.width, self.num_agents, self.density, generator, device,
                                        min_size=self.min_size, min_density=self.min_density)
+
+
+@dataclasses.dataclass
+class MazeInstances(RandomInstances):
+    """Random mazes in the style of POGEMA's ``mazes`` set (see :func:`sample_maze_instances`).
+
+    ``density`` is the seed density of the walls' walks, in [0, 1] (POGEMA's mazes draw it from [0, 1]);
+    ``min_size`` and ``min_density`` mix sizes and densities as for :class:`RandomInstances`.
+    """
+
+    density: float = 1.0
+
+    def _check_density(self) -> None:
+        if not 0.0 <= self.density <= 1.0:
+            raise ValueError(f"a maze's density must be in [0, 1], got {self.density}")
+
+    def _draw(self, count, generator, device):
+        return sample_maze_instances(count, self.height, self.width, self.num_agents, self.density, generator, device,
+                                     min_size=self.min_size, min_density=self.min_density)
 
 
 class ScenarioInstances(InstanceStream):
