@@ -584,8 +584,8 @@ TABLES = {
          SHIPPED_RUN),
         ("192 wide, furthest-first then shielded teachers (`iql-ft1800-sh7-w192-mixed`)",
          "per_agent_random_10x10_wider.json", "iql iql-ft1800-sh7-w192-mixed", "iql-ft1800-sh7-w192-mixed"),
-        ("the same + an eighth round and two in crowds (`iql-ft1800-crowd2-w192-mixed`)",
-         "per_agent_random_10x10_crowd2.json", "iql iql-ft1800-crowd2-w192-mixed", "iql-ft1800-crowd2-w192-mixed"),
+        ("the same + an eighth round, three in crowds and four in mazes (`iql-ft1800-maze3-w192-mixed`)",
+         "per_agent_random_10x10_maze.json", "iql iql-ft1800-maze3-w192-mixed", "iql-ft1800-maze3-w192-mixed"),
         ("192 wide, CBS/LaCAM teachers (`iql-ft1800-auto4-w192-mixed`)", "per_agent_random_10x10_cbs_rounds.json",
          "iql iql-ft1800-auto4-w192-mixed", "iql-ft1800-auto4-w192-mixed")))),
     "per-agent-mixers:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_mixers.json")),
@@ -746,6 +746,12 @@ TABLES = {
         ("192 wide, seven rounds + 1,800 steps (above)", "iql-ft1800-sh7-w192-mixed"),
         ("+ a shielded round at 32 agents", "iql-ft1800-crowd32-w192-mixed"),
         ("+ a second, at 32 and 64 agents", "iql-ft1800-crowd2-w192-mixed")))),
+    "per-agent-maze:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_maze.json")),
+    "per-agent-maze-paired:table": (RESULTS_MD, lambda: paired_table("per_agent_random_10x10_maze.json")),
+    "pogema-maze:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("two rounds in crowds (above)", "iql-ft1800-crowd2-w192-mixed"),
+        ("+ a third, at 48 agents", "iql-ft1800-crowd3-w192-mixed"),
+        ("+ the third and rounds in mazes at 16, 32 and 48 agents", "iql-ft1800-maze3-w192-mixed")))),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

@@ -56,6 +56,7 @@ OPTION_NEEDS = {("model", "cnn"): ("observation=distance",), ("observation", "fo
                 ("observation", "fov_priority"): ("algo=iql", "model=comm"),
                 ("model", "comm"): ("algo=iql", "observation=fov"),
                 ("env", "random_mixed"): ("algo=iql",),  # 8 agents: 5^8 joint actions are past the joint dqn
+                ("env", "maze"): ("algo=iql",),
                 # an existing directory is all that composing checks (test_demos.py pretrains on real ones)
                 ("pretrain", "bc"): (f"demos.path={Path(__file__).resolve().parent}",)}
 
