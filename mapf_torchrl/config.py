@@ -212,8 +212,7 @@ PROBABILITY = between(0, 1)
 
 @dataclasses.dataclass
 class EnvConfig:
-    """Where instances come from (``kind``: seed, random, maze, movingai, ascii, pogema or instances) and episode
-    settings.
+    """Where instances come from (``kind``: seed, random, maze, movingai, ascii, pogema, instances) and episodes.
 
     Random sources (``random``, ``maze``, and ``movingai`` with ``agents=random``) split their instances in
     two: training draws from the ``train`` part, evaluation from the held-out ``eval`` part.
