@@ -240,12 +240,7 @@ def sample_random_instances(
         ``blocked (count, H, W)`` bool, ``starts`` and ``goals`` ``(count, n, 2)`` long.
     """
     H, W, n = height, width, num_agents
-    # Drawn only when asked for, so the fixed-size stream stays the one it always was.
-    outside = None
-    if min_size is not None:
-        sides = _sides(count, H, W, min_size, generator, device)
-        rows, cols = torch.arange(H, device=device).view(1, H, 1), torch.arange(W, device=device).view(1, 1, W)
-        outside = (rows >= sides[0].view(-1, 1, 1) - 1) | (cols >= sides[1].view(-1, 1, 1) - 1)
+    walls = _walled(*_sides(count, H, W, min_size, generator, device), H, W)
     top = density
     if min_density is not None:
         density = min_density + (density - min_density) * torch.rand(count, 1, 1, generator=generator, device=device)
@@ -253,8 +248,7 @@ def sample_random_instances(
     def draw(todo):
         b = torch.rand(len(todo), H, W, generator=generator, device=device) < (
             density[todo] if torch.is_tensor(density) else density)
-        b[:, 0, :] = b[:, -1, :] = b[:, :, 0] = b[:, :, -1] = True
-        return b if outside is None else b | outside[todo]
+        return b | walls[todo]
 
     return _place_agents(count, H, W, n, draw, generator, device, f"density={top}")
 
@@ -294,9 +288,8 @@ def sample_maze_instances(
 
     def draw(todo):
         k = len(todo)
-        sides = (_sides(k, H, W, min_size, generator, device) if min_size is not None
-                 else (torch.full((k,), H, device=device), torch.full((k,), W, device=device)))
-        mh, mw = (side - 1 + side % 2 for side in sides)  # odd: the walls' lattice closes on the far ring
+        # odd sides, so that the walls' lattice of even rows and columns closes on the far ring
+        mh, mw = (side - 1 + side % 2 for side in _sides(k, H, W, min_size, generator, device))
         low = 0.0 if min_density is None else min_density
         dens = low + (density - low) * torch.rand(k, generator=generator, device=device)
         steps = torch.randint(1, MAZE_STEPS + 1, (k,), generator=generator, device=device)
@@ -304,10 +297,7 @@ def sample_maze_instances(
         # One seed after another, as PRIMAL2's: event t of a map is its seed t // (steps + 1)'s pillar (t at a
         # multiple of steps + 1) or that seed's next step; the maps run side by side.
         events = (mh * mw * dens / steps).long() * (steps + 1)
-        rows, cols = torch.arange(H, device=device), torch.arange(W, device=device)
-        inside = ((rows.view(1, H, 1) > 0) & (rows.view(1, H, 1) < mh.view(-1, 1, 1) - 1)
-                  & (cols.view(1, 1, W) > 0) & (cols.view(1, 1, W) < mw.view(-1, 1, 1) - 1))
-        b = ~inside
+        b = _walled(mh, mw, H, W)
         flat, base = b.view(-1), torch.arange(k, device=device) * H * W
         y = x = last = torch.zeros(k, dtype=torch.long, device=device)
         dy, dx = (torch.tensor(d, device=device) for d in ((0, 0, -2, 2), (-2, 2, 0, 0)))
@@ -338,8 +328,18 @@ MAZE_STEPS = 8  #: the most two-cell steps of a maze's wall walk (pogema-toolbox
 
 
 def _sides(count, H, W, min_size, generator, device) -> list[torch.Tensor]:
-    """Each map's height and width, uniform in ``[min_size, H]`` and ``[min_size, W]``."""
+    """Each map's height and width, uniform in ``[min_size, H]`` and ``[min_size, W]``; ``H`` and ``W`` at
+    ``min_size=None``, drawing nothing (so the fixed-size stream stays the one it always was)."""
+    if min_size is None:
+        return [torch.full((count,), side, device=device) for side in (H, W)]
     return [torch.randint(min_size, side + 1, (count,), generator=generator, device=device) for side in (H, W)]
+
+
+def _walled(h: torch.Tensor, w: torch.Tensor, H: int, W: int) -> torch.Tensor:
+    """``(k, H, W)``: True on the ring of each ``h × w`` map in the grid's top-left corner and beyond it."""
+    rows, cols = torch.arange(H, device=h.device).view(1, H, 1), torch.arange(W, device=h.device).view(1, 1, W)
+    h, w = h.view(-1, 1, 1), w.view(-1, 1, 1)
+    return (rows == 0) | (cols == 0) | (rows >= h - 1) | (cols >= w - 1)
 
 
 def _place_agents(count, H, W, n, draw, generator, device, what) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
