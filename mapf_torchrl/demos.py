@@ -1,12 +1,13 @@
 """Planner demonstrations: CBS / LaCAM plans replayed through MAPFEnv into transitions on disk.
 
-``python -m mapf_torchrl.demos env=<option> planner=cbs|lacam|auto|prioritized|prioritized_farthest|shielded
-instances=N out=<dir> [workers=K] [seed=S] [fallback=<planner>] [teacher=<run dir>]``
+``python -m mapf_torchrl.demos env=<option> planner=cbs|lacam|lacam_restarts|auto|prioritized|prioritized_farthest|
+shielded instances=N out=<dir> [workers=K] [seed=S] [fallback=<planner>] [teacher=<run dir>]``
 (any training override too: ``experiment=random_mixed``, ``observation=``, ``heuristic=``, ``algo=``).
 
 Instances are drawn from the ``train`` part of the env option's stream (never the held-out part, never the POGEMA
 evaluation sets), ``seed`` fixing which. Each is planned (``auto``: CBS up to ``cbs_max_agents`` agents, LaCAM above
-and where CBS runs out of ``planner_time_limit``; ``prioritized``: prioritized planning in index order, a teacher
+and where CBS runs out of ``planner_time_limit``; ``lacam_restarts``: the cheapest of 16 seeded LaCAM plans, far
+shorter than LaCAM's first one in crowds; ``prioritized``: prioritized planning in index order, a teacher
 whose every yield goes the same way, the higher index giving way; ``prioritized_farthest``: the same with the agent
 furthest from its goal first, an order the ``fov`` windows show; ``shielded``: no planner but a policy, ``teacher=<run
 dir>``'s greedy moves executed by the PIBT shield, which keeps them where they collide with nothing (expert
@@ -77,7 +78,7 @@ from .utils import write_json_atomic
 
 MANIFEST = "manifest.json"
 FORMAT = 1
-PLANNERS = ("auto", "cbs", "lacam", "prioritized", "prioritized_farthest")
+PLANNERS = ("auto", "cbs", "lacam", "lacam_restarts", "prioritized", "prioritized_farthest")
 #: teachers made of a policy: ``shielded``, its greedy moves executed by the PIBT shield (``shield=pibt``)
 TEACHERS = ("shielded",)
 DAGGER_STATES = ("uniform", "delta")
@@ -571,7 +572,8 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer 
             first = manifest if first is None else first
             if manifest["transitions"]:  # a round may have none: every instance skipped
                 n = int(manifest["env"]["num_agents"])
-                groups.setdefault(n, []).extend(TensorDict.load_memmap(where / s["name"]).to_tensordict()
+                # memory-mapped until torch.cat copies them out: one copy in memory, not two at the peak
+                groups.setdefault(n, []).extend(TensorDict.load_memmap(where / s["name"])
                                                 for s in manifest["shards"] if s["transitions"])
                 envs.setdefault(n, manifest["env"])
                 listed += manifest["transitions"]

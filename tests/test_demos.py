@@ -8,6 +8,7 @@ import shutil
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from conftest import compose_train, refused_in_process, run_cli, tiny
 from mapf_torchrl.cli import compose_config
@@ -88,6 +89,10 @@ def test_load_decodes_what_the_env_emitted(fov_demos):
     for key in keys:
         scale = cfg.reward_scale if key[-1] == "reward" else 1  # the rewards as the learner sees them
         assert torch.equal(decoded[key], fresh[key] * scale), key
+    # Copied into memory: the buffer never writes into (nor keeps open) the demonstrations on disk.
+    assert not rb.storage._storage.is_memmap()
+    shard = TensorDict.load_memmap(out / manifest["shards"][0]["name"])
+    assert torch.equal(shard[: len(fresh)][("next", "agents", "reward")], fresh[("next", "agents", "reward")])
 
 
 def test_dirs_of_several_agent_counts_load_as_one_ensemble(fov_demos, tmp_path):
@@ -532,6 +537,34 @@ def test_prioritized_teachers_plan_their_first_agents_as_if_alone(tmp_path, plan
                                                    for (_, plan), o in zip(solved, orders)]
     manifest = build(cfg, tmp_path / "d")
     assert manifest["planner"] == planner and manifest["solved"] == len(solved)
+
+
+def test_lacam_restarts_keeps_the_cheapest_seeded_plan(tmp_path):
+    """planner=lacam_restarts: each plan is the cheapest of LaCAM's seeded plans (never dearer than seed 0's, cheaper
+    on some crowded maze), the same on a second call, and replays through the env at its SOC (build checks)."""
+    import warnings
+
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.demos import draw_instances
+    from mapf_torchrl.planners import LACAM_RESTARTS, solve_suboptimal
+
+    overrides = ("experiment=random_mixed", "env=maze", "env.num_agents=16", "planner=lacam_restarts",
+                 f"cache_dir={tmp_path / 'cache'}", "planner_time_limit=5")
+    cfg = demos_cfg(tmp_path / "d", *overrides, "instances=4", "chunk=4")
+    instances = draw_instances(B.make_source(cfg.env, "train"), 4, torch.Generator().manual_seed(cfg.seed))
+    plans = plan_chunk(instances, cfg)
+    assert all(p.solved and p.algorithm == "lacam_restarts" for p in plans)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        costs = [[solve_suboptimal(i.grid, i.starts, i.goals, "lacam", 5, seed=s).sum_of_costs
+                  for s in range(LACAM_RESTARTS)] for i in instances]
+    assert [p.sum_of_costs for p in plans] == [min(c) for c in costs]
+    assert any(min(c) < c[0] for c in costs)
+    again = plan_chunk(instances, demos_cfg(tmp_path / "e", *overrides[:-2], f"cache_dir={tmp_path / 'other'}",
+                                            "planner_time_limit=5"))
+    assert [cells(p.paths) for p in again] == [cells(p.paths) for p in plans]
+    manifest = build(cfg, tmp_path / "d")
+    assert manifest["planner"] == "lacam_restarts" and manifest["solved"] == 4
 
 
 def test_fallback_plans_what_prioritized_planning_cannot(tmp_path):

@@ -6,7 +6,8 @@ The package owns planning without learning, in four modules:
   failure policy (:class:`PlanningWarning` / :class:`PlanningError`) and the plan utilities (costs,
   replay actions, validation);
 * :mod:`~mapf_torchrl.planners.pymapf`: the pymapf adapters, :func:`solve_optimal` (CBS) and
-  :func:`solve_suboptimal` (LaCAM, LNS, PIBT, …), :func:`solve_prioritized_farthest`;
+  :func:`solve_suboptimal` (LaCAM, LNS, PIBT, …), :func:`solve_prioritized_farthest`,
+  :func:`solve_lacam_restarts`;
 * :mod:`~mapf_torchrl.planners.exact`: :func:`exhaustive_optimal`, the exact search on the project's
   own dynamics;
 * :mod:`~mapf_torchrl.planners.reference`: :func:`reference_plan` / :func:`chain_plans`, the chain of
@@ -16,14 +17,15 @@ The package owns planning without learning, in four modules:
 from .exact import EXHAUSTIVE_MAX_AGENTS, exhaustive_fits, exhaustive_optimal, joint_configurations
 from .plan import (STATUSES, Plan, PlanningError, PlanningWarning, path_costs, plan_to_actions, plan_to_joint_actions,
                    trim_path, validate_plan)
-from .pymapf import (DEFAULT_CBS_EXPANSIONS, farthest_first, solve_optimal, solve_prioritized_farthest,
-                     solve_suboptimal, suboptimal_solvers)
+from .pymapf import (DEFAULT_CBS_EXPANSIONS, LACAM_RESTARTS, farthest_first, solve_lacam_restarts, solve_optimal,
+                     solve_prioritized_farthest, solve_suboptimal, suboptimal_solvers)
 from .reference import (cached_plan_path, chain_plans, default_cache_dir, goes_on, plan_cache_key, reference_plan,
                         solve)
 
 __all__ = [
     "DEFAULT_CBS_EXPANSIONS",
     "EXHAUSTIVE_MAX_AGENTS",
+    "LACAM_RESTARTS",
     "STATUSES",
     "Plan",
     "PlanningError",
@@ -42,6 +44,7 @@ __all__ = [
     "plan_to_joint_actions",
     "reference_plan",
     "solve",
+    "solve_lacam_restarts",
     "solve_optimal",
     "solve_prioritized_farthest",
     "solve_suboptimal",

@@ -14,11 +14,12 @@ import dataclasses
 import inspect
 import re
 import time
+import warnings
 
 import numpy as np
 
 from ..envs.grid import Instance, bfs_distance_map, validate_instance
-from .plan import Plan, PlanningError, _finish, _solved_plan, _validate_plan
+from .plan import Plan, PlanningError, PlanningWarning, _finish, _solved_plan, _validate_plan
 
 #: Default CBS node budget: large enough that ``time_limit`` is the cap that binds in practice.
 DEFAULT_CBS_EXPANSIONS = 10**9
@@ -191,6 +192,38 @@ def solve_suboptimal(
     else:
         reason = f"{name} found no plan: {why}"
     return _finish(Plan(status, name, reason, runtime), strict, "solve_suboptimal")
+
+
+#: the seeded LaCAM searches :func:`solve_lacam_restarts` keeps the cheapest of
+LACAM_RESTARTS = 16
+
+
+def solve_lacam_restarts(grid, starts, goals, time_limit: float | None = 10.0, *, restarts: int = LACAM_RESTARTS,
+                         strict: bool = False) -> Plan:
+    """The cheapest of ``restarts`` LaCAM plans, one per PIBT seed ``0 … restarts - 1``.
+
+    LaCAM's first plan is a depth-first path through the configuration graph and can cost many times the
+    optimum (long detours in crowded mazes). pymapf's ``anytime=True`` restarts until a wall-clock budget is
+    spent, so its plan depends on the machine's speed; a fixed number of seeded restarts gives the same
+    plan on any machine (unless one search hits ``time_limit``, each search's own limit). On 32-agent random
+    mazes, 16 restarts cut the sum of costs by about a fifth at about a second per instance.
+
+    Returns:
+        A :class:`Plan` with algorithm ``"lacam_restarts"``: the cheapest feasible one (its runtime all the
+        searches'), or the first search's unsolved one.
+    """
+    if restarts < 1:
+        raise ValueError(f"restarts must be at least 1, got {restarts}")
+    with warnings.catch_warnings():  # one warning for the whole, not one per search
+        warnings.simplefilter("ignore", PlanningWarning)
+        found = [solve_suboptimal(grid, starts, goals, "lacam", time_limit, seed=seed) for seed in range(restarts)]
+    solved = [p for p in found if p.solved]
+    plan = min(solved, key=lambda p: p.sum_of_costs) if solved else found[0]
+    reason = (f"the cheapest of {len(solved)} LaCAM plans (PIBT seeds 0-{restarts - 1})" if solved
+              else plan.reason.replace("lacam", "lacam_restarts", 1))
+    plan = dataclasses.replace(plan, algorithm="lacam_restarts", reason=reason,
+                               runtime_s=sum(p.runtime_s for p in found), expansions=sum(p.expansions for p in found))
+    return _finish(plan, strict, "solve_lacam_restarts")
 
 
 def farthest_first(inst: Instance) -> np.ndarray:

@@ -20,7 +20,7 @@ import numpy as np
 
 from .exact import exhaustive_optimal
 from .plan import Plan
-from .pymapf import solve_optimal, solve_prioritized_farthest, solve_suboptimal
+from .pymapf import solve_lacam_restarts, solve_optimal, solve_prioritized_farthest, solve_suboptimal
 
 
 def solve(grid, starts, goals, algorithm: str, time_limit: float | None = 10.0, *, max_steps: int = 64,
@@ -29,8 +29,9 @@ def solve(grid, starts, goals, algorithm: str, time_limit: float | None = 10.0, 
 
     ``cbs``: :func:`~mapf_torchrl.planners.pymapf.solve_optimal` within ``time_limit``; ``exhaustive``:
     :func:`~mapf_torchrl.planners.exact.exhaustive_optimal` (``max_steps``, ``max_configurations``; no time
-    limit); ``prioritized_farthest``: :func:`~mapf_torchrl.planners.pymapf.solve_prioritized_farthest`; any other
-    name: that pymapf solver by :func:`~mapf_torchrl.planners.pymapf.solve_suboptimal`.
+    limit); ``prioritized_farthest``: :func:`~mapf_torchrl.planners.pymapf.solve_prioritized_farthest`;
+    ``lacam_restarts``: :func:`~mapf_torchrl.planners.pymapf.solve_lacam_restarts` (each search within
+    ``time_limit``); any other name: that pymapf solver by :func:`~mapf_torchrl.planners.pymapf.solve_suboptimal`.
     """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -40,6 +41,8 @@ def solve(grid, starts, goals, algorithm: str, time_limit: float | None = 10.0, 
             return exhaustive_optimal(grid, starts, goals, max_steps=max_steps, max_configurations=max_configurations)
         if algorithm == "prioritized_farthest":
             return solve_prioritized_farthest(grid, starts, goals, time_limit)
+        if algorithm == "lacam_restarts":
+            return solve_lacam_restarts(grid, starts, goals, time_limit)
         return solve_suboptimal(grid, starts, goals, algorithm=algorithm, time_limit=time_limit)
 
 
