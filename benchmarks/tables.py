@@ -17,6 +17,7 @@ import argparse
 import json
 import math
 import re
+import statistics
 import sys
 from pathlib import Path
 
@@ -223,16 +224,41 @@ def pogema_csr_table(rows: tuple[tuple[str, str], ...], sets: tuple[str, ...] = 
     return "\n".join(lines) + "\n"
 
 
+def pogema_paired_table(base: str, new: str, sets: tuple[str, ...] = ("puzzles", "random", "mazes")) -> str:
+    """RESULTS: run ``new``'s pure CSR minus run ``base``'s on the same POGEMA instances, per set and agent count.
+
+    The standard error is of the mean per-instance difference (the two runs play identical instances, so the
+    pairing removes the instances' own difficulty); gained / lost count the instances only one of them solved.
+    """
+    runs = load_runs()
+    lines = [f"`{new}` against `{base}`, instance by instance (pure, the same POGEMA instances):", "",
+             "| set | agents | instances | CSR difference ± standard error | solved by the new run only | "
+             "by the base only |", "|---|---:|---:|---:|---:|---:|"]
+    for s in (s for s in sets if s in runs):
+        solved = {name: {(x["map_name"], x["seed"], x["num_agents"]): x["CSR"]
+                         for x in pure_benchmark(runs, name, s)["rows"]} for name in (base, new)}
+        if solved[base].keys() != solved[new].keys():
+            raise SystemExit(f"error: {base} and {new} played different {s} instances")
+        for n in sorted({k[2] for k in solved[base]}):
+            diff = [solved[new][k] - solved[base][k] for k in solved[base] if k[2] == n]
+            se = statistics.stdev(diff) / math.sqrt(len(diff))
+            lines.append(f"| `{s}` | {n} | {len(diff)} | {statistics.fmean(diff):+.3f} ± {se:.3f} | "
+                         f"{sum(d > 0 for d in diff)} | {sum(d < 0 for d in diff)} |")
+    return "\n".join(lines) + "\n"
+
+
+def pure_benchmark(runs: dict[str, list[dict]], name: str, suite: str) -> dict:
+    """Run ``name``'s one benchmark on ``suite`` without ``loop_break`` or a shield (an error where not one)."""
+    pure = [r for r in runs[suite] if policy_name(r) == name and not r["config"]["loop_break"]
+            and not r["config"].get("shield")]
+    if len(pure) != 1:
+        raise SystemExit(f"error: {len(pure)} pure {suite} benchmarks of {name} in {POGEMA_RESULTS}")
+    return pure[0]
+
+
 def pure_csr(runs: dict[str, list[dict]], name: str, suites) -> dict[str, dict[int, float]]:
-    """``{set: {agent count: CSR}}`` of run ``name``'s one benchmark per set without ``loop_break`` or a shield."""
-    out = {}
-    for s in suites:
-        pure = [r for r in runs[s] if policy_name(r) == name and not r["config"]["loop_break"]
-                and not r["config"].get("shield")]
-        if len(pure) != 1:
-            raise SystemExit(f"error: {len(pure)} pure {s} benchmarks of {name} in {POGEMA_RESULTS}")
-        out[s] = {x["num_agents"]: x["CSR"] for x in pure[0]["summary"]}
-    return out
+    """``{set: {agent count: CSR}}`` of run ``name``'s pure benchmark per set (:func:`pure_benchmark`)."""
+    return {s: {x["num_agents"]: x["CSR"] for x in pure_benchmark(runs, name, s)["summary"]} for s in suites}
 
 
 def standing_table(rows: tuple[tuple[str, str, str, str | None], ...], agents=(2, 3, 4, 8),
@@ -405,6 +431,19 @@ def demo_conventions_table(name: str = "demo_conventions.json") -> str:
                      f"{r['transitions']:,} | {r['waits']:,} | {r['neighbour_lower_index'] / waits:.0%} / "
                      f"{r['neighbour_higher_index'] / waits:.0%} | {r['waiter_further'] / waits:.0%} / "
                      f"{r['waiter_nearer'] / waits:.0%} / {r['equal_distance'] / waits:.0%} |")
+    return "\n".join(lines) + "\n"
+
+
+def lacam_restarts_table(name: str = "lacam_restarts.json") -> str:
+    """RESULTS.md: the cheapest of k seeded LaCAM plans against the first, in random mazes (``lacam_restarts.py``)."""
+    data = read_result(name)
+    a = data["args"]
+    lines = [(f"{measured(data)}: {a['instances']} training mazes per agent count (`env=maze`, seed {a['seed']}), each "
+              f"LaCAM search within {a['time_limit']:g} s; means over the instances the first search solved:"), "",
+             f"| agents | plans kept from | SOC / the first plan's | makespan / the first's | within {a['max_steps']} "
+             "steps | planner s per instance |", "|---:|---:|---:|---:|---:|---:|"]
+    lines += [f"| {r['agents']} | {r['restarts']} | {r['soc_vs_first']:.3f} | {r['makespan_vs_first']:.3f} | "
+              f"{r['within_max_steps']:.0%} | {r['seconds']:.2f} |" for r in data["rows"]]
     return "\n".join(lines) + "\n"
 
 
@@ -586,6 +625,8 @@ TABLES = {
          "per_agent_random_10x10_wider.json", "iql iql-ft1800-sh7-w192-mixed", "iql-ft1800-sh7-w192-mixed"),
         ("the same + an eighth round, three in crowds and four in mazes (`iql-ft1800-maze3-w192-mixed`)",
          "per_agent_random_10x10_maze.json", "iql iql-ft1800-maze3-w192-mixed", "iql-ft1800-maze3-w192-mixed"),
+        ("+ two LaCAM-restarts rounds in mazes, from its states (`iql-ft1800-maze4-w192-mixed`)",
+         "per_agent_random_10x10_mazer.json", "iql iql-ft1800-maze4-w192-mixed", "iql-ft1800-maze4-w192-mixed"),
         ("192 wide, CBS/LaCAM teachers (`iql-ft1800-auto4-w192-mixed`)", "per_agent_random_10x10_cbs_rounds.json",
          "iql iql-ft1800-auto4-w192-mixed", "iql-ft1800-auto4-w192-mixed")))),
     "per-agent-mixers:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_mixers.json")),
@@ -752,6 +793,17 @@ TABLES = {
         ("two rounds in crowds (above)", "iql-ft1800-crowd2-w192-mixed"),
         ("+ a third, at 48 agents", "iql-ft1800-crowd3-w192-mixed"),
         ("+ the third and rounds in mazes at 16, 32 and 48 agents", "iql-ft1800-maze3-w192-mixed")))),
+    "lacam-restarts:table": (RESULTS_MD, lacam_restarts_table),
+    "per-agent-mazer:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_maze.json", "per_agent_random_10x10_mazer.json",
+        only={"per_agent_random_10x10_maze.json": ("rule (joint)", "rule (independent)",
+                                                   "iql iql-ft1800-maze3-w192-mixed")})),
+    "per-agent-mazer-paired:table": (RESULTS_MD, lambda: paired_table("per_agent_random_10x10_mazer.json")),
+    "pogema-mazer:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("shielded rounds in mazes (above)", "iql-ft1800-maze3-w192-mixed"),
+        ("+ LaCAM-restarts rounds from its states in mazes, 32 and 48 agents", "iql-ft1800-maze4-w192-mixed")))),
+    "pogema-mazer-paired:table": (RESULTS_MD, lambda: pogema_paired_table("iql-ft1800-maze3-w192-mixed",
+                                                                           "iql-ft1800-maze4-w192-mixed")),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

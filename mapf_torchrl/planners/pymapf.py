@@ -205,8 +205,8 @@ def solve_lacam_restarts(grid, starts, goals, time_limit: float | None = 10.0, *
     LaCAM's first plan is a depth-first path through the configuration graph and can cost many times the
     optimum (long detours in crowded mazes). pymapf's ``anytime=True`` restarts until a wall-clock budget is
     spent, so its plan depends on the machine's speed; a fixed number of seeded restarts gives the same
-    plan on any machine (unless one search hits ``time_limit``, each search's own limit). On 32-agent random
-    mazes, 16 restarts cut the sum of costs by about a fifth at about a second per instance.
+    plan on any machine (unless one search hits ``time_limit``, each search's own limit). On random mazes with
+    16 to 48 agents, 16 restarts cut the sum of costs by a fifth to a third (``benchmarks/lacam_restarts.py``).
 
     Returns:
         A :class:`Plan` with algorithm ``"lacam_restarts"``: the cheapest feasible one (its runtime all the
