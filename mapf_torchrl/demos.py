@@ -100,7 +100,8 @@ class DemosBuildConfig(TrainConfig):
     """What ``demos`` reads: the training config (env, observation, reward, algo) and the keys below."""
 
     out: str = MISSING  #: the demonstrations directory (made, or resumed where it stopped)
-    #: auto: CBS up to cbs_max_agents, LaCAM above and after CBS; prioritized: in index order (lower first);
+    #: auto: CBS up to cbs_max_agents, LaCAM above and after CBS; lacam_restarts: the cheapest of 16 seeded LaCAM
+    #: plans, each search within planner_time_limit; prioritized: in index order (lower first);
     #: prioritized_farthest: the furthest from its goal first, ties by index; shielded: ``teacher`` through PIBT
     planner: str = ranged("auto", one_of(*PLANNERS, *TEACHERS))
     #: planner=shielded: the run dir (or pretrained) whose greedy moves the PIBT shield executes; null: dagger.policy
