@@ -3,10 +3,10 @@
 LaCAM's first plan is a depth-first path through the configuration graph; in crowded mazes it detours (makespans
 of hundreds of steps where an episode has 128). ``planner=lacam_restarts`` of ``demos`` keeps the cheapest of
 :data:`~mapf_torchrl.planners.LACAM_RESTARTS` plans, one per PIBT seed
-(:func:`~mapf_torchrl.planners.solve_lacam_restarts`). This plans ``--instances`` training mazes (``env=maze``'s
-stream, ``split=train``) per agent count with seeds ``0 … k - 1`` and reports, for k = 1 and each ``--restarts``,
-the mean SOC and makespan relative to the first plan's, the share of plans within ``--max-steps``, and the
-planner seconds per instance::
+(:func:`~mapf_torchrl.planners.solve_lacam_restarts`). This plans ``--instances`` training mazes per agent count
+(those ``demos env=maze`` draws: ``conf/env/maze.yaml``'s stream, ``split=train``) with seeds ``0 … k - 1`` and
+reports, for k = 1 and each ``--restarts``, the mean SOC and makespan relative to the first plan's, the share of
+plans within the env's ``max_steps``, and the planner seconds per instance::
 
     python benchmarks/lacam_restarts.py --agents 16 32 48 --instances 24 --out benchmarks/results/lacam_restarts.json
 
@@ -26,7 +26,6 @@ def main() -> None:
     parser.add_argument("--instances", type=int, default=24, help="training mazes per agent count")
     parser.add_argument("--restarts", type=int, nargs="+", default=[4, 16], help="k: the seeded plans kept from")
     parser.add_argument("--time-limit", type=float, default=2.0, help="seconds for each LaCAM search")
-    parser.add_argument("--max-steps", type=int, default=128, help="env=maze's episode length")
     parser.add_argument("--seed", type=int, default=7, help="which mazes are drawn")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
@@ -39,23 +38,25 @@ def main() -> None:
     import numpy as np
     import torch
 
-    from mapf_torchrl.envs.instances import MazeInstances
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.cli import compose_config
+    from mapf_torchrl.demos import draw_instances
     from mapf_torchrl.planners import solve_suboptimal
     from mapf_torchrl.utils import provenance, write_json_atomic
 
     rows, most = [], max(args.restarts)
     for n in args.agents:
-        source = MazeInstances(height=24, width=24, num_agents=n, density=1.0, min_size=19, min_density=0.0,
-                               split="train")
-        blocked, starts, goals, _ = source.sample(args.instances, torch.Generator().manual_seed(args.seed),
-                                                  torch.device("cpu"))
+        env = compose_config("experiment=random_mixed", "env=maze", f"env.num_agents={n}", "out=unused",
+                             config_name="demos").env
+        generator = torch.Generator().manual_seed(args.seed)
+        instances = draw_instances(B.make_source(env, "train"), args.instances, generator)
         soc, makespan, seconds = (np.full((args.instances, most), np.nan) for _ in range(3))
         for i in range(args.instances):
             for s in range(most):
                 start = time.perf_counter()
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    plan = solve_suboptimal(blocked[i].numpy(), starts[i].numpy(), goals[i].numpy(), "lacam",
+                    plan = solve_suboptimal(instances[i].grid, instances[i].starts, instances[i].goals, "lacam",
                                             args.time_limit, seed=s)
                 seconds[i, s] = time.perf_counter() - start
                 if plan.solved:
@@ -67,7 +68,7 @@ def main() -> None:
             rows.append({"agents": n, "restarts": k, "instances": args.instances, "first_solved": int(solved.sum()),
                          "soc_vs_first": float(np.mean(soc[pick, best][solved] / soc[solved, 0])),
                          "makespan_vs_first": float(np.mean(makespan[pick, best][solved] / makespan[solved, 0])),
-                         "within_max_steps": float(np.mean(makespan[pick, best] <= args.max_steps)),
+                         "within_max_steps": float(np.mean(makespan[pick, best] <= env.max_steps)),
                          "seconds": float(seconds[:, :k].sum(axis=1).mean())})
     print("| agents | restarts | SOC / first plan's | makespan / first's | within max steps | s per instance |\n"
           "|---:|---:|---:|---:|---:|---:|")
@@ -75,8 +76,9 @@ def main() -> None:
         print(f"| {r['agents']} | {r['restarts']} | {r['soc_vs_first']:.3f} | {r['makespan_vs_first']:.3f} | "
               f"{r['within_max_steps']:.3f} | {r['seconds']:.2f} |")
     out = args.out or Path(__file__).parent / "results" / "lacam_restarts.json"
-    write_json_atomic(out, {**provenance(), "args": {k: (str(v) if isinstance(v, Path) else v)
-                                                     for k, v in vars(args).items()}, "rows": rows})
+    settings = {**{k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+                "max_steps": int(env.max_steps)}
+    write_json_atomic(out, {**provenance(), "args": settings, "rows": rows})
 
 
 if __name__ == "__main__":

@@ -549,8 +549,8 @@ def test_lacam_restarts_keeps_the_cheapest_seeded_plan(tmp_path):
     from mapf_torchrl.planners import LACAM_RESTARTS, solve_suboptimal
 
     overrides = ("experiment=random_mixed", "env=maze", "env.num_agents=16", "planner=lacam_restarts",
-                 f"cache_dir={tmp_path / 'cache'}", "planner_time_limit=5")
-    cfg = demos_cfg(tmp_path / "d", *overrides, "instances=4", "chunk=4")
+                 "planner_time_limit=5", "instances=4", "chunk=4")
+    cfg = demos_cfg(tmp_path / "d", *overrides, f"cache_dir={tmp_path / 'cache'}")
     instances = draw_instances(B.make_source(cfg.env, "train"), 4, torch.Generator().manual_seed(cfg.seed))
     plans = plan_chunk(instances, cfg)
     assert all(p.solved and p.algorithm == "lacam_restarts" for p in plans)
@@ -560,8 +560,7 @@ def test_lacam_restarts_keeps_the_cheapest_seeded_plan(tmp_path):
                   for s in range(LACAM_RESTARTS)] for i in instances]
     assert [p.sum_of_costs for p in plans] == [min(c) for c in costs]
     assert any(min(c) < c[0] for c in costs)
-    again = plan_chunk(instances, demos_cfg(tmp_path / "e", *overrides[:-2], f"cache_dir={tmp_path / 'other'}",
-                                            "planner_time_limit=5"))
+    again = plan_chunk(instances, demos_cfg(tmp_path / "e", *overrides, f"cache_dir={tmp_path / 'other'}"))
     assert [cells(p.paths) for p in again] == [cells(p.paths) for p in plans]
     manifest = build(cfg, tmp_path / "d")
     assert manifest["planner"] == "lacam_restarts" and manifest["solved"] == 4
