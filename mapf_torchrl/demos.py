@@ -32,7 +32,8 @@ pretrained`` each drawn instance is first played by that policy (greedy), and th
 configuration it reached (after ``t`` moves, ``t`` uniform over its episode's steps before the last) to the same
 goals. The replay plays the policy's ``t`` moves, then the plan, and keeps the plan's steps only: they are
 observed as the policy saw them, history included (an instance whose ``t`` plus the plan's makespan exceeds
-``env.max_steps`` is skipped and counted). ``dagger.states=delta`` picks the configuration as MAPF-GPT-DDG's
+``env.max_steps`` is skipped and counted; with ``dagger.overrun=true`` only one whose plan alone exceeds it, and
+the replay runs past ``env.max_steps``). ``dagger.states=delta`` picks the configuration as MAPF-GPT-DDG's
 delta data generation does: ``dagger.candidates`` configurations of the episode are planned, each gives the SOC
 were the planner to take over there, and the one before the largest rise is kept; an episode where it never
 rises gives nothing (counted as ``undegraded``). With
@@ -93,6 +94,9 @@ class DaggerConfig:
     #: uniform: after a uniform number of the policy's moves; delta: before its worst step (MAPF-GPT-DDG)
     states: str = ranged("uniform", one_of(*DAGGER_STATES))
     candidates: int = ranged(8, at_least(2))  #: delta: configurations per episode planned to find that step
+    #: keep a plan that fits in env.max_steps on its own, though the policy's moves before it take the episode past
+    #: it (the replay runs on; no observation reads the step count). false: the plan must end by env.max_steps
+    overrun: bool = False
 
 
 @dataclasses.dataclass
@@ -134,6 +138,9 @@ def _dagger_base(cfg) -> None:
         raise ValueError(f"dagger.base={base} aggregates a DAgger round: give dagger.policy=<run dir> too")
     if cfg.dagger.states != "uniform" and cfg.dagger.policy is None:
         raise ValueError(f"dagger.states={cfg.dagger.states} picks states a policy reaches: "
+                         "give dagger.policy=<run dir> too")
+    if cfg.dagger.overrun and cfg.dagger.policy is None:
+        raise ValueError("dagger.overrun=true keeps plans from states a policy reaches: "
                          "give dagger.policy=<run dir> too")
     if base is not None:
         read_manifest(Path(base), "dagger.base")
@@ -372,6 +379,8 @@ def replay_plans(cfg, instances: list[Instance], chunk_plans: list, keys, prefix
     skip = torch.zeros(len(instances), dtype=torch.long)
     if prefixes is not None:
         skip = torch.tensor([len(p) for p in prefixes], dtype=torch.long)
+        # dagger.overrun: a prefix and its plan may outlast the episode; the replay runs on to the plan's end
+        env.max_steps = max(env.max_steps, max(len(p) + plan.makespan for p, plan in zip(prefixes, chunk_plans)))
         joined = torch.full((len(instances), int(skip.max()) + actions.shape[1], env.num_agents), 4, dtype=torch.long)
         for b, prefix in enumerate(prefixes):
             joined[b, : len(prefix)] = prefix
@@ -447,7 +456,9 @@ def build(cfg, out: Path) -> dict:
             chunk_plans = teach(cfg, instances, teacher)
         seconds = time.perf_counter() - start  # with delta, every candidate's plan
         undegraded = [] if prefixes is None else [b for b in range(count) if prefixes[b] is None]
-        offset = [0 if prefixes is None or prefixes[b] is None else len(prefixes[b]) for b in range(count)]
+        # the policy's moves before each plan, that it must fit in env.max_steps with (none: dagger.overrun)
+        offset = [0 if prefixes is None or prefixes[b] is None or cfg.dagger.overrun else len(prefixes[b])
+                  for b in range(count)]
         solved = [b for b, p in enumerate(chunk_plans) if b not in undegraded and p.solved
                   and offset[b] + p.makespan <= cfg.env.max_steps]
         data = replay_plans(cfg, [starts[b] for b in solved], [chunk_plans[b] for b in solved], keys,
@@ -499,6 +510,8 @@ def _dagger_entry(cfg) -> dict | None:
     entry = {"policy": str(cfg.dagger.policy), "base": None if base is None else str(Path(base).resolve())}
     if cfg.dagger.states != "uniform":  # so that a uniform round's manifest reads as before
         entry.update(states=cfg.dagger.states, candidates=cfg.dagger.candidates)
+    if cfg.dagger.overrun:
+        entry["overrun"] = True
     return entry
 
 

@@ -215,6 +215,22 @@ def test_dagger_round_loads_with_the_rounds_it_aggregates(fov_demos, dagger_roun
                         f"dagger.base={other}"), tmp_path / "d")
 
 
+def test_overrun_keeps_the_plans_a_policys_moves_push_past_max_steps(tmp_path):
+    """``dagger.overrun=true``: a plan that fits in ``env.max_steps`` on its own is kept even where the policy's
+    moves before it end the episode first; the replay runs on past the limit to the plan's SOC (checked inside)."""
+    short = ("experiment=random_mixed", "env.num_agents=6", "env.height=8", "env.width=8", "env.max_steps=8",
+             "instances=12", "chunk=12", "planner=cbs", "planner_time_limit=2", "seed=3", "dagger.policy=pretrained")
+    plain = build(demos_cfg(tmp_path / "plain", *short), tmp_path / "plain")
+    overrun = build(demos_cfg(tmp_path / "overrun", *short, "dagger.overrun=true"), tmp_path / "overrun")
+    assert overrun["dagger"]["overrun"] is True and "overrun" not in plain["dagger"]
+    assert overrun["shards"][0]["hashes"] == plain["shards"][0]["hashes"]  # the same states were drawn
+    assert overrun["solved"] > plain["solved"] and overrun["transitions"] > plain["transitions"]
+    rb, _, _ = load_demos(tmp_path / "overrun", compose_train(*short[:5]))
+    assert len(rb) == overrun["transitions"]
+    with pytest.raises(ValueError, match="another dagger"):
+        build(demos_cfg(tmp_path / "overrun", *short), tmp_path / "overrun")
+
+
 def test_dagger_round_of_a_joint_dqn_run(trained_run, tmp_path):
     """The seed's centralized design: its joint actions are decoded into the per-agent moves the replay plays."""
     out = tmp_path / "joint"
@@ -428,6 +444,7 @@ def test_demo_ratio_decays_linearly():
     (["env=seed_2", "dagger.states=delta", "out={tmp}/d"], "dagger.states=delta picks states a policy reaches"),
     (["env=seed_2", "dagger.states=worst", "out={tmp}/d"], "dagger.states"),
     (["env=seed_2", "dagger.candidates=1", "out={tmp}/d"], "dagger.candidates"),
+    (["env=seed_2", "dagger.overrun=true", "out={tmp}/d"], "dagger.overrun=true keeps plans from states a policy"),
     (["env=seed_2", "planner=shielded", "out={tmp}/d"], "planner=shielded plays a policy through the PIBT shield"),
     (["env=seed_2", "teacher=pretrained", "out={tmp}/d"], "teacher=pretrained is the policy of planner=shielded"),
     (["env=seed_2", "planner=shielded", "teacher=pretrained", "out={tmp}/d"], "use a factored algo"),
