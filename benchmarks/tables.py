@@ -607,6 +607,20 @@ def compile_cost_table() -> str:
 
 
 #: Marker name: (the file it is in, its renderer).
+def round_tables(name: str, files: tuple[str, str], base: tuple[str, str], new: tuple[str, str]) -> dict:
+    """RESULTS: the four tables of a round's section, ``new`` run against ``base`` ((label, run) each).
+
+    ``files``: the base's and the new run's ``per_agent_eval.py`` results (the base's rule and policy rows only);
+    ``per-agent-<name>`` side by side, ``per-agent-<name>-paired`` against the rule, ``pogema-<name>`` the CSR,
+    ``pogema-<name>-paired`` instance by instance.
+    """
+    keep = {files[0]: ("rule (joint)", "rule (independent)", f"iql {base[1]}")}
+    return {f"per-agent-{name}:table": (RESULTS_MD, lambda: per_agent_table(*files, only=keep)),
+            f"per-agent-{name}-paired:table": (RESULTS_MD, lambda: paired_table(files[1])),
+            f"pogema-{name}:table": (RESULTS_MD, lambda: pogema_csr_table((base, new))),
+            f"pogema-{name}-paired:table": (RESULTS_MD, lambda: pogema_paired_table(base[1], new[1]))}
+
+
 TABLES = {
     "pogema:table": (README, lambda: pogema_readme(load_runs())),
     "pogema:results": (RESULTS_MD, lambda: pogema_results(load_runs())),
@@ -627,6 +641,8 @@ TABLES = {
          "per_agent_random_10x10_maze.json", "iql iql-ft1800-maze3-w192-mixed", "iql-ft1800-maze3-w192-mixed"),
         ("+ two LaCAM-restarts rounds in mazes, from its states (`iql-ft1800-maze4-w192-mixed`)",
          "per_agent_random_10x10_mazer.json", "iql iql-ft1800-maze4-w192-mixed", "iql-ft1800-maze4-w192-mixed"),
+        ("+ two more from its own states, past the episode's end (`iql-ft1800-maze5-w192-mixed`)",
+         "per_agent_random_10x10_mazero.json", "iql iql-ft1800-maze5-w192-mixed", "iql-ft1800-maze5-w192-mixed"),
         ("192 wide, CBS/LaCAM teachers (`iql-ft1800-auto4-w192-mixed`)", "per_agent_random_10x10_cbs_rounds.json",
          "iql iql-ft1800-auto4-w192-mixed", "iql-ft1800-auto4-w192-mixed")))),
     "per-agent-mixers:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_mixers.json")),
@@ -794,16 +810,14 @@ TABLES = {
         ("+ a third, at 48 agents", "iql-ft1800-crowd3-w192-mixed"),
         ("+ the third and rounds in mazes at 16, 32 and 48 agents", "iql-ft1800-maze3-w192-mixed")))),
     "lacam-restarts:table": (RESULTS_MD, lacam_restarts_table),
-    "per-agent-mazer:table": (RESULTS_MD, lambda: per_agent_table(
-        "per_agent_random_10x10_maze.json", "per_agent_random_10x10_mazer.json",
-        only={"per_agent_random_10x10_maze.json": ("rule (joint)", "rule (independent)",
-                                                   "iql iql-ft1800-maze3-w192-mixed")})),
-    "per-agent-mazer-paired:table": (RESULTS_MD, lambda: paired_table("per_agent_random_10x10_mazer.json")),
-    "pogema-mazer:table": (RESULTS_MD, lambda: pogema_csr_table((
-        ("shielded rounds in mazes (above)", "iql-ft1800-maze3-w192-mixed"),
-        ("+ LaCAM-restarts rounds from its states in mazes, 32 and 48 agents", "iql-ft1800-maze4-w192-mixed")))),
-    "pogema-mazer-paired:table": (RESULTS_MD, lambda: pogema_paired_table("iql-ft1800-maze3-w192-mixed",
-                                                                           "iql-ft1800-maze4-w192-mixed")),
+    **round_tables("mazer", ("per_agent_random_10x10_maze.json", "per_agent_random_10x10_mazer.json"),
+                   ("shielded rounds in mazes (above)", "iql-ft1800-maze3-w192-mixed"),
+                   ("+ LaCAM-restarts rounds from its states in mazes, 32 and 48 agents",
+                    "iql-ft1800-maze4-w192-mixed")),
+    **round_tables("mazero", ("per_agent_random_10x10_mazer.json", "per_agent_random_10x10_mazero.json"),
+                   ("LaCAM-restarts rounds within 128 steps (above)", "iql-ft1800-maze4-w192-mixed"),
+                   ("+ rounds from its states with `dagger.overrun=true`, 32 and 48 agents",
+                    "iql-ft1800-maze5-w192-mixed")),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),
