@@ -459,8 +459,8 @@ def build(cfg, out: Path) -> dict:
         # the policy's moves before each plan, that it must fit in env.max_steps with (none: dagger.overrun)
         offset = [0 if prefixes is None or prefixes[b] is None or cfg.dagger.overrun else len(prefixes[b])
                   for b in range(count)]
-        solved = [b for b, p in enumerate(chunk_plans) if b not in undegraded and p.solved
-                  and offset[b] + p.makespan <= cfg.env.max_steps]
+        planned = [b for b, p in enumerate(chunk_plans) if b not in undegraded and p.solved]
+        solved = [b for b in planned if offset[b] + chunk_plans[b].makespan <= cfg.env.max_steps]
         data = replay_plans(cfg, [starts[b] for b in solved], [chunk_plans[b] for b in solved], keys,
                             None if prefixes is None else [prefixes[b] for b in solved]) if solved else None
         name = f"shard-{k:05d}"
@@ -471,6 +471,7 @@ def build(cfg, out: Path) -> dict:
             *[(i.grid, i.starts, i.goals) for i in instances]))).tolist()
         manifest["shards"].append({"name": name, "instances": count, "solved": len(solved),
                                    "transitions": 0 if data is None else len(data), "hashes": hashes,
+                                   "too_long": len(planned) - len(solved),
                                    "planner_seconds": seconds,
                                    "algorithms": sorted({chunk_plans[b].algorithm for b in solved})})
         if actor is not None:  # the policy's rollouts, apart from the planner's time
@@ -482,6 +483,8 @@ def build(cfg, out: Path) -> dict:
         for key in ("transitions", "solved"):
             manifest[key] += manifest["shards"][-1][key]
         manifest["skipped"] += count - len(solved)
+        # planned, but longer than env.max_steps allows (after the policy's moves unless dagger.overrun)
+        manifest["too_long"] = sum(shard.get("too_long", 0) for shard in manifest["shards"])
         manifest["planner_seconds"] += seconds
         write_json_atomic(path, manifest)
         if bar is not None:
@@ -642,8 +645,9 @@ def _main(cfg: DictConfig) -> None:
     planned = sum(s["instances"] for s in manifest["shards"])
     undegraded = f", {manifest['undegraded']} of them where the policy lost nothing" if "undegraded" in manifest else ""
     candidates = f" (up to {manifest['dagger']['candidates']} candidates each)" if "undegraded" in manifest else ""
+    too_long = f", {manifest['too_long']} of them planned but too long" if "too_long" in manifest else ""
     print(f"demonstrations: {manifest['solved']} of {planned} instances solved ({manifest['skipped']} skipped"
-          f"{undegraded}), "
+          f"{too_long}{undegraded}), "
           f"{manifest['transitions']:,} transitions | {manifest['transitions'] / max(wall, 1e-9):,.0f} transitions/s "
           f"this run | planner {manifest['planner_seconds'] / max(planned, 1):.3f} s per instance{candidates} | {out}")
     if manifest.get("dagger"):

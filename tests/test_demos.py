@@ -36,6 +36,7 @@ def test_manifest_counts_and_codec_dtypes(fov_demos):
     cfg, out, manifest = fov_demos
     assert [s["instances"] for s in manifest["shards"]] == [8, 8, 4]
     assert manifest["solved"] + manifest["skipped"] == 20 and manifest["solved"] >= 18
+    assert manifest["too_long"] == sum(s["too_long"] for s in manifest["shards"]) <= manifest["skipped"]
     assert manifest["transitions"] == sum(s["transitions"] for s in manifest["shards"]) > 0
     assert manifest["config"]["observation"] == "fov" and manifest["config"]["action_mode"] == "factored"
     assert json.loads((out / MANIFEST).read_text()) == manifest
@@ -225,6 +226,8 @@ def test_overrun_keeps_the_plans_a_policys_moves_push_past_max_steps(tmp_path):
     assert overrun["dagger"]["overrun"] is True and "overrun" not in plain["dagger"]
     assert overrun["shards"][0]["hashes"] == plain["shards"][0]["hashes"]  # the same states were drawn
     assert overrun["solved"] > plain["solved"] and overrun["transitions"] > plain["transitions"]
+    # the same plans (cached): what overrun keeps is what the plain round skipped as too long
+    assert plain["too_long"] - overrun["too_long"] == overrun["solved"] - plain["solved"]
     rb, _, _ = load_demos(tmp_path / "overrun", compose_train(*short[:5]))
     assert len(rb) == overrun["transitions"]
     with pytest.raises(ValueError, match="another dagger"):
