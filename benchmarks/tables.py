@@ -606,7 +606,6 @@ def compile_cost_table() -> str:
     return "\n".join(lines) + "\n"
 
 
-#: Marker name: (the file it is in, its renderer).
 def round_tables(name: str, files: tuple[str, str], base: tuple[str, str], new: tuple[str, str]) -> dict:
     """RESULTS: the four tables of a round's section, ``new`` run against ``base`` ((label, run) each).
 
@@ -621,6 +620,7 @@ def round_tables(name: str, files: tuple[str, str], base: tuple[str, str], new: 
             f"pogema-{name}-paired:table": (RESULTS_MD, lambda: pogema_paired_table(base[1], new[1]))}
 
 
+#: Marker name: (the file it is in, its renderer).
 TABLES = {
     "pogema:table": (README, lambda: pogema_readme(load_runs())),
     "pogema:results": (RESULTS_MD, lambda: pogema_results(load_runs())),
