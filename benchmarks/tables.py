@@ -33,9 +33,9 @@ RESULTS_MD = ROOT / "benchmarks" / "RESULTS.md"
 #: Published rows shown in the README's compact table (RESULTS.md shows them all).
 README_PUBLISHED = ("LaCAM", "SCRIMP", "DCC", "MAPF-GPT-DDG-2M", "MAPF-GPT-2M", "QPLEX", "IQL")
 #: Our policies in the README's headline table, pure and with each execution option (RESULTS.md shows every run):
-#: the shipped per-agent model (``policy=pretrained``), the seed's joint dqn, the no-learning rule, our planner.
+#: the shipped per-agent model (``policy=pretrained``), the seed's joint dqn, the no-learning rule, our planners.
 SHIPPED_RUN = "iql-ft-dagger2-mixed"  #: the run ``policy=pretrained`` was exported from (its MODEL.md)
-README_POLICIES = (SHIPPED_RUN, "dqn-bc-small", "rule", "lacam")
+README_POLICIES = (SHIPPED_RUN, "dqn-bc-small", "rule", "lacam", "lacam_star")
 
 
 #: The results files the renderers have read (tests/test_readme.py checks that each is committed).
@@ -447,6 +447,28 @@ def lacam_restarts_table(name: str = "lacam_restarts.json") -> str:
     return "\n".join(lines) + "\n"
 
 
+
+def planner_table(ours: str = "lacam_star", base: str = "lacam") -> str:
+    """RESULTS.md: two planners' CSR on the POGEMA sets beside the published LaCAM's, and ``ours``'s SoC over the
+    published LaCAM's (mean of per-instance ratios on the instances both solve)."""
+    from mapf_torchrl.envs.pogema import published_results
+
+    runs = load_runs()
+    lines = [f"| set | agents | `{base}` CSR | `{ours}` CSR | LaCAM (published) CSR | `{ours}` SoC / published "
+             "LaCAM's | instances both solve |", "|---|---:|---:|---:|---:|---:|---:|"]
+    for suite in ("puzzles", "random", "mazes"):
+        mine, theirs = pure_benchmark(runs, ours, suite), pure_benchmark(runs, base, suite)
+        published = {(r["map_name"], r["seed"], r["num_agents"]): r for r in published_results(suite)["LaCAM"]}
+        csr = {name: {x["num_agents"]: x["CSR"] for x in r["summary"]} for name, r in ((ours, mine), (base, theirs))}
+        pub_csr = {x["num_agents"]: x["CSR"] for x in mine["published"]["LaCAM"]}
+        for n in sorted(csr[ours]):
+            both = [(r["SoC"], published[k]["SoC"]) for r in mine["rows"] if r["num_agents"] == n
+                    and r["CSR"] == 1 and published[k := (r["map_name"], r["seed"], n)]["CSR"] == 1]
+            ratio = statistics.fmean(a / b for a, b in both)
+            lines.append(f"| `{suite}` | {n} | {csr[base][n]:.3f} | {csr[ours][n]:.3f} | {pub_csr[n]:.3f} | "
+                         f"{ratio:.3f} | {len(both)} |")
+    return "\n".join(lines) + "\n"
+
 def teacher_agreement_table(name: str = "teacher_agreement.json") -> str:
     """RESULTS.md: a round's expert actions against runs' greedy actions (``teacher_agreement.py``)."""
     data = read_result(name)
@@ -810,6 +832,7 @@ TABLES = {
         ("+ a third, at 48 agents", "iql-ft1800-crowd3-w192-mixed"),
         ("+ the third and rounds in mazes at 16, 32 and 48 agents", "iql-ft1800-maze3-w192-mixed")))),
     "lacam-restarts:table": (RESULTS_MD, lacam_restarts_table),
+    "lacam-star:table": (RESULTS_MD, planner_table),
     **round_tables("mazer", ("per_agent_random_10x10_maze.json", "per_agent_random_10x10_mazer.json"),
                    ("shielded rounds in mazes (above)", "iql-ft1800-maze3-w192-mixed"),
                    ("+ LaCAM-restarts rounds from its states in mazes, 32 and 48 agents",

@@ -1,5 +1,5 @@
 # python -m mapf_torchrl.benchmark suite=<puzzles|random|mazes|warehouse|movingai|file.json> \
-#   policy=<training run dir|rule|cbs|lacam> [agents=[2,3,4]] [loop_break=true] [workers=N]
+#   policy=<training run dir|pretrained|rule|cbs|lacam|lacam_star> [agents=[2,3,4]] [loop_break=true] [workers=N]
 # Every key is typed and documented by BenchmarkConfig in mapf_torchrl/benchmark.py.
 defaults:
   - benchmark_schema

@@ -1,4 +1,4 @@
-# python -m mapf_torchrl.demos env=<option> planner=cbs|lacam|auto instances=N out=<dir> [workers=K] [seed=S]
+# python -m mapf_torchrl.demos env=<option> planner=cbs|lacam|lacam_star|auto|… instances=N out=<dir> [workers=K] [seed=S]
 # The training config's groups (as conf/config.yaml), so experiment=..., observation=..., heuristic=... compose
 # the same env, observation and reward as the run that reads the demonstrations. DemosConfig in
 # mapf_torchrl/demos.py types and documents the demos' own keys.

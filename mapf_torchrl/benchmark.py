@@ -1,4 +1,4 @@
-"""``python -m mapf_torchrl.benchmark suite=<set or file> policy=<run dir>|pretrained|rule|cbs|lacam [agents=[2,3,4]] …``.
+"""``python -m mapf_torchrl.benchmark suite=<set or file> policy=<run dir>|pretrained|rule|cbs|lacam|lacam_star …``.
 
 The POGEMA protocol on a whole instance set: every instance of every asked agent count is played once
 under POGEMA's collision rule, for the set's step limit (128 steps; 256 on movingai), and scored with
@@ -14,7 +14,8 @@ SoC over a reference plan's on the instances both solve. Writes into its Hydra r
 Policies: a training run dir (its greedy actor; a per-agent network plays any map size and agent count,
 the joint dqn only its own agent count, each map walled in inside its training map size), ``pretrained``
 (the per-agent model shipped in the package), ``rule`` (:class:`~mapf_torchrl.policies.ShortestPathPolicy`,
-joint where 5ⁿ allows, else independent), or a planner (``cbs``, ``lacam``) whose plan is replayed through the env.
+joint where 5ⁿ allows, else independent), or a planner (``cbs``, pymapf's ``lacam``, ``lacam_star``: our port of
+LaCAM3's search) whose plan is replayed through the env.
 Plans are cached on disk by instance hash (``cache_dir``), so reruns are free, and planned in parallel
 (``workers``).
 """
@@ -51,8 +52,8 @@ from .plots import save_figure
 from .policies import LOOP_BREAK_MAX_AGENTS, ShortestPathPolicy
 from .utils import json_safe, provenance, write_text_atomic
 
-PLANNERS = ("cbs", "lacam")
-REFERENCES = ("auto", "exhaustive", "cbs", "lacam", "none")
+PLANNERS = ("cbs", "lacam", "lacam_star")
+REFERENCES = ("auto", "exhaustive", "cbs", "lacam", "lacam_star", "none")
 METRICS = ("CSR", "ISR", "SoC", "makespan")
 
 
@@ -68,7 +69,8 @@ class BenchmarkConfig:
     """
 
     suite: str = MISSING  #: a POGEMA set (puzzles, random, mazes, warehouse, movingai) or a JSON file of instances
-    policy: str = MISSING  #: a training run dir, pretrained (the model shipped in the package), rule, cbs or lacam
+    #: a training run dir, pretrained (the model shipped in the package), rule, cbs, lacam or lacam_star
+    policy: str = MISSING
     #: agent counts to play
     agents: Optional[list[int]] = ranged(None, optional(each(COUNT), "for all of the suite's"))
     loop_break: bool = False  #: never re-enter a visited joint configuration (LoopBreaker; at most 5 agents)
@@ -213,7 +215,8 @@ def check_policy(cfg, agent_counts):
 
     run_dir = policy_dir(cfg.policy)
     if not run_dir.is_dir():
-        raise ValueError(f"policy={cfg.policy}: not rule, cbs, lacam, pretrained nor a training run directory")
+        raise ValueError(f"policy={cfg.policy}: not rule, {', '.join(PLANNERS)}, pretrained nor a training run "
+                         "directory")
     run = load_run(run_dir, key="policy")
     others = sorted(n for n in set(agent_counts) if not run.algo.serves(n))
     if others:
@@ -408,7 +411,8 @@ def run_benchmark(cfg: DictConfig, out_dir: Path) -> dict:
     wall = time.perf_counter() - start
     summary = summarize(rows)
     published = published_summary(name, rows) if is_set else {}
-    label = {"rule": "rule", "cbs": "cbs (pymapf)", "lacam": "lacam (pymapf)"}.get(cfg.policy) or \
+    label = {"rule": "rule", "cbs": "cbs (pymapf)", "lacam": "lacam (pymapf)",
+             "lacam_star": "lacam_star (LaCAM3 port)"}.get(cfg.policy) or \
         f"{run.cfg.algo.name} {Path(cfg.policy).name}"  # "iql pretrained" for the shipped model
     label += " + loop_break" if cfg.loop_break else ""
     label += f" + {cfg.shield} shield" if cfg.shield else ""
@@ -433,7 +437,7 @@ def precheck(cfg: DictConfig) -> None:
     for key in ("suite", "policy"):
         if OmegaConf.is_missing(cfg, key) or not str(cfg[key]).strip():
             raise ValueError(f"{key}=<…> is required: suite=<{'|'.join(POGEMA_SETS)}|file> "
-                             "policy=<run dir|pretrained|rule|cbs|lacam>")
+                             f"policy=<run dir|pretrained|rule|{'|'.join(PLANNERS)}>")
     check_suite(cfg)
     check_policy(cfg, list(cfg.agents) if cfg.agents is not None else [])
 

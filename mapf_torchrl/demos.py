@@ -1,20 +1,21 @@
 """Planner demonstrations: CBS / LaCAM plans replayed through MAPFEnv into transitions on disk.
 
-``python -m mapf_torchrl.demos env=<option> planner=cbs|lacam|lacam_restarts|auto|prioritized|prioritized_farthest|
-shielded instances=N out=<dir> [workers=K] [seed=S] [fallback=<planner>] [teacher=<run dir>]``
+``python -m mapf_torchrl.demos env=<option> planner=cbs|lacam|lacam_restarts|lacam_star|auto|prioritized|
+prioritized_farthest|shielded instances=N out=<dir> [workers=K] [seed=S] [fallback=<planner>] [teacher=<run dir>]``
 (any training override too: ``experiment=random_mixed``, ``observation=``, ``heuristic=``, ``algo=``).
 
 Instances are drawn from the ``train`` part of the env option's stream (never the held-out part, never the POGEMA
 evaluation sets), ``seed`` fixing which. Each is planned (``auto``: CBS up to ``cbs_max_agents`` agents, LaCAM above
 and where CBS runs out of ``planner_time_limit``; ``lacam_restarts``: the cheapest of 16 seeded LaCAM plans, far
-shorter than LaCAM's first one in crowds; ``prioritized``: prioritized planning in index order, a teacher
-whose every yield goes the same way, the higher index giving way; ``prioritized_farthest``: the same with the agent
-furthest from its goal first, an order the ``fov`` windows show; ``shielded``: no planner but a policy, ``teacher=<run
-dir>``'s greedy moves executed by the PIBT shield, which keeps them where they collide with nothing (expert
-iteration, :func:`shielded_plans`); ``fallback=<planner>`` plans the instances
-``planner`` leaves unsolved; an instance without a plan within the limit is skipped and counted), and the plan is
-replayed through :class:`~mapf_torchrl.envs.MAPFEnv` with the config's observation, reward and action layout: every
-step becomes a transition in the env's own keys, those the algorithm's loss reads (``Algorithm.replay_keys``). A
+shorter than LaCAM's first one in crowds; ``lacam_star``: the project's port of LaCAM3's search, PIBT with swap and
+LaCAM*'s refinement, which plans the crowded mazes pymapf's LaCAM leaves unsolved; ``prioritized``: prioritized
+planning in index order, a teacher whose every yield goes the same way, the higher index giving way;
+``prioritized_farthest``: the same with the agent furthest from its goal first, an order the ``fov`` windows show;
+``shielded``: no planner but a policy, ``teacher=<run dir>``'s greedy moves executed by the PIBT shield, which keeps
+them where they collide with nothing (expert iteration, :func:`shielded_plans`); ``fallback=<planner>`` plans the
+instances ``planner`` leaves unsolved; an instance without a plan within the limit is skipped and counted), and the
+plan is replayed through :class:`~mapf_torchrl.envs.MAPFEnv` with the config's observation, reward and action layout:
+every step becomes a transition in the env's own keys, those the algorithm's loss reads (``Algorithm.replay_keys``). A
 replay must end with every agent on its goal at the plan's sum of costs; anything else is an error, not a skipped
 instance.
 
@@ -79,7 +80,7 @@ from .utils import write_json_atomic
 
 MANIFEST = "manifest.json"
 FORMAT = 1
-PLANNERS = ("auto", "cbs", "lacam", "lacam_restarts", "prioritized", "prioritized_farthest")
+PLANNERS = ("auto", "cbs", "lacam", "lacam_restarts", "lacam_star", "prioritized", "prioritized_farthest")
 #: teachers made of a policy: ``shielded``, its greedy moves executed by the PIBT shield (``shield=pibt``)
 TEACHERS = ("shielded",)
 DAGGER_STATES = ("uniform", "delta")
@@ -105,7 +106,8 @@ class DemosBuildConfig(TrainConfig):
 
     out: str = MISSING  #: the demonstrations directory (made, or resumed where it stopped)
     #: auto: CBS up to cbs_max_agents, LaCAM above and after CBS; lacam_restarts: the cheapest of 16 seeded LaCAM
-    #: plans, each search within planner_time_limit; prioritized: in index order (lower first);
+    #: plans, each search within planner_time_limit; lacam_star: LaCAM3's search (PIBT with swap), refined for a
+    #: fixed number of iterations; prioritized: in index order (lower first);
     #: prioritized_farthest: the furthest from its goal first, ties by index; shielded: ``teacher`` through PIBT
     planner: str = ranged("auto", one_of(*PLANNERS, *TEACHERS))
     #: planner=shielded: the run dir (or pretrained) whose greedy moves the PIBT shield executes; null: dagger.policy

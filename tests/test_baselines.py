@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import re
 import warnings
 
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 import torch
 
 from mapf_torchrl.planners import (
+    LACAM_STAR_ITERATIONS,
     Plan,
     PlanningError,
     PlanningWarning,
@@ -18,6 +20,8 @@ from mapf_torchrl.planners import (
     path_costs,
     plan_to_actions,
     plan_to_joint_actions,
+    solve,
+    solve_lacam_star,
     solve_optimal,
     solve_suboptimal,
     validate_plan,
@@ -316,6 +320,91 @@ def test_other_suboptimal_solvers_give_valid_plans(algorithm):
     assert plan.status == "feasible" and plan.algorithm == algorithm
     validate_plan(grid, starts, goals, plan.paths)
     assert plan.sum_of_costs >= SEED_SOC[3]
+
+
+
+# --------------------------------------------------------------------------- lacam_star (the LaCAM3 port)
+
+
+def _mazes(count: int, side: int, n: int, seed: int):
+    """``count`` POGEMA-style mazes of ``side`` × ``side`` with ``n`` agents, as numpy instances."""
+    from mapf_torchrl.envs.grid import Instance, sample_maze_instances
+
+    grids, starts, goals = sample_maze_instances(count, side, side, n, 1.0, torch.Generator().manual_seed(seed))
+    return [Instance(g.numpy(), s.numpy(), t.numpy()) for g, s, t in zip(grids, starts, goals)]
+
+
+@pytest.mark.parametrize("refine", [0, 2_000])
+def test_lacam_star_plans_are_valid_and_never_below_the_optimum(refine):
+    for grid, starts, goals, exact in TINY:
+        plan = solve_lacam_star(grid, starts, goals, time_limit=None, refine_iterations=refine)
+        assert plan.status == "feasible" and plan.algorithm == "lacam_star", plan.reason
+        validate_plan(grid, starts, goals, plan.paths)
+        assert plan.sum_of_costs >= exact.sum_of_costs
+
+
+@pytest.mark.parametrize("grid,starts,goals", CORRIDORS)
+def test_lacam_star_passes_in_corridors(grid, starts, goals):
+    plan = solve_lacam_star(grid, starts, goals, time_limit=None, refine_iterations=2_000)
+    assert plan.solved, plan.reason
+    validate_plan(grid, starts, goals, plan.paths)
+
+
+def test_lacam_star_refines_its_first_plan_and_repeats_itself():
+    """The refinement never ends dearer than the first plan of the same seed, and cheaper on some instance of
+    a crowded maze; with the iterations binding, a second call gives the same paths."""
+    mazes = _mazes(6, 21, 32, seed=0)
+    first = [solve_lacam_star(i.grid, i.starts, i.goals, None, refine_iterations=0) for i in mazes]
+    refined = [solve_lacam_star(i.grid, i.starts, i.goals, None, refine_iterations=3_000) for i in mazes]
+    assert all(p.solved for p in first + refined)
+    assert all(r.sum_of_costs <= f.sum_of_costs for f, r in zip(first, refined))
+    assert any(r.sum_of_costs < f.sum_of_costs for f, r in zip(first, refined))
+    again = [solve_lacam_star(i.grid, i.starts, i.goals, None, refine_iterations=3_000) for i in mazes]
+    assert [p.paths for p in again] == [p.paths for p in refined]
+    assert all(p.sum_of_costs == sum(path_costs(p.paths)) for p in refined)
+
+
+def test_lacam_star_solves_crowded_mazes_with_its_swap():
+    """PIBT with swap plans 48 agents in 15x15 mazes at once; plain PIBT (swap=False) within the same iterations
+    plans fewer of them (the corridors where two agents must pass)."""
+    mazes = _mazes(8, 21, 48, seed=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PlanningWarning)
+        swap, plain = ([solve_lacam_star(i.grid, i.starts, i.goals, None, refine_iterations=0, max_iterations=3_000,
+                                         swap=on) for i in mazes] for on in (True, False))
+    assert all(p.solved for p in swap)
+    assert sum(p.solved for p in plain) < len(mazes)
+    assert {p.status for p in plain if not p.solved} == {"expansion_limit"}
+
+
+
+def test_lacam_star_refines_after_a_first_plan_however_long_it_takes():
+    """A 4-agent POGEMA puzzle whose first plan takes more search iterations than the refinement's budget: the
+    planner lacam_star still plans it (the budget counts from the first plan), at no less than the optimum, 48."""
+    from mapf_torchrl.envs.pogema import pogema_benchmark
+
+    inst, = [i for i in pogema_benchmark("puzzles", 4) if i.map_name == "puzzle-09" and i.seed == 6]
+    first = solve_lacam_star(inst.grid, inst.starts, inst.goals, None, refine_iterations=0)
+    assert first.solved and int(re.search(r"after (\d+) iterations", first.reason)[1]) > LACAM_STAR_ITERATIONS
+    plan = solve(inst.grid, inst.starts, inst.goals, "lacam_star")
+    assert plan.solved and 48 <= plan.sum_of_costs < first.sum_of_costs
+
+def test_lacam_star_reports_what_it_cannot_plan():
+    with pytest.warns(PlanningWarning, match="exhausted the configuration space"):  # complete: exhausting proves it
+        assert solve_lacam_star([[0, 0]], [(0, 0), (0, 1)], [(0, 1), (0, 0)], None).status == "infeasible"
+    with pytest.raises(ValueError, match="unreachable"):
+        solve_lacam_star([[0, 1, 0]], [(0, 0), (0, 2)], [(0, 2), (0, 0)])
+    grid, starts, goals = seed_args(4)
+    with pytest.warns(PlanningWarning, match="limit of 1 iterations"):
+        assert solve_lacam_star(grid, starts, goals, None, max_iterations=1).status == "expansion_limit"
+    with pytest.warns(PlanningWarning, match="time limit of 1e-09 s"):
+        assert solve_lacam_star(grid, starts, goals, 1e-9).status == "timeout"
+    with pytest.raises(ValueError, match="max_iterations must be at least 1"):
+        solve_lacam_star(grid, starts, goals, max_iterations=0)
+    with pytest.raises(ValueError, match="refine_iterations must be at least 0"):
+        solve_lacam_star(grid, starts, goals, refine_iterations=-1)
+    plan = solve(grid, starts, goals, "lacam_star")  # the planner name: a fixed number of iterations
+    assert plan.paths == solve_lacam_star(grid, starts, goals, None, refine_iterations=LACAM_STAR_ITERATIONS).paths
 
 
 def test_suboptimal_failures_are_reported():

@@ -586,6 +586,16 @@ def test_lacam_restarts_keeps_the_cheapest_seeded_plan(tmp_path):
     assert manifest["planner"] == "lacam_restarts" and manifest["solved"] == 4
 
 
+def test_lacam_star_plans_crowded_mazes_and_replays_them(tmp_path):
+    """planner=lacam_star: every 24-agent maze is planned and replays through the env at its SOC (build checks)."""
+    cfg = demos_cfg(tmp_path / "d", "experiment=random_mixed", "env=maze", "env.num_agents=24", "planner=lacam_star",
+                    "instances=3", "chunk=3", f"cache_dir={tmp_path / 'cache'}")
+    manifest = build(cfg, tmp_path / "d")
+    assert manifest["planner"] == "lacam_star" and manifest["solved"] == 3 and manifest["skipped"] == 0
+    rb, _, _ = load_demos(tmp_path / "d", cfg)
+    assert len(rb) == manifest["transitions"]
+
+
 def test_fallback_plans_what_prioritized_planning_cannot(tmp_path):
     """Two agents swap ends of a corridor with a pocket: agent 0 must wait while agent 1 steps into the pocket, and in
     prioritized planning agent 0 never waits for a later one; fallback=auto (CBS here) plans it, without it is

@@ -1,6 +1,6 @@
 """Classical MAPF planners: optimal CBS, fast suboptimal solvers, an exact joint-space search, reference chains.
 
-The package owns planning without learning, in four modules:
+The package owns planning without learning, in five modules:
 
 * :mod:`~mapf_torchrl.planners.plan`: :class:`Plan` (what every planner returns), its statuses, the
   failure policy (:class:`PlanningWarning` / :class:`PlanningError`) and the plan utilities (costs,
@@ -8,6 +8,8 @@ The package owns planning without learning, in four modules:
 * :mod:`~mapf_torchrl.planners.pymapf`: the pymapf adapters, :func:`solve_optimal` (CBS) and
   :func:`solve_suboptimal` (LaCAM, LNS, PIBT, …), :func:`solve_prioritized_farthest`,
   :func:`solve_lacam_restarts`;
+* :mod:`~mapf_torchrl.planners.lacam`: :func:`solve_lacam_star`, a port of LaCAM3's search (PIBT with swap,
+  LaCAM*'s refinement): the planner that solves crowded mazes;
 * :mod:`~mapf_torchrl.planners.exact`: :func:`exhaustive_optimal`, the exact search on the project's
   own dynamics;
 * :mod:`~mapf_torchrl.planners.reference`: :func:`reference_plan` / :func:`chain_plans`, the chain of
@@ -15,6 +17,7 @@ The package owns planning without learning, in four modules:
 """
 
 from .exact import EXHAUSTIVE_MAX_AGENTS, exhaustive_fits, exhaustive_optimal, joint_configurations
+from .lacam import LACAM_STAR_ITERATIONS, solve_lacam_star
 from .plan import (STATUSES, Plan, PlanningError, PlanningWarning, path_costs, plan_to_actions, plan_to_joint_actions,
                    trim_path, validate_plan)
 from .pymapf import (DEFAULT_CBS_EXPANSIONS, LACAM_RESTARTS, farthest_first, solve_lacam_restarts, solve_optimal,
@@ -26,6 +29,7 @@ __all__ = [
     "DEFAULT_CBS_EXPANSIONS",
     "EXHAUSTIVE_MAX_AGENTS",
     "LACAM_RESTARTS",
+    "LACAM_STAR_ITERATIONS",
     "STATUSES",
     "Plan",
     "PlanningError",
@@ -45,6 +49,7 @@ __all__ = [
     "reference_plan",
     "solve",
     "solve_lacam_restarts",
+    "solve_lacam_star",
     "solve_optimal",
     "solve_prioritized_farthest",
     "solve_suboptimal",

@@ -19,6 +19,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .exact import exhaustive_optimal
+from .lacam import LACAM_STAR_ITERATIONS, solve_lacam_star
 from .plan import Plan
 from .pymapf import solve_lacam_restarts, solve_optimal, solve_prioritized_farthest, solve_suboptimal
 
@@ -31,7 +32,9 @@ def solve(grid, starts, goals, algorithm: str, time_limit: float | None = 10.0, 
     :func:`~mapf_torchrl.planners.exact.exhaustive_optimal` (``max_steps``, ``max_configurations``; no time
     limit); ``prioritized_farthest``: :func:`~mapf_torchrl.planners.pymapf.solve_prioritized_farthest`;
     ``lacam_restarts``: :func:`~mapf_torchrl.planners.pymapf.solve_lacam_restarts` (each search within
-    ``time_limit``); any other name: that pymapf solver by :func:`~mapf_torchrl.planners.pymapf.solve_suboptimal`.
+    ``time_limit``); ``lacam_star``: :func:`~mapf_torchrl.planners.lacam.solve_lacam_star`, refined for
+    :data:`~mapf_torchrl.planners.lacam.LACAM_STAR_ITERATIONS` iterations after its first plan, within
+    ``time_limit``; any other name: that pymapf solver by :func:`~mapf_torchrl.planners.pymapf.solve_suboptimal`.
     """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -43,6 +46,8 @@ def solve(grid, starts, goals, algorithm: str, time_limit: float | None = 10.0, 
             return solve_prioritized_farthest(grid, starts, goals, time_limit)
         if algorithm == "lacam_restarts":
             return solve_lacam_restarts(grid, starts, goals, time_limit)
+        if algorithm == "lacam_star":
+            return solve_lacam_star(grid, starts, goals, time_limit, refine_iterations=LACAM_STAR_ITERATIONS)
         return solve_suboptimal(grid, starts, goals, algorithm=algorithm, time_limit=time_limit)
 
 

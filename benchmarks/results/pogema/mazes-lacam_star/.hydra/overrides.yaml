@@ -1,0 +1,4 @@
+- suite=mazes
+- policy=lacam_star
+- reference=none
+- progress=false

@@ -1,0 +1,3 @@
+- suite=puzzles
+- policy=lacam_star
+- progress=false

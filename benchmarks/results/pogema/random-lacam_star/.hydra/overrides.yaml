@@ -1,0 +1,4 @@
+- suite=random
+- policy=lacam_star
+- reference=none
+- progress=false
