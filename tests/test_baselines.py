@@ -392,6 +392,8 @@ def test_lacam_star_refines_after_a_first_plan_however_long_it_takes():
 def test_lacam_star_reports_what_it_cannot_plan():
     with pytest.warns(PlanningWarning, match="exhausted the configuration space"):  # complete: exhausting proves it
         assert solve_lacam_star([[0, 0]], [(0, 0), (0, 1)], [(0, 1), (0, 0)], None).status == "infeasible"
+    with pytest.raises(PlanningError, match="solve_lacam_star: infeasible"):
+        solve_lacam_star([[0, 0]], [(0, 0), (0, 1)], [(0, 1), (0, 0)], None, strict=True)
     with pytest.raises(ValueError, match="unreachable"):
         solve_lacam_star([[0, 1, 0]], [(0, 0), (0, 2)], [(0, 2), (0, 0)])
     grid, starts, goals = seed_args(4)

@@ -222,11 +222,12 @@ def solve_lacam_star(grid, starts, goals, time_limit: float | None = 10.0, *, se
     Returns:
         A :class:`Plan` with algorithm ``"lacam_star"``, status ``"feasible"`` (the search's cost leaves an agent
         free while it waits on its goal, so even an exhausted search proves no SOC optimum); or, unsolved,
-        ``"timeout"``, ``"expansion_limit"`` (``max_iterations``) or ``"infeasible"`` (the search exhausted, or
-        a goal unreachable).
+        ``"timeout"``, ``"expansion_limit"`` (``max_iterations``) or ``"infeasible"`` (the search exhausted: no
+        plan exists).
 
     Raises:
-        ValueError: invalid instance, ``max_iterations`` < 1 or ``refine_iterations`` < 0.
+        ValueError: invalid instance (a goal unreachable among them), ``max_iterations`` < 1 or
+            ``refine_iterations`` < 0.
     """
     if max_iterations is not None and max_iterations < 1:
         raise ValueError(f"max_iterations must be at least 1, got {max_iterations}")
@@ -239,10 +240,6 @@ def solve_lacam_star(grid, starts, goals, time_limit: float | None = 10.0, *, se
     goal = tuple(int(ids[r, c]) for r, c in inst.goals)
     dist = [_distances(neighbours, g) for g in goal]
     n = len(start)
-    if any(dist[i][start[i]] == len(neighbours) for i in range(n)):
-        who = next(i for i in range(n) if dist[i][start[i]] == len(neighbours))
-        return _finish(Plan("infeasible", "lacam_star", f"agent {who} cannot reach its goal",
-                            time.perf_counter() - started), strict, "solve_lacam_star")
     rng = random.Random(seed)
     pibt = _PIBT(neighbours, dist, goal, rng, swap)
 
