@@ -25,8 +25,9 @@ import time
 from collections import deque
 
 import numpy as np
+import torch
 
-from ..envs.grid import validate_instance
+from ..envs.grid import bfs_distances, validate_instance
 from .plan import Plan, PlanningError, _finish, _solved_plan, _validate_plan
 
 _NONE = -1
@@ -51,22 +52,6 @@ def _graph(grid: np.ndarray):
                 if 0 <= nr < H and 0 <= nc < W and ids[nr, nc] != _NONE]
         neighbours.append(near)
     return ids, cells, neighbours
-
-
-def _distances(neighbours, goal: int) -> list[int]:
-    """BFS distance from every vertex to ``goal`` (the vertex count where unreachable)."""
-    far = len(neighbours)
-    dist = [far] * far
-    dist[goal] = 0
-    queue = deque([goal])
-    while queue:
-        v = queue.popleft()
-        d = dist[v] + 1
-        for u in neighbours[v]:
-            if dist[u] == far:
-                dist[u] = d
-                queue.append(u)
-    return dist
 
 
 class _PIBT:
@@ -238,7 +223,9 @@ def solve_lacam_star(grid, starts, goals, time_limit: float | None = 10.0, *, se
     ids, cells, neighbours = _graph(inst.grid)
     start = tuple(int(ids[r, c]) for r, c in inst.starts)
     goal = tuple(int(ids[r, c]) for r, c in inst.goals)
-    dist = [_distances(neighbours, g) for g in goal]
+    # every agent's BFS distances to its goal at once, read per vertex number
+    fields = bfs_distances(torch.from_numpy(inst.grid)[None], torch.from_numpy(inst.goals)[None])[0]
+    dist = fields[:, [r for r, _ in cells], [c for _, c in cells]].tolist()
     n = len(start)
     rng = random.Random(seed)
     pibt = _PIBT(neighbours, dist, goal, rng, swap)
