@@ -447,7 +447,6 @@ def lacam_restarts_table(name: str = "lacam_restarts.json") -> str:
     return "\n".join(lines) + "\n"
 
 
-
 def planner_table(ours: str = "lacam_star", base: str = "lacam") -> str:
     """RESULTS.md: two planners' CSR on the POGEMA sets beside the published LaCAM's, and ``ours``'s SoC over the
     published LaCAM's (mean of per-instance ratios on the instances both solve)."""
@@ -468,6 +467,7 @@ def planner_table(ours: str = "lacam_star", base: str = "lacam") -> str:
             lines.append(f"| `{suite}` | {n} | {csr[base][n]:.3f} | {csr[ours][n]:.3f} | {pub_csr[n]:.3f} | "
                          f"{ratio:.3f} | {len(both)} |")
     return "\n".join(lines) + "\n"
+
 
 def teacher_agreement_table(name: str = "teacher_agreement.json") -> str:
     """RESULTS.md: a round's expert actions against runs' greedy actions (``teacher_agreement.py``)."""

@@ -322,7 +322,6 @@ def test_other_suboptimal_solvers_give_valid_plans(algorithm):
     assert plan.sum_of_costs >= SEED_SOC[3]
 
 
-
 # --------------------------------------------------------------------------- lacam_star (the LaCAM3 port)
 
 
@@ -365,7 +364,7 @@ def test_lacam_star_refines_its_first_plan_and_repeats_itself():
 
 
 def test_lacam_star_solves_crowded_mazes_with_its_swap():
-    """PIBT with swap plans 48 agents in 15x15 mazes at once; plain PIBT (swap=False) within the same iterations
+    """PIBT with swap plans 48 agents in 21x21 mazes at once; plain PIBT (swap=False) within the same iterations
     plans fewer of them (the corridors where two agents must pass)."""
     mazes = _mazes(8, 21, 48, seed=1)
     with warnings.catch_warnings():
@@ -375,7 +374,6 @@ def test_lacam_star_solves_crowded_mazes_with_its_swap():
     assert all(p.solved for p in swap)
     assert sum(p.solved for p in plain) < len(mazes)
     assert {p.status for p in plain if not p.solved} == {"expansion_limit"}
-
 
 
 def test_lacam_star_refines_after_a_first_plan_however_long_it_takes():
