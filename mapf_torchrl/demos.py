@@ -23,7 +23,7 @@ On disk, ``out/``:
 
 * ``shard-00000/`` …: one tensordict memmap per ``chunk`` instances, the observations in the replay's exact
   codec (``uint8`` planes, ``int8`` / ``int16`` for ``fov``), read back by :func:`load_demos` into a TorchRL
-  ``TensorStorage``;
+  ``TensorStorage`` (``demos.storage=memmap``: read in place by a :class:`ShardStorage`);
 * ``manifest.json``: the config the transitions depend on, per shard its instance hashes and counts, the
   planner seconds. Written atomically after each shard, so a run stopped at any point resumes where it
   stopped (a shard without its manifest entry is made again) and never leaves a half-listed shard.
@@ -65,8 +65,10 @@ import numpy as np
 import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from torchrl.data import RandomSampler, ReplayBufferEnsemble, TensorDictReplayBuffer, TensorStorage
+from torchrl.data.replay_buffers.storages import Storage
+from torchrl.envs import Compose, RewardScaling
 
 from . import builders as B
 from .algorithms import get_algo
@@ -562,6 +564,61 @@ class DemoEnsemble:
         return self.ensemble.sample(k)[0]  # the ensemble stacks the buffers it drew from: one here
 
 
+class ShardStorage(Storage):
+    """A read-only TorchRL storage over memory-mapped shards, indexed as one concatenation (``demos.storage=memmap``).
+
+    Nothing is copied into memory: a sample reads its rows from the shards on disk, and the page cache keeps what was
+    read only while memory is free. ``length``: the first ``length`` rows only (the rest held out).
+    """
+
+    def __init__(self, shards: list[TensorDictBase], length: int | None = None):
+        sizes = torch.tensor([len(shard) for shard in shards])
+        self.ends = sizes.cumsum(0)
+        self.starts = self.ends - sizes
+        super().__init__(max_size=int(self.ends[-1]) if length is None else length)
+        self.keys = list(shards[0].keys(True, True))
+        self.leaves = [[shard.get(key) for key in self.keys] for shard in shards]  # plain tensor reads, per key
+        self.nested = sorted(((key if isinstance(key, tuple) else (key,), shards[0].get(key).batch_size[1:])
+                              for key in shards[0].keys(True) if is_tensor_collection(shards[0].get(key))),
+                             key=lambda entry: len(entry[0]))  # ("agents",): (n,), the agent dim
+        self._rows = torch.arange(self.max_size)
+
+    def __len__(self) -> int:
+        return self.max_size
+
+    def get(self, index) -> TensorDictBase:
+        rows = self._rows[index]  # any int, slice or tensor index, checked against the length
+        flat = rows.reshape(-1)
+        shard = torch.searchsorted(self.ends, flat, right=True)
+        order = torch.argsort(shard, stable=True)  # the rows grouped by shard, one read per shard and key
+        shards, counts = torch.unique_consecutive(shard[order], return_counts=True)
+        local = (flat - self.starts[shard])[order].split(counts.tolist())
+        back = torch.argsort(order)
+        out = TensorDict(batch_size=rows.shape)
+        for k, key in enumerate(self.keys):
+            column = torch.cat([self.leaves[s][k][at] for s, at in zip(shards.tolist(), local)])[back]
+            out.set(key, column.as_subclass(torch.Tensor).reshape(rows.shape + column.shape[1:]))
+        for key, dims in self.nested:
+            out.get(key).batch_size = rows.shape + dims
+        return out
+
+    def set(self, cursor, data, *, set_cursor: bool = True):
+        raise RuntimeError("ShardStorage is read-only: it reads demonstrations in place on disk")
+
+    def state_dict(self) -> dict:
+        return {}  # the shards are on disk, under their manifest
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        pass
+
+    def _empty(self) -> None:
+        raise RuntimeError("ShardStorage is read-only: it reads demonstrations in place on disk")
+
+
+def _rows_as_read(rows: TensorDictBase) -> TensorDictBase:
+    return rows  # a storage's rows are already one batch (TorchRL's own collate for a TensorStorage)
+
+
 def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer | DemoEnsemble,
                                                           TensorDict | list[TensorDict] | None, dict]:
     """The demonstrations in ``path``: a replay buffer (``sample(k)`` decodes), the held-out ones, the manifest.
@@ -572,7 +629,8 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer 
     count's transitions kept out of the buffer (its last ones, so whole instances but at most one: with a
     DAgger round, the base's), returned decoded for an accuracy (a list, one per count, where there are
     several); ``None`` at 0. Rewards come scaled by ``reward_scale``, as the learner sees those it collects.
-    The manifest is the first dir's.
+    The manifest is the first dir's. ``demos.storage``: ``memory`` copies the transitions into memory (a
+    ``TensorStorage``), ``memmap`` reads them in place (a :class:`ShardStorage`; never written to).
 
     Raises:
         ValueError: a dir holds no manifest or no transitions, or was made with another observation, reward,
@@ -591,7 +649,6 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer 
             first = manifest if first is None else first
             if manifest["transitions"]:  # a round may have none: every instance skipped
                 n = int(manifest["env"]["num_agents"])
-                # memory-mapped until torch.cat copies them out: one copy in memory, not two at the peak
                 groups.setdefault(n, []).extend(TensorDict.load_memmap(where / s["name"])
                                                 for s in manifest["shards"] if s["transitions"])
                 envs.setdefault(n, manifest["env"])
@@ -604,7 +661,7 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer 
                          + ", ".join(map(str, sorted(groups))))
     buffers, kept = {}, {}
     for n, shards in groups.items():
-        buffers[n], kept[n] = _buffer(cfg, envs[n], torch.cat(shards), holdout, first["keys"])
+        buffers[n], kept[n] = _buffer(cfg, envs[n], shards, holdout, first["keys"])
     if len(buffers) == 1:
         (n,) = buffers
         return buffers[n], kept[n], first
@@ -612,29 +669,35 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer 
     return DemoEnsemble(buffers), held, first
 
 
-def _buffer(cfg, made_in: dict, data: TensorDict, holdout: float, keys) -> tuple[TensorDictReplayBuffer,
-                                                                                 TensorDict | None]:
-    """One agent count's transitions as a decoding buffer, less the last ``holdout`` of them (returned decoded).
+def _buffer(cfg, made_in: dict, shards: list[TensorDict], holdout: float, keys) -> tuple[TensorDictReplayBuffer,
+                                                                                         TensorDict | None]:
+    """One agent count's memory-mapped shards as a decoding buffer, less the last ``holdout`` of their transitions
+    (returned decoded).
 
     ``made_in``: the env config the transitions were made in (their manifest's), whose codec decodes them.
     """
-    agents = made_in["num_agents"]
-    for key in [k for k in data.keys(True, True) if (k if isinstance(k, str) else k[-1]) == "reward"]:
-        data.set(key, data.get(key) * cfg.reward_scale)  # as the learner sees the rewards it collects
-    held = int(round(holdout * len(data)))
-    if held >= len(data):
-        raise ValueError(f"demos.holdout={holdout} leaves none of the {len(data)} demonstrations of {agents} agents "
+    agents, total = made_in["num_agents"], sum(len(shard) for shard in shards)
+    held = int(round(holdout * total))
+    if held >= total:
+        raise ValueError(f"demos.holdout={holdout} leaves none of the {total} demonstrations of {agents} agents "
                          "to learn from")
     play = cfg.copy()
     play.env = OmegaConf.merge(cfg.env, made_in)
     env = B.make_env(play, num_envs=1)
-    codec = compact_observations(env, [tuple(k) if isinstance(k, list) else k for k in keys])
-    rb = TensorDictReplayBuffer(storage=TensorStorage(data[: len(data) - held]), sampler=RandomSampler(),
-                                transform=codec)
-    kept = data[len(data) - held:] if held else None
-    if kept is not None and codec is not None:
-        kept = codec(kept.clone())
-    return rb, kept
+    keys = [tuple(k) if isinstance(k, list) else k for k in keys]
+    codec = compact_observations(env, keys)
+    rewards = [k for k in keys if (k if isinstance(k, str) else k[-1]) == "reward"]
+    # as the learner sees the rewards it collects
+    transform = Compose(*[t for t in (codec, RewardScaling(0.0, cfg.reward_scale, in_keys=rewards)) if t is not None])
+    if cfg.demos.storage == "memmap":
+        storage = ShardStorage(shards, total - held)
+        kept = ShardStorage(shards).get(slice(total - held, total)) if held else None
+    else:  # memory-mapped until torch.cat copies them out: one copy in memory, not two at the peak
+        data = torch.cat(shards)
+        storage, kept = TensorStorage(data[: total - held]), data[total - held:] if held else None
+    rb = TensorDictReplayBuffer(storage=storage, sampler=RandomSampler(), transform=transform,
+                                collate_fn=_rows_as_read)
+    return rb, None if kept is None else transform(kept.clone())  # the clone: not the memory copy's slice
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="demos")

@@ -96,6 +96,41 @@ def test_load_decodes_what_the_env_emitted(fov_demos):
     assert torch.equal(shard[: len(fresh)][("next", "agents", "reward")], fresh[("next", "agents", "reward")])
 
 
+def test_memmap_storage_reads_the_shards_in_place_as_the_memory_copy(fov_demos):
+    """demos.storage=memmap: the same buffer as the memory copy, row for row and sample for sample, never written."""
+    from mapf_torchrl.demos import ShardStorage
+
+    cfg, out, manifest = fov_demos
+    memory, held, _ = load_demos(out, cfg, holdout=0.1)
+    on_disk = cfg.copy()
+    on_disk.demos.storage = "memmap"
+    mapped, mapped_held, _ = load_demos(out, on_disk, holdout=0.1)
+    assert isinstance(mapped.storage, ShardStorage) and len(mapped) == len(memory) < manifest["transitions"]
+    assert (mapped_held == held).all()
+    copy = memory.storage._storage
+    n = len(copy)
+    sizes = [s["transitions"] for s in manifest["shards"] if s["transitions"]]
+    assert len(sizes) == 3 and n > sizes[0] + sizes[1]  # indices in all three shards
+    for index in (0, n - 1, -1, slice(2, sizes[0] + 5), torch.tensor([[n - 1, 0], [sizes[0], sizes[0] - 1]]),
+                  torch.randperm(n)):
+        rows = mapped.storage.get(index)
+        assert rows["agents"].batch_size == copy[index]["agents"].batch_size and (rows == copy[index]).all(), index
+    with pytest.raises(IndexError):
+        mapped.storage.get(n)  # the held-out rows are not the buffer's
+    for seed in range(3):
+        torch.manual_seed(seed)
+        a = memory.sample(16)
+        torch.manual_seed(seed)
+        assert (mapped.sample(16) == a).all()
+    assert a["agents", "observation"].dtype == torch.float32  # decoded, the rewards scaled, as from memory
+    with pytest.raises(RuntimeError, match="read-only"):
+        mapped.extend(a)
+    # the rewards are scaled as they are read, never on disk
+    stored = TensorDict.load_memmap(out / manifest["shards"][0]["name"])["next", "agents", "reward"][:4]
+    read = mapped._transform(mapped.storage.get(slice(0, 4)))["next", "agents", "reward"]
+    assert torch.equal(read, stored * cfg.reward_scale) and not torch.equal(read, stored)
+
+
 def test_dirs_of_several_agent_counts_load_as_one_ensemble(fov_demos, tmp_path):
     """demos.path=[3 agents, 5 agents]: each sample is one count's, drawn by its share; accuracy spans both."""
     _, out, manifest = fov_demos
