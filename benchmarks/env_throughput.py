@@ -239,7 +239,8 @@ def main() -> None:
         ratio = "n/a" if r["ratio"] is None else f"{r['ratio']:.1f}x"
         ours, merged = r["mapf_torchrl_agent_steps_per_s"], r["torchrl_merge_agent_steps_per_s"]
         print(
-            f"| {r['device']} | {r['batch_size']} | {r['num_agents']} | {r['collisions']} | {fmt(ours)} | {fmt(merged)} "
+            f"| {r['device']} | {r['batch_size']} | {r['num_agents']} | {r['collisions']} | {fmt(ours)} "
+            f"| {fmt(merged)} "
             f"| {ours / merged:.2f}x | {fmt(r['pogema_agent_steps_per_s'])} | {ratio} |"
         )
     if len(args.collisions) > 1:

@@ -90,14 +90,15 @@ def run() -> None:
         rows.append({"agents": n, "collisions": collisions, "run": path.name,
                      **anatomy(r.make_actor(env), env, args.episodes, args.seed)})
         row = rows[-1]
-        print(f"n={n} {collisions} {path.name}: {row['failed']} of {row['episodes']} failed (deadlock {row['end_deadlock']}, "
-              f"livelock {row['end_livelock']}, moving {row['end_moving']}), "
+        print(f"n={n} {collisions} {path.name}: {row['failed']} of {row['episodes']} failed "
+              f"(deadlock {row['end_deadlock']}, livelock {row['end_livelock']}, moving {row['end_moving']}), "
               f"{row['unfinished_agents']} agents unfinished", flush=True)
     print("\n| agents | rule | run | failed | deadlock / livelock / moving | unfinished agents | "
           + " | ".join(MOVE_OUTCOMES) + " |\n|" + "---|" * (6 + len(MOVE_OUTCOMES)))
     for r in rows:
-        print(f"| {r['agents']} | {r['collisions']} | {r['run']} | {r['failed']} | {r['end_deadlock']} / {r['end_livelock']} / "
-              f"{r['end_moving']} | {r['unfinished_agents']} | " + " | ".join(str(r["last_moves"][k]) for k in MOVE_OUTCOMES) + " |")
+        print(f"| {r['agents']} | {r['collisions']} | {r['run']} | {r['failed']} | {r['end_deadlock']} / "
+              f"{r['end_livelock']} / {r['end_moving']} | {r['unfinished_agents']} | "
+              + " | ".join(str(r["last_moves"][k]) for k in MOVE_OUTCOMES) + " |")
     out = args.out or Path(__file__).parent / "results" / "failure_anatomy.json"
     write_json_atomic(out, {**provenance(), "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in
                                                      vars(args).items()} | {"runs": [str(p) for p in args.runs],

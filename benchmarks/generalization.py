@@ -83,7 +83,8 @@ def job(args, n: int, seed: int) -> dict:
         "train_frames": trained["frames"], "train_wall_s": trained["wall_time_s"],
         "train_eval_success": trained["success_rate"],
         **{k: held[k] for k in ("success_rate", "soc_ratio", "makespan", "collisions_per_episode", "episodes")},
-        "optimal_solved": held["optimal_solved"], "reference_solved": held.get("reference_solved", held["optimal_solved"]),
+        "optimal_solved": held["optimal_solved"],
+        "reference_solved": held.get("reference_solved", held["optimal_solved"]),
         "by_optimal_makespan": held["by_optimal_makespan"], "by_density": {},
     }
     for d in args.densities:
@@ -108,13 +109,16 @@ def report(args, rows: list[dict]) -> None:
         met = f"{ok}/{len(rs)} seeds" if target else "–"
         cbs = statistics.mean(r.get("optimal_solved", 1.0) for r in rs)
         fallback = statistics.mean(r.get("reference_solved", 1.0) for r in rs) - cbs
-        print(f"| {n} | {len(rs)} | {mean_std([r['success_rate'] for r in rs])} | {mean_std([r['soc_ratio'] for r in rs])} "
-              f"| {cbs:.0%}, {fallback:.0%} | {mean_std([r['makespan'] for r in rs])} | {mean_std([r['collisions_per_episode'] for r in rs])} "
-              f"| {mean_std([r['train_wall_s'] / 60 for r in rs])} | {statistics.mean(r['train_frames'] for r in rs):,.0f} "
+        print(f"| {n} | {len(rs)} | {mean_std([r['success_rate'] for r in rs])} "
+              f"| {mean_std([r['soc_ratio'] for r in rs])} | {cbs:.0%}, {fallback:.0%} "
+              f"| {mean_std([r['makespan'] for r in rs])} | {mean_std([r['collisions_per_episode'] for r in rs])} "
+              f"| {mean_std([r['train_wall_s'] / 60 for r in rs])} "
+              f"| {statistics.mean(r['train_frames'] for r in rs):,.0f} "
               f"| {target or '–'} | {met} |")
     for n in args.agents:
         rs = [r for r in rows if r["agents"] == n]
-        bins = sorted({b["bin"] for r in rs for b in r["by_optimal_makespan"]}, key=lambda b: int(b.lstrip(">=").split("-")[0]))
+        bins = sorted({b["bin"] for r in rs for b in r["by_optimal_makespan"]},
+                      key=lambda b: int(b.lstrip(">=").split("-")[0]))
         print(f"\n{n} agents, per optimal makespan (held-out, mean over seeds):\n")
         print("| optimal makespan | episodes | success | SOC/optimal |\n|---|---|---|---|")
         for b in bins:

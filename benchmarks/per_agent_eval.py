@@ -97,7 +97,8 @@ def run() -> None:
                      "train_seconds": r.checkpoint["counters"]["wall_time_s"]}
             for shield in (None, "pibt"):
                 measure(n, f"{c.algo.name} {path.name}", actor, env, shield, extra)
-    print(f"\nmeasured {datetime.date.today()} | env={args.env} | held-out: {args.episodes} episodes, seed {args.seed}\n")
+    print(f"\nmeasured {datetime.date.today()} | env={args.env} | held-out: {args.episodes} episodes, "
+          f"seed {args.seed}\n")
     print("| agents | policy | shield | success | SOC / optimal | makespan | collisions/ep | CBS solved "
           "| SOC / optimal where the joint rule also solved: this, rule (instances) |\n"
           "|---|---|---|---|---|---|---|---|---|")
@@ -105,8 +106,9 @@ def run() -> None:
         p = r.get("vs_rule")
         both = (f"{p['soc_ratio']:.3f}, {p['other_soc_ratio']:.3f} ({p['episodes']}; difference "
                 f"{p['soc_ratio'] - p['other_soc_ratio']:+.3f} ± {p['difference_se']:.3f})" if p else "—")
-        print(f"| {r['agents']} | {r['policy']} | {r['shield'] or '—'} | {r['success_rate']:.3f} | {r['soc_ratio']:.3f} "
-              f"| {r['makespan']:.2f} | {r['collisions_per_episode']:.2f} | {r['optimal_solved']:.0%} "
+        print(f"| {r['agents']} | {r['policy']} | {r['shield'] or '—'} | {r['success_rate']:.3f} "
+              f"| {r['soc_ratio']:.3f} | {r['makespan']:.2f} | {r['collisions_per_episode']:.2f} "
+              f"| {r['optimal_solved']:.0%} "
               f"| {both} |")
     out = args.out or Path(__file__).parent / "results" / f"per_agent_{args.env}.json"
     write_json_atomic(out, {**provenance(), "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in

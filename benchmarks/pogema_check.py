@@ -6,7 +6,8 @@ the SoC that LaCAM published for the same (map, agent count, seed). Where the pl
 it must be ≤ LaCAM's SoC (LaCAM is not optimal, so it may be larger); a smaller published SoC would mean
 the instance differs from the benchmark's. Plans are cached like the benchmark's (``--cache-dir``).
 
-    python benchmarks/pogema_check.py --sets puzzles random mazes --max-agents 8 --json benchmarks/results/pogema/check.json
+    python benchmarks/pogema_check.py --sets puzzles random mazes --max-agents 8 \
+        --json benchmarks/results/pogema/check.json
 
 Maps the benchmark's own summary drops (``puzzle-06``, infeasible for some agent counts) are left out, as
 the benchmark command leaves them out. Prints one line per (set, agent count) and exits 1 if any proven

@@ -59,7 +59,8 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     rows = [measure(*case) for case in CASES]
-    print("| algo | agents | map | bytes/transition float32 | compact (uint8) | ratio | GiB at 100k float32 | compact |")
+    print("| algo | agents | map | bytes/transition float32 | compact (uint8) | ratio | GiB at 100k float32 "
+          "| compact |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['algo']} | {r['agents']} | {r['map']} | {r['float32_bytes']:,} | {r['compact_bytes']:,} | "

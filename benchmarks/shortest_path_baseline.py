@@ -11,7 +11,8 @@ seeded draws of random ties: what the learnt values add::
 
     python benchmarks/shortest_path_baseline.py --env random_10x10 --agents 2 3 4
     python benchmarks/shortest_path_baseline.py --env movingai --agents 2 3 4
-    python benchmarks/shortest_path_baseline.py --agents --tie-break benchmarks/results/generalization/random_10x10_iql_n3_seed0
+    python benchmarks/shortest_path_baseline.py --agents --tie-break \
+        benchmarks/results/generalization/random_10x10_iql_n3_seed0
 
 Prints a markdown table (success, SOC / optimal, makespan, collisions per episode) and writes
 ``--out`` (default ``benchmarks/results/shortest_path_baseline_<env>.json``, which ``benchmarks/tables.py``
@@ -112,7 +113,8 @@ def run() -> None:
                 measure(n, f"joint, {name}" + (", loop_break" if loop_break else ""), policy, env, loop_break)
     print(f"\nmeasured {datetime.date.today()} | env={args.env} {' '.join(args.extra)} | held-out: "
           f"{args.episodes} episodes, seed {args.seed} | ShortestPathPolicy\n")
-    print("| agents | policy | success | SOC / optimal | makespan | collisions/ep | CBS solved |\n|---|---|---|---|---|---|---|")
+    print("| agents | policy | success | SOC / optimal | makespan | collisions/ep | CBS solved |\n"
+          "|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['agents']} | {r['policy']} | {r['success_rate']:.3f} | {r['soc_ratio']:.3f} | {r['makespan']:.2f} "
               f"| {r['collisions_per_episode']:.2f} | {r['optimal_solved']:.0%} |")

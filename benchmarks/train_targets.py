@@ -63,7 +63,8 @@ def main() -> None:
     for env in args.envs:
         rs = [r for r in rows if r["env"] == env]
         print(f"| {env} | {sum(r['reached'] for r in rs)}/{len(rs)} | {rs[0]['target_soc_ratio']} "
-              f"| {median([r['wall_s_to_target'] for r in rs]):.1f} | {median([r['frames_to_target'] for r in rs]):,.0f} "
+              f"| {median([r['wall_s_to_target'] for r in rs]):.1f} "
+              f"| {median([r['frames_to_target'] for r in rs]):,.0f} "
               f"| {median([r['final_success'] for r in rs]):.2f} | {median([r['final_soc_ratio'] for r in rs]):.3f} "
               f"| {median([r['frames_per_s'] for r in rs]):,.0f} |")
     write_json_atomic(args.out / "summary.json", {**provenance(), "rows": rows})

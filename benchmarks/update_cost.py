@@ -75,7 +75,8 @@ def measure(algo: str, n: int, updates: int, threads: int, model: str = "default
     actor = learner.actor
     q_per_transition = n * 5 if env.factored else env.action_spec_unbatched.space.n
     return {
-        "algo": algo, "model": cfg.model.name, "step": step, "agents": n, "parameters": sum(p.numel() for p in learner.loss.parameters()),
+        "algo": algo, "model": cfg.model.name, "step": step, "agents": n,
+        "parameters": sum(p.numel() for p in learner.loss.parameters()),
         "actor_parameters": sum(p.numel() for p in actor.parameters()),
         "q_values_per_transition": q_per_transition, "batch_size": cfg.replay.batch_size,
         "ms_per_update": ms, "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,

@@ -344,10 +344,12 @@ def markdown(name: str, label: str, summary: list[dict], published: dict) -> str
     """The results table: this policy (bold) with intervals, then each published algorithm's means."""
     lines = [f"POGEMA protocol on `{name}`: {label}. Mean ± 95 % interval over instances; SoC/ref over the "
              "instances each algorithm solved, against the same reference plans.", "",
-             "| algorithm | agents | instances | CSR | ISR | SoC | makespan | SoC/ref |", "|---|---|---|---|---|---|---|---|"]
+             "| algorithm | agents | instances | CSR | ISR | SoC | makespan | SoC/ref |",
+             "|---|---|---|---|---|---|---|---|"]
     for s in summary:
         lines.append(f"| **{label}** | {s['num_agents']} | {s['instances']} | " + " | ".join(
-            _fmt(s[k], s[f"{k}_ci95"], 1 if k in ("SoC", "makespan") else 3) for k in (*METRICS, "SoC_over_ref")) + " |")
+            _fmt(s[k], s[f"{k}_ci95"], 1 if k in ("SoC", "makespan") else 3)
+            for k in (*METRICS, "SoC_over_ref")) + " |")
     for algorithm, rows in sorted(published.items()):
         for s in rows:
             lines.append(f"| {algorithm} | {s['num_agents']} | {s['instances']} | " + " | ".join(
@@ -416,7 +418,8 @@ def run_benchmark(cfg: DictConfig, out_dir: Path) -> dict:
         f"{run.cfg.algo.name} {Path(cfg.policy).name}"  # "iql pretrained" for the shipped model
     label += " + loop_break" if cfg.loop_break else ""
     label += f" + {cfg.shield} shield" if cfg.shield else ""
-    result = {**provenance(), "suite": name, "policy": cfg.policy, "label": label, "max_steps": max_steps, "collisions": collisions,
+    result = {**provenance(), "suite": name, "policy": cfg.policy, "label": label, "max_steps": max_steps,
+              "collisions": collisions,
               "config": OmegaConf.to_container(cfg), "wall_s": wall, "summary": summary,
               "published": published, "rows": rows}
     write_text_atomic(out_dir / "benchmark.json", json.dumps(json_safe(result), indent=1))

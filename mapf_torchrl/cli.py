@@ -45,7 +45,8 @@ def compose_config(*overrides: str, config_name: str = "config"):
 
 
 def training_option(name: str) -> str:
-    """The override that trains on env option ``name``: its recipe ``experiment=name`` where there is one, else ``env=name``."""
+    """The override that trains on env option ``name``: its recipe ``experiment=name`` where there is one, else
+    ``env=name``."""
     return f"experiment={name}" if (CONFIG_DIR / "experiment" / f"{name}.yaml").is_file() else f"env={name}"
 
 

@@ -116,7 +116,8 @@ class CommRound(nn.Module):
         # position(offset) = offset @ W_p.T + b_p, through W_k: per head a 2-vector (b_p's part is the same for
         # every key of a query, and the softmax drops it).
         pos_k = torch.einsum("bnhe,hec->bnhc", q, through(w_k))
-        scores = (q.unsqueeze(2) * key).sum(-1).transpose(2, 3) + pos_k @ offset.transpose(-1, -2)  # (N, n, heads, K + 1)
+        # (N, n, heads, K + 1)
+        scores = (q.unsqueeze(2) * key).sum(-1).transpose(2, 3) + pos_k @ offset.transpose(-1, -2)
         masked = torch.cat([torch.zeros_like(valid[..., :1]), ~valid], 2)  # (N, n, K + 1)
         weights = scores.masked_fill(masked.unsqueeze(2), float("-inf")).softmax(-1)  # (N, n, heads, K + 1)
         mean_offset = weights @ offset  # (N, n, heads, 2)

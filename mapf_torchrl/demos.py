@@ -343,7 +343,8 @@ def delta_steps(cfg, instances: list[Instance], rollout, length: torch.Tensor,
 
 
 def first_loop(positions: torch.Tensor) -> torch.Tensor:
-    """Per episode ``(B, T, n, 2)``, the first step whose configuration and previous one repeat earlier steps' (else T)."""
+    """Per episode ``(B, T, n, 2)``, the first step whose configuration and previous one repeat earlier steps'
+    (else T)."""
     T = positions.shape[1]
     previous = torch.cat([positions[:, :1], positions[:, :-1]], 1)
     key = torch.cat([positions, previous], -1).flatten(2)

@@ -27,7 +27,8 @@ from omegaconf import DictConfig, OmegaConf
 from . import builders as B
 from .checkpoint import CHECKPOINT
 from .cli import CONFIG_DIR, clean_errors, hydra_main_with_clean_errors
-from .config import COUNT, FRACTION, SEED, EnvConfig, PlayConfig, cross_check, one_of, optional, ranged, registry, validate
+from .config import (COUNT, FRACTION, SEED, EnvConfig, PlayConfig, cross_check, one_of, optional, ranged, registry,
+                     validate)
 from .evaluation import OptimumCache, evaluate
 from .plots import save_ratio_histogram
 from .reporting import breakdown, breakdown_markdown, reference_note, scalar_metrics

@@ -31,7 +31,8 @@ class LinearEGreedyModule(EGreedyModule):
 
 
 class StaircaseEGreedyModule(EGreedyModule):
-    """Seed §3.3: greedy probability ``1 − eps_init`` raised by 0.1 every ``every_episodes`` episodes, floored at ``eps_end``."""
+    """Seed §3.3: greedy probability ``1 − eps_init`` raised by 0.1 every ``every_episodes`` episodes, floored at
+    ``eps_end``."""
 
     def __init__(self, spec, eps_init=1.0, eps_end=0.05, every_episodes=100, **kwargs):
         super().__init__(spec, float(eps_init), float(eps_end), 1, **kwargs)

@@ -165,8 +165,8 @@ class QNetwork(nn.Module):
     """``features`` → MLP (ReLU) → one Q-value per joint action.
 
     With ``agent_ids = n > 0`` the input is per agent, ``(*B, n, ...)``, and agent ``i``'s
-    one-hot index is appended to its features. With ``dueling=True`` the head is split into a state value and advantages,
-    ``Q = V + A − mean(A)`` (Wang et al., 2016): the value of a MAPF state is large
+    one-hot index is appended to its features. With ``dueling=True`` the head is split into a state value and
+    advantages, ``Q = V + A − mean(A)`` (Wang et al., 2016): the value of a MAPF state is large
     next to the differences between joint actions, which a plain head blurs.
 
     With ``branches`` (an :class:`AgentBranches` over ``features``, an :class:`AgentConvFeatures`,

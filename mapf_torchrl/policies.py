@@ -112,7 +112,8 @@ class LoopBreaker(TensorDictModuleBase):
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         here = framed_cells(td["positions"], self.env.width)
         self.visited.append(configuration_key(here, self.num_cells))
-        successors = joint_successors(here, framed_free_cells(td["grid"]), self.env.width, self.joint, self.env.collisions)
+        successors = joint_successors(here, framed_free_cells(td["grid"]), self.env.width, self.joint,
+                                      self.env.collisions)
         keys = configuration_key(successors, self.num_cells)  # (B, 5ⁿ)
         seen = (keys.unsqueeze(-1) == torch.stack(self.visited, -1).unsqueeze(1)).any(-1)
         q = self.joint_values(td)

@@ -69,7 +69,9 @@ _clock = time.perf_counter  # a test's fake clock replaces it
 
 
 def bc_pretrain(cfg, learner, demos, holdout, logger) -> dict:
-    """Behaviour cloning of the learner's actor; returns ``{"steps", "seconds", "loss", "accuracy", "holdout_accuracy"}``.
+    """Behaviour cloning of the learner's actor.
+
+    Returns ``{"steps", "seconds", "loss", "accuracy", "holdout_accuracy"}``.
 
     ``steps`` is the number taken: ``pretrain.steps``, or fewer when ``pretrain.time_limit_s`` ran out first.
     """

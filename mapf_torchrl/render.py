@@ -90,7 +90,8 @@ def _disc(cell: int, radius: float) -> np.ndarray:
 
 
 def _label_mask(cell: int, text: str, box: float) -> np.ndarray | None:
-    """Float (cell, cell) mask of ``text`` in 5x7 digits, scaled to fit a centred ``box`` px square; None if too small."""
+    """Float (cell, cell) mask of ``text`` in 5x7 digits, scaled to fit a centred ``box`` px square; None if too
+    small."""
     width = 6 * len(text) - 1
     scale = int(min(box / width, box / 7))
     if scale < 1:

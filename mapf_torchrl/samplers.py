@@ -1,8 +1,8 @@
 """The replay buffer (the ``replay`` Hydra group: :data:`SAMPLERS`, :func:`make_replay`) and its prioritized sampler.
 
-TorchRL's ``PrioritizedSampler`` gets a pure-torch fallback for its segment trees: TorchRL keeps the priorities of ``PrioritizedSampler`` in C++ segment trees
-(``torchrl._torchrl``). Where that compiled extension does not load — it is built
-against one torch release, and torchrl 0.14.1 beside torch 2.13 is such a case —
+TorchRL's ``PrioritizedSampler`` gets a pure-torch fallback for its segment trees: TorchRL keeps the priorities of
+``PrioritizedSampler`` in C++ segment trees (``torchrl._torchrl``). Where that compiled extension does not load —
+it is built against one torch release, and torchrl 0.14.1 beside torch 2.13 is such a case —
 :class:`PrioritizedSampler` below swaps in :class:`TensorTree`, a flat tensor with
 the same four operations. Sampling, importance weights and priority updates stay
 TorchRL's own code; only the data structure changes (O(N) queries instead of

@@ -99,7 +99,8 @@ def cli_env() -> dict:
     return env
 
 
-def run_cli(module: str, *args: str, cwd: Path, timeout: float = 300, check: bool = True) -> subprocess.CompletedProcess:
+def run_cli(module: str, *args: str, cwd: Path, timeout: float = 300,
+            check: bool = True) -> subprocess.CompletedProcess:
     """``python -m mapf_torchrl.<module> args…`` in ``cwd``; with ``check``, a non-zero exit fails the test."""
     proc = subprocess.run(
         [sys.executable, "-m", f"mapf_torchrl.{module}", *args],

@@ -93,7 +93,10 @@ def test_move_outcomes_agree_with_the_classic_rule():
 
 def test_loop_period_finds_deadlocks_and_livelocks():
     start, a, b = [0, 0], [0, 1], [0, 2]
-    path = lambda *cells: torch.tensor([[c] for c in cells])  # (T + 1, n = 1, 2)
+
+    def path(*cells):
+        return torch.tensor([[c] for c in cells])  # (T + 1, n = 1, 2)
+
     assert int(loop_period(path(start, a, a, a))) == 1  # the last two steps stand still
     assert int(loop_period(path(start, a, b, a, b))) == 2  # (b, a) came two steps before
     assert int(loop_period(path(start, a, b))) == 0

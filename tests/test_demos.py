@@ -320,7 +320,8 @@ def test_delta_states_skip_only_episodes_the_policy_solved_at_the_optimum():
     optimum = [p.sum_of_costs for p in plan_chunk(drawn, cfg)]
     kept = [k for k, prefix in enumerate(prefixes) if prefix is not None]
     # the plans it made are those of the kept configurations (CBS: each at that configuration's optimum)
-    assert [plans[k].sum_of_costs for k in kept] == [p.sum_of_costs for p in plan_chunk([reached[k] for k in kept], cfg)]
+    replanned = plan_chunk([reached[k] for k in kept], cfg)
+    assert [plans[k].sum_of_costs for k in kept] == [p.sum_of_costs for p in replanned]
     assert all(plans[k] is None for k in range(len(drawn)) if k not in kept)
     solved = final["terminated"].squeeze(-1).tolist()
     soc = final["arrival_step"].sum(-1).tolist()
@@ -408,7 +409,7 @@ def test_cosine_schedule_decays_the_rate_and_restores_it_for_rl(tmp_path):
 
 
 def test_bc_time_limit_stops_cloning_and_runs_the_cosine_over_the_seconds(tmp_path, monkeypatch):
-    """pretrain.time_limit_s: a fake clock that ticks 1 s per reading; the schedule follows the seconds, not the steps."""
+    """pretrain.time_limit_s: a fake clock ticking 1 s per reading; the schedule follows the seconds, not the steps."""
     from mapf_torchrl import builders as B
     from mapf_torchrl import pretrain
     from mapf_torchrl.algorithms import get_algo

@@ -29,7 +29,8 @@ def make_env(action_mode: str) -> MAPFEnv:
 
 
 def instance_key(grid, starts, goals) -> tuple:
-    return tuple(np.asarray(x.cpu() if torch.is_tensor(x) else x, dtype=np.int64).tobytes() for x in (grid, starts, goals))
+    return tuple(np.asarray(x.cpu() if torch.is_tensor(x) else x, dtype=np.int64).tobytes()
+                 for x in (grid, starts, goals))
 
 
 def reference_instances(action_mode: str, batches: int) -> list[tuple]:

@@ -31,8 +31,8 @@ def random_envs(num_agents=3, batch=8, seed=0, **kwargs):
 @pytest.mark.parametrize("observation", ["channels", "distance"])
 def test_factored_env_specs(batch_size, observation):
     inst = seed_instance(3)
-    env = MAPFEnv(inst.grid, inst.starts, inst.goals, batch_size=batch_size, observation=observation, action_mode="factored",
-                  action_mask=True, heuristic="bfs", seed=0)
+    env = MAPFEnv(inst.grid, inst.starts, inst.goals, batch_size=batch_size, observation=observation,
+                  action_mode="factored", action_mask=True, heuristic="bfs", seed=0)
     check_env_specs(env, seed=0)
     B_, n = tuple(batch_size), 3
     assert env.action_keys == [("agents", "action")]

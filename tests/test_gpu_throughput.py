@@ -16,8 +16,8 @@ def load_script():
 
 
 def test_without_cuda_it_says_so_and_exits_0(tmp_path):
-    proc = subprocess.run([sys.executable, str(SCRIPT)], cwd=tmp_path, env=cli_env(), capture_output=True, text=True, check=False,
-                          timeout=300)
+    proc = subprocess.run([sys.executable, str(SCRIPT)], cwd=tmp_path, env=cli_env(), capture_output=True, text=True,
+                          check=False, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.strip() == "no CUDA device; nothing to measure"
 

@@ -75,7 +75,8 @@ def test_n_steps_stores_n_step_returns(tmp_path, monkeypatch):
     """With ``n_steps=3`` the buffer holds MultiStep's discounted 3-step rewards and bootstraps 3 steps ahead."""
     stored = []
     extend = TensorDictReplayBuffer.extend
-    monkeypatch.setattr(TensorDictReplayBuffer, "extend", lambda self, td: stored.append(td.clone()) or extend(self, td))
+    monkeypatch.setattr(TensorDictReplayBuffer, "extend",
+                        lambda self, td: stored.append(td.clone()) or extend(self, td))
     short_train(tmp_path, "n_steps=3", "total_frames=512", "updates_per_batch=0")
     (td,) = stored
     steps = td["steps_to_next_obs"].squeeze(-1)

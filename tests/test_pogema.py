@@ -288,7 +288,8 @@ def test_plan_policy_plays_actions_then_stays():
     (["suite=nope", "policy=rule"], r"suite=nope: neither a POGEMA set \(puzzles, random"),
     (["suite=puzzles", "policy=rule", "agents=[5]"], r"no 5-agent instances; its agent counts are 2, 3, 4"),
     (["suite=puzzles", "policy=RUNDIR"], r"policy=RUNDIR: it has no checkpoint.pt"),
-    (["suite=puzzles", "policy=nothing_here"], r"policy=nothing_here: not rule, cbs, lacam, lacam_star, pretrained nor a training run"),
+    (["suite=puzzles", "policy=nothing_here"],
+     r"policy=nothing_here: not rule, cbs, lacam, lacam_star, pretrained nor a training run"),
     (["suite=puzzles"], r"policy=<…> is required"),
     (["suite=BADFILE", "policy=rule"], r"instance file .* is not JSON"),
 ])

@@ -1,4 +1,4 @@
-"""``python -m mapf_torchrl.train`` from outside: outputs, determinism, signals and resume, bad input, sweeps, learning."""
+"""``python -m mapf_torchrl.train`` from outside: outputs, determinism, signals, resume, bad input, sweeps, learning."""
 
 from __future__ import annotations
 
@@ -117,7 +117,8 @@ def start_until_first_batch(tmp_path: Path, run_dir: Path, *extra: str):
         if proc.poll() is not None or time.monotonic() > deadline:
             proc.kill()
             proc.wait()
-            pytest.fail(f"training ended or stalled before its first batch:\n{(tmp_path / 'stderr.txt').read_text()[-3000:]}")
+            stderr = (tmp_path / "stderr.txt").read_text()[-3000:]
+            pytest.fail(f"training ended or stalled before its first batch:\n{stderr}")
         time.sleep(0.1)
     return proc, out, err
 
@@ -237,7 +238,8 @@ BAD_CONFIG = {
     "loop_break_too_many_agents": (["loop_break=true", "algo=vdn", "experiment=random_10x10", "env.num_agents=6"],
                                    ("loop_break", "num_agents=6")),
     "unknown_loop_escape": (["loop_escape=nearest"], ("loop_escape", "nearest")),
-    "distance_prior_without_distance_planes": (["model.distance_prior=0.2"], ("distance_prior", "observation=distance")),
+    "distance_prior_without_distance_planes": (["model.distance_prior=0.2"],
+                                               ("distance_prior", "observation=distance")),
     "no_envs": (["experiment=random_10x10", "env.num_envs=-4"], ("env.num_envs=-4: must be >= 1",)),
     "no_threads": (["threads=0"], ("threads=0: must be >= 1",)),
     "multisync_without_workers": (["collector=multisync", "collector.num_workers=0"], ("collector.num_workers=0",)),

@@ -83,8 +83,8 @@ class Algorithm:
         model_kwargs(cfg.model)  # a model value this model does not read
         if is_local_view(cfg.observation.name) != (cfg.model.name == "comm"):
             raise ValueError(f"observation=fov and model=comm go together (so do fov_priority and comm: the comm "
-                             f"network reads the local views and their scalars), got observation={cfg.observation.name} "
-                             f"model={cfg.model.name}")
+                             f"network reads the local views and their scalars), got "
+                             f"observation={cfg.observation.name} model={cfg.model.name}")
         if cfg.model.name == "comm":
             if cls.action_mode != "factored":
                 raise ValueError(f"observation=fov model=comm act per agent: use algo=iql, vdn or qmix, not "

@@ -236,7 +236,8 @@ def _lower(num_agents: int, device: torch.device) -> torch.Tensor:
     return torch.ones(num_agents, num_agents, dtype=torch.bool, device=device).triu(1).unsqueeze(-1)
 
 
-def _cancel_conflicts(here: torch.Tensor, target: torch.Tensor, going: torch.Tensor, by_index: bool = False) -> torch.Tensor:
+def _cancel_conflicts(here: torch.Tensor, target: torch.Tensor, going: torch.Tensor,
+                      by_index: bool = False) -> torch.Tensor:
     """The agents of ``going`` ``(B, n)`` whose moves ``here -> target`` survive the conflict rules.
 
     With ``by_index`` (POGEMA's rule) a going agent yields only to an agent that ends in its target

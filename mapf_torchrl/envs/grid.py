@@ -152,7 +152,8 @@ def validate_instance(grid, starts, goals) -> Instance:
     labels = component_labels(g)
     for i, (start, goal) in enumerate(zip(s, t)):
         if labels[start[0], start[1]] != labels[goal[0], goal[1]]:
-            raise ValueError(f"agent {i}: goal {tuple(goal.tolist())} is unreachable from start {tuple(start.tolist())}")
+            raise ValueError(f"agent {i}: goal {tuple(goal.tolist())} is unreachable from start "
+                             f"{tuple(start.tolist())}")
     return Instance(g, s, t)
 
 

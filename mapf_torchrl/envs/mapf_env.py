@@ -73,9 +73,9 @@ class MAPFEnv(EnvBase):
     """Centralized multi-agent path finding on a 4-connected grid (seed §2–4).
 
     One joint action per step moves all ``n`` agents under the classic MAPF
-    rules of :mod:`mapf_torchrl.envs.dynamics` (or POGEMA's, with ``collisions="pogema"``); with ``action_mode="factored"`` each agent
-    chooses its own action instead, under TorchRL's multi-agent conventions (an ``"agents"``
-    group), and the same dynamics apply. ``B`` instances step together
+    rules of :mod:`mapf_torchrl.envs.dynamics` (or POGEMA's, with ``collisions="pogema"``); with
+    ``action_mode="factored"`` each agent chooses its own action instead, under TorchRL's multi-agent
+    conventions (an ``"agents"`` group), and the same dynamics apply. ``B`` instances step together
     in one vectorized call; each batch element may hold a different instance
     (random or MovingAI sources), redrawn on its reset.
 
@@ -87,7 +87,8 @@ class MAPFEnv(EnvBase):
         max_steps: episode length before ``truncated``.
         heuristic: name in :data:`~mapf_torchrl.envs.rewards.HEURISTICS`.
         heuristic_weight: scale of the shaping term.
-        gamma: the learner's discount: used by the ``potential`` heuristic, and stepping off a goal costs ``arrival / gamma``.
+        gamma: the learner's discount: used by the ``potential`` heuristic, and stepping off a goal costs
+            ``arrival / gamma``.
         rewards: the seed's reward values.
         max_joint_actions: refuse joint action spaces larger than this.
         source: an :class:`InstanceSource` instead of ``grid/starts/goals``.

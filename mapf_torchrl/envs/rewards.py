@@ -99,7 +99,8 @@ def bfs(x: ShapingInputs) -> torch.Tensor:
 
 @register_heuristic("potential")
 def potential(x: ShapingInputs) -> torch.Tensor:
-    """Potential-based shaping ``γΦ(s′) − Φ(s)`` with ``Φ = −d_bfs`` (Ng et al., 1999): leaves the optimal policy unchanged."""
+    """Potential-based shaping ``γΦ(s′) − Φ(s)`` with ``Φ = −d_bfs`` (Ng et al., 1999): leaves the optimal policy
+    unchanged."""
     return x.bfs_before - x.gamma * x.bfs_after
 
 
