@@ -17,6 +17,9 @@ import sys
 from pathlib import Path
 
 
+BATCH = 256  #: transitions decoded and played at a time
+
+
 def main() -> None:
     try:
         run()
@@ -43,15 +46,21 @@ def run() -> None:
     rows = []
     for path in args.runs:
         run = load_run(path, key="RUN")
+        run.cfg.demos.storage = "memmap"  # read in place, a batch at a time: crowded rounds outgrow memory decoded
         buffer, _, _ = load_demos(args.demos, run.cfg)  # a ValueError where the run reads another observation
         if isinstance(buffer, DemoEnsemble):  # noqa: TRY004 (bad input: a dir of several agent counts)
             raise ValueError(f"{args.demos} holds several agent counts: count one at a time")
-        own = buffer[: manifest["transitions"]]  # its own transitions come first, its bases' after
-        with torch.no_grad():
-            greedy = run.make_actor(B.make_env(run.cfg, num_envs=1))(own.clone())["agents", "action_value"].argmax(-1)
-        differ = greedy != own["agents", "action"]
-        rows.append({"run": path.name, "transitions": len(own), "agent_steps": differ.numel(),
-                     "differ": int(differ.sum()), "transitions_differ": int(differ.any(-1).sum())})
+        actor = run.make_actor(B.make_env(run.cfg, num_envs=1))
+        counts = {"agent_steps": 0, "differ": 0, "transitions_differ": 0}
+        for start in range(0, manifest["transitions"], BATCH):  # its own transitions come first, its bases' after
+            own = buffer[start: min(start + BATCH, manifest["transitions"])]
+            with torch.no_grad():
+                greedy = actor(own.clone())["agents", "action_value"].argmax(-1)
+            differ = greedy != own["agents", "action"]
+            counts["agent_steps"] += differ.numel()
+            counts["differ"] += int(differ.sum())
+            counts["transitions_differ"] += int(differ.any(-1).sum())
+        rows.append({"run": path.name, "transitions": manifest["transitions"], **counts})
     print("| run | transitions | agent-steps | differing agent-steps | transitions with one |")
     print("|---|---:|---:|---:|---:|")
     for r in rows:
