@@ -330,8 +330,8 @@ class DemosConfig:
     #: held out of training, for the accuracy logged (the last transitions: whole instances but one)
     holdout: float = ranged(0.05, between(0, 1, hi_open=True))
     #: memory: the transitions copied into memory; memmap: read in place from the shards on disk (for demonstrations
-    #: larger than memory; the page cache keeps what is read while memory is free)
-    storage: str = ranged("memory", one_of("memory", "memmap"))
+    #: larger than memory; the same samples); auto: memmap where they take over half the memory available
+    storage: str = ranged("auto", one_of("auto", "memory", "memmap"))
     #: DQfD: the fraction of each update's batch drawn from the demonstrations (0: none, no margin term)
     ratio: float = ranged(0.0, PROBABILITY)
     #: the fraction after decay_frames (linear from ratio; null: ratio throughout)

@@ -631,7 +631,8 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer 
     DAgger round, the base's), returned decoded for an accuracy (a list, one per count, where there are
     several); ``None`` at 0. Rewards come scaled by ``reward_scale``, as the learner sees those it collects.
     The manifest is the first dir's. ``demos.storage``: ``memory`` copies the transitions into memory (a
-    ``TensorStorage``), ``memmap`` reads them in place (a :class:`ShardStorage`; never written to).
+    ``TensorStorage``), ``memmap`` reads them in place (a :class:`ShardStorage`; never written to), ``auto``
+    chooses (:func:`storage_kind`); the samples are the same.
 
     Raises:
         ValueError: a dir holds no manifest or no transitions, or was made with another observation, reward,
@@ -660,9 +661,10 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer 
         raise ValueError(f"demos.ratio={cfg.demos.ratio} mixes demonstrations into the run's own batches: they need "
                          f"env.num_agents={cfg.env.num_agents} agents, demos.path={path} has "
                          + ", ".join(map(str, sorted(groups))))
+    kind = storage_kind(cfg.demos.storage, [shard for shards in groups.values() for shard in shards])
     buffers, kept = {}, {}
     for n, shards in groups.items():
-        buffers[n], kept[n] = _buffer(cfg, envs[n], shards, holdout, first["keys"])
+        buffers[n], kept[n] = _buffer(cfg, envs[n], shards, holdout, first["keys"], kind)
     if len(buffers) == 1:
         (n,) = buffers
         return buffers[n], kept[n], first
@@ -670,12 +672,30 @@ def load_demos(path, cfg, holdout: float = 0.0) -> tuple[TensorDictReplayBuffer 
     return DemoEnsemble(buffers), held, first
 
 
-def _buffer(cfg, made_in: dict, shards: list[TensorDict], holdout: float, keys) -> tuple[TensorDictReplayBuffer,
-                                                                                         TensorDict | None]:
+def available_memory() -> int | None:
+    """Bytes of memory a new allocation can take (Linux's ``MemAvailable``); ``None`` where unknown."""
+    try:
+        lines = Path("/proc/meminfo").read_text().splitlines()
+    except OSError:
+        return None
+    return next((int(line.split()[1]) * 1024 for line in lines if line.startswith("MemAvailable:")), None)
+
+
+def storage_kind(storage: str, shards: list[TensorDictBase]) -> str:
+    """``demos.storage`` with ``auto`` resolved: ``memmap`` where the shards take over half the memory available."""
+    if storage != "auto":
+        return storage
+    free = available_memory()
+    return "memmap" if free is not None and sum(shard.bytes() for shard in shards) > free / 2 else "memory"
+
+
+def _buffer(cfg, made_in: dict, shards: list[TensorDict], holdout: float, keys,
+            kind: str) -> tuple[TensorDictReplayBuffer, TensorDict | None]:
     """One agent count's memory-mapped shards as a decoding buffer, less the last ``holdout`` of their transitions
     (returned decoded).
 
     ``made_in``: the env config the transitions were made in (their manifest's), whose codec decodes them.
+    ``kind``: ``memory`` or ``memmap`` (:func:`storage_kind`).
     """
     agents, total = made_in["num_agents"], sum(len(shard) for shard in shards)
     held = int(round(holdout * total))
@@ -690,7 +710,7 @@ def _buffer(cfg, made_in: dict, shards: list[TensorDict], holdout: float, keys) 
     rewards = [k for k in keys if (k if isinstance(k, str) else k[-1]) == "reward"]
     # as the learner sees the rewards it collects
     transform = Compose(*[t for t in (codec, RewardScaling(0.0, cfg.reward_scale, in_keys=rewards)) if t is not None])
-    if cfg.demos.storage == "memmap":
+    if kind == "memmap":
         storage = ShardStorage(shards, total - held)
         kept = ShardStorage(shards).get(slice(total - held, total)) if held else None
     else:  # memory-mapped until torch.cat copies them out: one copy in memory, not two at the peak

@@ -9,6 +9,7 @@ import shutil
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.data import TensorStorage
 
 from conftest import compose_train, refused_in_process, run_cli, tiny
 from mapf_torchrl.cli import compose_config
@@ -101,9 +102,9 @@ def test_memmap_storage_reads_the_shards_in_place_as_the_memory_copy(fov_demos):
     from mapf_torchrl.demos import ShardStorage
 
     cfg, out, manifest = fov_demos
-    memory, held, _ = load_demos(out, cfg, holdout=0.1)
-    on_disk = cfg.copy()
-    on_disk.demos.storage = "memmap"
+    in_memory, on_disk = cfg.copy(), cfg.copy()
+    in_memory.demos.storage, on_disk.demos.storage = "memory", "memmap"
+    memory, held, _ = load_demos(out, in_memory, holdout=0.1)
     mapped, mapped_held, _ = load_demos(out, on_disk, holdout=0.1)
     assert isinstance(mapped.storage, ShardStorage) and len(mapped) == len(memory) < manifest["transitions"]
     assert (mapped_held == held).all()
@@ -129,6 +130,20 @@ def test_memmap_storage_reads_the_shards_in_place_as_the_memory_copy(fov_demos):
     stored = TensorDict.load_memmap(out / manifest["shards"][0]["name"])["next", "agents", "reward"][:4]
     read = mapped._transform(mapped.storage.get(slice(0, 4)))["next", "agents", "reward"]
     assert torch.equal(read, stored * cfg.reward_scale) and not torch.equal(read, stored)
+
+
+def test_auto_storage_reads_in_place_what_takes_over_half_the_memory_available(fov_demos, monkeypatch):
+    from mapf_torchrl import demos
+    from mapf_torchrl.demos import ShardStorage
+
+    cfg, out, manifest = fov_demos
+    assert cfg.demos.storage == "auto"
+    size = sum(TensorDict.load_memmap(out / s["name"]).bytes() for s in manifest["shards"])
+    for free, kind in ((2 * size + 2, TensorStorage), (2 * size - 2, ShardStorage), (None, TensorStorage)):
+        monkeypatch.setattr(demos, "available_memory", lambda free=free: free)
+        rb, _, _ = load_demos(out, cfg)
+        assert type(rb.storage) is kind, free
+    assert demos.available_memory() is None or demos.available_memory() > 0  # this machine's
 
 
 def test_dirs_of_several_agent_counts_load_as_one_ensemble(fov_demos, tmp_path):
