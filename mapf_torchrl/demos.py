@@ -594,6 +594,8 @@ class ShardStorage(Storage):
         order = torch.argsort(shard, stable=True)  # the rows grouped by shard, one read per shard and key
         shards, counts = torch.unique_consecutive(shard[order], return_counts=True)
         local = (flat - self.starts[shard])[order].split(counts.tolist())
+        if not len(flat):  # no rows: the first shard's empty read, for the structure
+            shards, local = torch.zeros(1, dtype=torch.long), [flat]
         back = torch.argsort(order)
         out = TensorDict(batch_size=rows.shape)
         for k, key in enumerate(self.keys):

@@ -113,7 +113,7 @@ def test_memmap_storage_reads_the_shards_in_place_as_the_memory_copy(fov_demos):
     sizes = [s["transitions"] for s in manifest["shards"] if s["transitions"]]
     assert len(sizes) == 3 and n > sizes[0] + sizes[1]  # indices in all three shards
     for index in (0, n - 1, -1, slice(2, sizes[0] + 5), torch.tensor([[n - 1, 0], [sizes[0], sizes[0] - 1]]),
-                  torch.randperm(n)):
+                  torch.randperm(n), slice(3, 3)):
         rows = mapped.storage.get(index)
         assert rows["agents"].batch_size == copy[index]["agents"].batch_size and (rows == copy[index]).all(), index
     with pytest.raises(IndexError):
