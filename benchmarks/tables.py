@@ -482,6 +482,35 @@ def teacher_agreement_table(name: str = "teacher_agreement.json") -> str:
     return "\n".join(lines) + "\n"
 
 
+def teacher_agreement_rounds_table(*names: str) -> str:
+    """RESULTS.md: several rounds' expert actions against the same runs' greedy actions (``teacher_agreement.py``)."""
+    runs = [read_result(name) for name in names]
+    lines = [f"{'; '.join(measured(data) for data in runs)}: each round's own transitions, the agent-steps whose "
+             "demonstrated action is not the run's greedy action:", "",
+             "| round | teacher | run | agent-steps | differing | transitions with one |",
+             "|---|---|---|---:|---:|---:|"]
+    for data in runs:
+        for r in data["rows"]:
+            lines.append(f"| `{Path(data['args']['demos']).name}` | `{data['planner']}` | `{r['run']}` "
+                         f"| {r['agent_steps']:,} | {r['differ'] / r['agent_steps']:.2%} "
+                         f"| {r['transitions_differ'] / r['transitions']:.0%} of {r['transitions']:,} |")
+    return "\n".join(lines) + "\n"
+
+
+def demo_storage_table() -> str:
+    """RESULTS.md: demonstrations copied into memory against read in place (``demo_storage.py``)."""
+    data = read_result("demo_storage.json")
+    first = data["rows"][0]
+    lines = [f"{measured(data)}: {first['transitions']:,} transitions from {len(data['dirs'])} dirs, batches of "
+             f"{first['batch_size']}. Anonymous memory is what the process holds itself; file pages are the shards' "
+             "pages it has read, the page cache's, which the kernel takes back under memory pressure:", "",
+             "| `demos.storage` | load s | anonymous GiB | file pages GiB | peak RSS GiB | ms / sample |",
+             "|---|---:|---:|---:|---:|---:|"]
+    lines += [f"| `{r['storage']}` | {r['load_s']:.1f} | {r['anon_gib']:.1f} | {r['file_gib']:.1f} "
+              f"| {r['peak_rss_gib']:.1f} | {r['ms_per_sample']:.0f} |" for r in data["rows"]]
+    return "\n".join(lines) + "\n"
+
+
 def paired_table(*names: str) -> str:
     """RESULTS.md: each row's SOC beside the joint rule's on the instances both solved (``per_agent_eval.py``).
 
@@ -667,6 +696,8 @@ TABLES = {
          "per_agent_random_10x10_mazero.json", "iql iql-ft1800-maze5-w192-mixed", "iql-ft1800-maze5-w192-mixed"),
         ("+ four `lacam_star` rounds from its states (`iql-ft1800-maze6-w192-mixed`)",
          "per_agent_random_10x10_mazel.json", "iql iql-ft1800-maze6-w192-mixed", "iql-ft1800-maze6-w192-mixed"),
+        ("maze5 + the two `lacam_star` rounds in mazes at 32 and 48 agents (`iql-ft1800-maze7-w192-mixed`)",
+         "per_agent_random_10x10_maze7.json", "iql iql-ft1800-maze7-w192-mixed", "iql-ft1800-maze7-w192-mixed"),
         ("192 wide, CBS/LaCAM teachers (`iql-ft1800-auto4-w192-mixed`)", "per_agent_random_10x10_cbs_rounds.json",
          "iql iql-ft1800-auto4-w192-mixed", "iql-ft1800-auto4-w192-mixed")))),
     "per-agent-mixers:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_mixers.json")),
@@ -847,6 +878,14 @@ TABLES = {
                    ("rounds past the episode's end (above)", "iql-ft1800-maze5-w192-mixed"),
                    ("+ `lacam_star` rounds from its states: mazes at 32, 48, 64 agents, random at 64",
                     "iql-ft1800-maze6-w192-mixed")),
+    "demo-storage:table": (RESULTS_MD, demo_storage_table),
+    "teacher-agreement-lacam-star:table": (RESULTS_MD, lambda: teacher_agreement_rounds_table(
+        *(f"teacher_agreement_{name}.json" for name in ("mazero48", "mazel48", "mazel64", "randl64", "crowd48c")))),
+    **round_tables("maze7", ("per_agent_random_10x10_mazero.json", "per_agent_random_10x10_maze7.json"),
+                   ("rounds past the episode's end (above)", "iql-ft1800-maze5-w192-mixed"),
+                   ("+ the `lacam_star` rounds in mazes at 32 and 48 agents only", "iql-ft1800-maze7-w192-mixed")),
+    "pogema-maze7-vs-maze6:table": (RESULTS_MD, lambda: pogema_paired_table("iql-ft1800-maze6-w192-mixed",
+                                                                           "iql-ft1800-maze7-w192-mixed")),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),
