@@ -1,0 +1,4 @@
+- suite=mazes
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small4rc-w192-mixed
+- reference=none
+- progress=false

@@ -1,0 +1,4 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-ft1800-smallcbs-w192-mixed
+- reference=none
+- progress=false

@@ -1,0 +1,4 @@
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small4r-w192-mixed
+- reference=none
+- progress=false
