@@ -4,8 +4,10 @@ The package ships one such export as ``policy=pretrained`` (``mapf_torchrl/data/
 
     python benchmarks/export_model.py benchmarks/results/pogema/runs/iql-bc-mixed mapf_torchrl/data/pretrained
 
-It refuses a joint network (a ``dqn`` run plays one map size and agent count only) and a model over
-``--max-mb`` (5 MB: the issue's bound on what the package carries). Its MODEL.md is written by hand.
+``--results`` also copies the run's ``eval.json`` and ``learning_curve.png``: what ``tables.py`` reads of a run
+committed under ``benchmarks/results/pogema/runs``. It refuses a joint network (a ``dqn`` run plays one map size
+and agent count only) and a model over ``--max-mb`` (5 MB: the issue's bound on what the package carries). Its
+MODEL.md is written by hand.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ def main() -> None:
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("out_dir", type=Path)
     parser.add_argument("--max-mb", type=float, default=5.0)
+    parser.add_argument("--results", action="store_true", help="also copy the run's eval.json and learning curve")
     args = parser.parse_args()
     from mapf_torchrl.runs import export_run, load_run
 
@@ -30,7 +33,7 @@ def main() -> None:
         weights = sum(t.numel() * t.element_size() for t in run.checkpoint["actor"].values()) / 1e6
         if weights > args.max_mb:
             raise ValueError(f"its weights are {weights:.2f} MB, over --max-mb {args.max_mb}")
-        path = export_run(args.run_dir, args.out_dir)
+        path = export_run(args.run_dir, args.out_dir, with_results=args.results)
     except ValueError as e:
         sys.exit(f"error: {e}")
     mb = path.stat().st_size / 1e6

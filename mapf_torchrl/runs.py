@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import shutil
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -20,7 +21,7 @@ from . import builders as B
 from .algorithms import Algorithm, get_algo
 from .checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
 from .config import TrainConfig
-from .utils import write_text_atomic
+from .utils import atomic_path, write_text_atomic
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,11 +142,17 @@ def init_from(learner, source: str | Path) -> Run:
     return run
 
 
-def export_run(run_dir: str | Path, out_dir: str | Path, key: str = "run_dir") -> Path:
+#: What a run writes about itself at its end, which ``export_run(..., with_results=True)`` carries along.
+RESULT_FILES = ("eval.json", "learning_curve.png")
+
+
+def export_run(run_dir: str | Path, out_dir: str | Path, key: str = "run_dir", with_results: bool = False) -> Path:
     """Write what playing a run needs (its actor's weights, config, counters, curve) into ``out_dir``.
 
     ``out_dir/checkpoint.pt`` loads with :func:`load_run` like the run itself, at about a quarter of
-    its size; ``out_dir/config.yaml`` is the run's composed config. Both are written atomically.
+    its size; ``out_dir/config.yaml`` is the run's composed config. ``with_results`` also copies the run's
+    :data:`RESULT_FILES` that exist (what ``benchmarks/tables.py`` reads of a committed run). All are written
+    atomically.
 
     Raises:
         ValueError: ``run_dir`` is no run (:func:`load_run`), or ``out_dir`` is ``run_dir`` itself.
@@ -157,4 +164,8 @@ def export_run(run_dir: str | Path, out_dir: str | Path, key: str = "run_dir") -
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out, {k: run.checkpoint[k] for k in PLAY_KEYS if k in run.checkpoint})
     write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(run.checkpoint["config"]))
+    for name in RESULT_FILES if with_results else ():
+        if (run.run_dir / name).is_file():
+            with atomic_path(out / name) as tmp:
+                shutil.copyfile(run.run_dir / name, tmp)
     return out / CHECKPOINT

@@ -14,7 +14,7 @@ from hydra import compose, initialize_config_dir
 from conftest import compose_train, run_cli, tiny
 from mapf_torchrl.cli import CONFIG_DIR, compose_config
 from mapf_torchrl.evaluate import check_run_dir, run_evaluation
-from mapf_torchrl.runs import PLAY_KEYS, PRETRAINED_DIR, export_run, load_run, policy_dir
+from mapf_torchrl.runs import PLAY_KEYS, PRETRAINED_DIR, RESULT_FILES, export_run, load_run, policy_dir
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The committed run the package's model was exported from (its MODEL.md says how it was trained).
@@ -63,6 +63,15 @@ def test_export_round_trip_and_refusals(tmp_path):
     with pytest.raises(ValueError, match="no such run directory"):
         export_run(tmp_path / "nothing", tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def test_export_with_results_carries_the_runs_own_evaluation(tmp_path):
+    """What tables.py reads of a committed run comes along, byte for byte; without the flag it stays behind."""
+    export_run(SHIPPED_FROM, tmp_path / "plain")
+    export_run(SHIPPED_FROM, tmp_path / "full", with_results=True)
+    assert not (tmp_path / "plain" / "eval.json").exists()
+    for name in RESULT_FILES:
+        assert (tmp_path / "full" / name).read_bytes() == (SHIPPED_FROM / name).read_bytes()
 
 
 def test_pretrained_plays_the_committed_puzzle_rows(tmp_path):
