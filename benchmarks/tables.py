@@ -892,9 +892,12 @@ TABLES = {
                                                                            "iql-ft1800-maze7-w192-mixed")),
     "per-agent-small:table": (RESULTS_MD, lambda: per_agent_table(
         "per_agent_random_10x10_mazero.json", "per_agent_random_10x10_small.json",
+        "per_agent_random_10x10_small_s1.json",
         only={"per_agent_random_10x10_mazero.json": ("rule (joint)", "rule (independent)",
-                                                     "iql iql-ft1800-maze5-w192-mixed")})),
+                                                     "iql iql-ft1800-maze5-w192-mixed"),
+              "per_agent_random_10x10_small_s1.json": ("iql iql-ft1800-small4r-w192-mixed-s1",)})),
     "per-agent-small-paired:table": (RESULTS_MD, lambda: paired_table("per_agent_random_10x10_small.json")),
+    "per-agent-small-s1-paired:table": (RESULTS_MD, lambda: paired_table("per_agent_random_10x10_small_s1.json")),
     "pogema-small:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("rounds past the episode's end (above)", "iql-ft1800-maze5-w192-mixed"),
         ("+ CBS at 3, 4 and 6 agents and its shielded moves at 8", "iql-ft1800-small-w192-mixed"),
