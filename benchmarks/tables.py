@@ -29,12 +29,16 @@ ROOT = Path(__file__).resolve().parent.parent
 RESULTS_DIR = ROOT / "benchmarks" / "results"
 POGEMA_RESULTS = RESULTS_DIR / "pogema"
 README = ROOT / "README.md"
+MODEL_MD = ROOT / "mapf_torchrl" / "data" / "pretrained" / "MODEL.md"
 RESULTS_MD = ROOT / "benchmarks" / "RESULTS.md"
 #: Published rows shown in the README's compact table (RESULTS.md shows them all).
 README_PUBLISHED = ("LaCAM", "SCRIMP", "DCC", "MAPF-GPT-DDG-2M", "MAPF-GPT-2M", "QPLEX", "IQL")
 #: Our policies in the README's headline table, pure and with each execution option (RESULTS.md shows every run):
 #: the shipped per-agent model (``policy=pretrained``), the seed's joint dqn, the no-learning rule, our planners.
-SHIPPED_RUN = "iql-ft-dagger2-mixed"  #: the run ``policy=pretrained`` was exported from (its MODEL.md)
+SHIPPED_RUN = "iql-ft1800-small5i-w192-mixed"  #: the run ``policy=pretrained`` was exported from (its MODEL.md)
+SHIPPED_HELD_OUT = "per_agent_random_10x10_small5.json"  #: its ``per_agent_eval.py`` rows (held-out random 10×10)
+#: The models shipped before it: (run, its ``per_agent_eval.py`` rows, when it was shipped).
+PREVIOUS_SHIPPED = (("iql-ft-dagger2-mixed", "per_agent_random_10x10_fine_tune.json", "2026-12-20 – 24"),)
 README_POLICIES = (SHIPPED_RUN, "dqn-bc-small", "rule", "lacam", "lacam_star")
 
 
@@ -299,6 +303,34 @@ def standing_table(rows: tuple[tuple[str, str, str, str | None], ...], agents=(2
     return (";\n".join(captions) + ". Pure greedy policies, success / SOC over the CBS optimum; the POGEMA column "
             f"sums the pure CSR over {sum(len(counts[s]) for s in sets)} agent counts of `"
             + "`, `".join(sets) + "`, the published rows' over the same instances:\n\n" + "\n".join(lines) + "\n")
+
+
+def lineage_table(run: str | None = None) -> str:
+    """MODEL.md: the chain of committed runs behind ``run`` (default the shipped one), each started from the one
+    above it (``init=``): its demonstration sets, their transitions, its cloning steps, rate and minutes."""
+    chain, name = [], run or SHIPPED_RUN
+    while name is not None:
+        run_dir = POGEMA_RESULTS / "runs" / name
+        if not run_dir.is_dir():
+            raise SystemExit(f"error: {run_dir.relative_to(ROOT)}: no committed run (the init= of the one after it)")
+        config = yaml.safe_load(read_path(run_dir / "config.yaml"))
+        chain.append((name, config, json.loads(read_path(run_dir / "eval.json"))))
+        init = config.get("init")
+        name = None if init in (None, "pretrained") else Path(init).name
+    lines = ["| step | run (`benchmarks/results/pogema/runs/…`) | demonstration sets | transitions | BC steps | rate "
+             "| cloning |", "|---:|---|---|---:|---:|---|---:|"]
+    for k, (name, config, result) in enumerate(reversed(chain), 1):
+        sets = config["demos"]["path"]
+        sets = ", ".join(f"`{Path(d).name}`" for d in (sets if isinstance(sets, list) else [sets]))
+        schedule = config.get("pretrain", {}).get("schedule", "constant")
+        lines.append(f"| {k} | `{name}` | {sets} | {result['demo_transitions']:,} | {result['pretrain_steps']:,} | "
+                     f"{config['lr']:g}, {schedule} | {result['pretrain_s'] / 60:.0f} min |")
+    minutes = sum(result["pretrain_s"] for _, _, result in chain) / 60
+    first = chain[-1][1].get("init")
+    start = "from random weights" if first is None else f"from `init={first}`"
+    return ("\n".join(lines) + f"\n\n{len(chain)} runs, the first {start}; {minutes:.0f} minutes of cloning in all "
+            "(each run's `eval.json`). 5 % of each run's transitions are held out, so the counts are 95 % of the "
+            "sets' sizes.\n")
 
 
 def throughput_table() -> str:
@@ -673,6 +705,12 @@ def round_tables(name: str, files: tuple[str, str], base: tuple[str, str], new: 
 
 #: Marker name: (the file it is in, its renderer).
 TABLES = {
+    "lineage:table": (MODEL_MD, lineage_table),
+    "model-standing:table": (MODEL_MD, lambda: standing_table((
+        ("the no-learning rule (`joint` up to 5 agents)", "per_agent_random_10x10_wider.json", "rule (joint)", "rule"),
+        *((f"shipped {when} (`{run}`)", held_out, f"iql {run}", run) for run, held_out, when in PREVIOUS_SHIPPED
+          if run != SHIPPED_RUN),
+        (f"this model (`{SHIPPED_RUN}`)", SHIPPED_HELD_OUT, f"iql {SHIPPED_RUN}", SHIPPED_RUN)))),
     "pogema:table": (README, lambda: pogema_readme(load_runs())),
     "pogema:results": (RESULTS_MD, lambda: pogema_results(load_runs())),
     "throughput:table": (README, throughput_table),
@@ -680,12 +718,10 @@ TABLES = {
     "update-cost:table": (RESULTS_MD, update_cost_table),
     "compile-cost:table": (README, compile_cost_table),
     "per-agent:table": (README, lambda: per_agent_table(
-        "per_agent_random_10x10.json", "per_agent_random_10x10_fine_tune.json",
-        only={"per_agent_random_10x10_fine_tune.json": (f"iql {SHIPPED_RUN}",)})),
+        "per_agent_random_10x10.json", SHIPPED_HELD_OUT, only={SHIPPED_HELD_OUT: (f"iql {SHIPPED_RUN}",)})),
     "per-agent-standing:table": (README, lambda: standing_table((
         ("the no-learning rule (`joint` up to 5 agents)", "per_agent_random_10x10_wider.json", "rule (joint)", "rule"),
-        (f"the shipped model (`{SHIPPED_RUN}`)", "per_agent_random_10x10_fine_tune.json", f"iql {SHIPPED_RUN}",
-         SHIPPED_RUN),
+        *((f"shipped {when} (`{run}`)", held_out, f"iql {run}", run) for run, held_out, when in PREVIOUS_SHIPPED),
         ("192 wide, furthest-first then shielded teachers (`iql-ft1800-sh7-w192-mixed`)",
          "per_agent_random_10x10_wider.json", "iql iql-ft1800-sh7-w192-mixed", "iql-ft1800-sh7-w192-mixed"),
         ("the same + an eighth round, three in crowds and four in mazes (`iql-ft1800-maze3-w192-mixed`)",
@@ -702,6 +738,10 @@ TABLES = {
          "per_agent_random_10x10_small.json", "iql iql-ft1800-small4r-w192-mixed", "iql-ft1800-small4r-w192-mixed"),
         ("the same + its shielded moves in crowds and mazes (`iql-ft1800-small4rc-w192-mixed`)",
          "per_agent_random_10x10_small.json", "iql iql-ft1800-small4rc-w192-mixed", "iql-ft1800-small4rc-w192-mixed"),
+        ("maze5 + those sets + a second round of each from small4rc's states (`iql-ft1800-small5-w192-mixed`)",
+         "per_agent_random_10x10_small5.json", "iql iql-ft1800-small5-w192-mixed", "iql-ft1800-small5-w192-mixed"),
+        (f"**the shipped model**: the same sets from small4rc's weights (`{SHIPPED_RUN}`)", SHIPPED_HELD_OUT,
+         f"iql {SHIPPED_RUN}", SHIPPED_RUN),
         ("192 wide, CBS/LaCAM teachers (`iql-ft1800-auto4-w192-mixed`)", "per_agent_random_10x10_cbs_rounds.json",
          "iql iql-ft1800-auto4-w192-mixed", "iql-ft1800-auto4-w192-mixed")))),
     "per-agent-mixers:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_mixers.json")),
@@ -905,6 +945,19 @@ TABLES = {
         ("the same + its shielded moves in crowds and mazes", "iql-ft1800-small4rc-w192-mixed")))),
     "pogema-small-paired:table": (RESULTS_MD, lambda: pogema_paired_table("iql-ft1800-maze5-w192-mixed",
                                                                          "iql-ft1800-small4rc-w192-mixed")),
+    "per-agent-small5:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_small.json", "per_agent_random_10x10_small5.json",
+        only={"per_agent_random_10x10_small.json": ("rule (joint)", "rule (independent)",
+                                                    "iql iql-ft1800-small4r-w192-mixed",
+                                                    "iql iql-ft1800-small4rc-w192-mixed")})),
+    "per-agent-small5-paired:table": (RESULTS_MD, lambda: paired_table("per_agent_random_10x10_small5.json")),
+    "pogema-small5:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("maze5 + CBS at 3 and 4 agents, its shielded moves at 8, in crowds and mazes (above)",
+         "iql-ft1800-small4rc-w192-mixed"),
+        ("maze5 + those sets + a second round of each, from small4rc's states", "iql-ft1800-small5-w192-mixed"),
+        ("the same sets, from small4rc's weights", "iql-ft1800-small5i-w192-mixed")))),
+    "pogema-small5-paired:table": (RESULTS_MD, lambda: pogema_paired_table("iql-ft1800-small4rc-w192-mixed",
+                                                                          "iql-ft1800-small5i-w192-mixed")),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

@@ -128,18 +128,36 @@ def init_from(learner, source: str | Path) -> Run:
     """Load ``source``'s network weights (a run dir, or ``pretrained``) into ``learner``'s actor and target.
 
     Raises:
-        ValueError: ``source`` is no run (:func:`load_run`), or its network is not the one ``learner`` builds.
+        ValueError: ``source`` is no run (:func:`load_run`), or its network is not the one ``learner`` builds
+            (naming the algo, observation and model options that differ).
     """
     run = load_run(policy_dir(source), key="init")
     try:
         learner.actor.load_state_dict(run.checkpoint["actor"])
     except RuntimeError:
         c = run.cfg
+        differ = network_differences(c, learner.cfg) if learner.cfg is not None else []
         raise ValueError(f"init={source}: its network (algo={c.algo.name}, observation={c.observation.name}, "
                          f"model={c.model.name}) is not the one this run builds: give the same algo, observation "
-                         "and model options") from None
+                         "and model options" + (f"; it has {', '.join(differ)}" if differ else "")) from None
     learner.sync_target()
     return run
+
+
+def network_differences(source: DictConfig, cfg: DictConfig) -> list[str]:
+    """The ``algo.name`` and ``observation``/``model`` options where ``source`` differs from ``cfg``, each as the
+    override that would give ``source``'s value: ``model.hidden=[192] (this run [64])``."""
+    def flat(c: DictConfig) -> dict:
+        return {"algo.name": c.algo.name,
+                **{f"{group}.{k}": v for group in ("observation", "model")
+                   for k, v in OmegaConf.to_container(c[group], resolve=True).items()}}
+
+    theirs, ours = flat(source), flat(cfg)
+    return [f"{k}={_value(theirs[k])} (this run {_value(ours.get(k))})" for k in theirs if theirs[k] != ours.get(k)]
+
+
+def _value(v) -> str:
+    return "null" if v is None else str(v).replace(" ", "") if isinstance(v, list) else str(v)
 
 
 #: What a run writes about itself at its end, which ``export_run(..., with_results=True)`` carries along.

@@ -18,9 +18,16 @@ from mapf_torchrl.runs import PLAY_KEYS, PRETRAINED_DIR, RESULT_FILES, export_ru
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The committed run the package's model was exported from (its MODEL.md says how it was trained).
-SHIPPED_FROM = ROOT / "benchmarks" / "results" / "pogema" / "runs" / "iql-ft-dagger2-mixed"
+POGEMA_RESULTS = ROOT / "benchmarks" / "results" / "pogema"
+SHIPPED_FROM = POGEMA_RESULTS / "runs" / "iql-ft1800-small5i-w192-mixed"
 #: Its committed POGEMA result (the README's row), played before the export.
-SHIPPED_PUZZLES = ROOT / "benchmarks" / "results" / "pogema" / "puzzles-iql-ft-dagger2-mixed" / "benchmark.json"
+SHIPPED_PUZZLES = POGEMA_RESULTS / f"puzzles-{SHIPPED_FROM.name}" / "benchmark.json"
+
+
+def shipped_network() -> tuple[str, ...]:
+    """The overrides that build the shipped model's network on ``experiment=random_mixed`` (what ``init=`` needs)."""
+    model = load_run(PRETRAINED_DIR).cfg.model
+    return f"model.hidden=[{','.join(map(str, model.hidden))}]", f"model.conv_channels={model.conv_channels}"
 
 
 def test_shipped_model_is_the_committed_run_with_only_what_playing_needs():
@@ -121,7 +128,7 @@ def test_init_starts_a_new_run_from_the_shipped_weights():
     from mapf_torchrl.algorithms import get_algo
     from mapf_torchrl.runs import init_from
 
-    cfg = compose_train("experiment=random_mixed", "init=pretrained")
+    cfg = compose_train("experiment=random_mixed", "init=pretrained", *shipped_network())
     learner = get_algo(cfg).build(B.make_env(cfg, num_envs=1))
     shipped = load_run(PRETRAINED_DIR).checkpoint["actor"]
     assert not all(torch.equal(w, shipped[k]) for k, w in learner.actor.state_dict().items())
@@ -137,9 +144,9 @@ def test_a_run_from_init_writes_its_config_and_starts_from_the_weights(tmp_path)
     """init=pretrained, no updates: the run writes its config (what resume= reads) and keeps the shipped weights."""
     from mapf_torchrl.train import train
 
-    train(compose_train("experiment=random_mixed", "init=pretrained", *tiny("updates_per_batch=0", "env.num_envs=4",
-                        "frames_per_batch=64", "total_frames=64", "env.num_agents=2", "cbs_time_limit=1")),
-          tmp_path / "run")
+    small = tiny("updates_per_batch=0", "env.num_envs=4", "frames_per_batch=64", "total_frames=64", "env.num_agents=2",
+                 "cbs_time_limit=1")
+    train(compose_train("experiment=random_mixed", "init=pretrained", *shipped_network(), *small), tmp_path / "run")
     assert OmegaConf.load(tmp_path / "run" / "config.yaml").init == "pretrained"
     shipped, ran = load_run(PRETRAINED_DIR).checkpoint["actor"], load_run(tmp_path / "run").checkpoint["actor"]
     assert all(torch.equal(w, shipped[k]) for k, w in ran.items())
@@ -157,6 +164,20 @@ def test_init_refusals(overrides, needle, tmp_path):
     with pytest.raises(ValueError, match=needle):
         train(compose_train(*overrides), tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_init_refusal_names_the_network_options_that_differ(tmp_path):
+    """A width that does not fit: the error gives the override that would (and this run's value beside it)."""
+    from mapf_torchrl.runs import network_differences
+    from mapf_torchrl.train import train
+
+    shipped = load_run(PRETRAINED_DIR).cfg
+    channels = shipped.model.conv_channels
+    other = compose_train("experiment=random_mixed", "init=pretrained", f"model.conv_channels={channels + 8}")
+    with pytest.raises(ValueError, match=rf"; it has .*model\.conv_channels={channels} \(this run {channels + 8}\)"):
+        train(other, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+    assert network_differences(shipped, shipped) == []
 
 
 def test_comm_cost_times_the_shipped_network_and_refuses_another_radius(tmp_path, capsys):

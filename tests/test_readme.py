@@ -34,7 +34,8 @@ def test_readme_shows_the_ci_commands_verbatim():
 
 
 def test_tables_match_the_committed_results():
-    """README.md's and RESULTS.md's generated tables are what benchmarks/tables.py makes of benchmarks/results."""
+    """README.md's, RESULTS.md's and MODEL.md's generated tables are what benchmarks/tables.py makes of
+    benchmarks/results."""
     import subprocess
     import sys
 
@@ -44,13 +45,13 @@ def test_tables_match_the_committed_results():
 
 
 def test_every_table_marker_has_a_renderer_and_its_results_file_is_committed():
-    """Each <!-- name --> … <!-- /name --> block in README.md / RESULTS.md is one of benchmarks/tables.py's
-    TABLES, and every results file it reads is tracked by git (not ignored scratch output)."""
+    """Each <!-- name --> … <!-- /name --> block in README.md / RESULTS.md / the shipped model's MODEL.md is one of
+    benchmarks/tables.py's TABLES, and every results file it reads is tracked by git (not ignored scratch output)."""
     import re
     import subprocess
 
     tables = load_tables()
-    for path in (ROOT / "README.md", ROOT / "benchmarks" / "RESULTS.md"):
+    for path in (ROOT / "README.md", ROOT / "benchmarks" / "RESULTS.md", tables.MODEL_MD):
         names = re.findall(r"<!-- /([\w:-]+) -->", path.read_text())
         assert names, path
         for name in names:

@@ -175,7 +175,7 @@ class Algorithm:
                        torch.optim.Adam(loss.parameters(), lr=cfg.lr, capturable=cfg.compile.cudagraphs),
                        make_replay(cfg.replay, env.device, compact_observations(env, keys)), keys,
                        multistep=multistep, max_grad_norm=cfg.max_grad_norm,
-                       prioritized=cfg.replay.name == "prioritized")
+                       prioritized=cfg.replay.name == "prioritized", cfg=cfg)
 
 
 def compact_observations(env, keys) -> CompactObservations | CompactFov | None:
@@ -206,6 +206,7 @@ class Learner:
     demos: object = None  #: DQfD: a buffer of demonstrations mixed into each sample (``demo_ratio`` of it)
     demo_ratio: float = 0.0
     terms: dict = dataclasses.field(default_factory=dict)  #: the last update's loss terms besides ``loss``
+    cfg: object = None  #: the training config it was built from
 
     @property
     def policy(self) -> TensorDictSequential:

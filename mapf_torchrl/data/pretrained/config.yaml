@@ -39,7 +39,7 @@ heuristic:
 model:
   name: comm
   hidden:
-  - 64
+  - 192
   input: onehot
   init_std: null
   channels: []
@@ -52,7 +52,7 @@ model:
   comm_radius: null
   max_neighbours: 8
   heads: 4
-  conv_channels: 32
+  conv_channels: 64
 exploration:
   name: linear
   eps_init: 1.0
@@ -79,13 +79,28 @@ collector:
   num_workers: 2
 pretrain:
   name: bc
-  steps: 3600
+  steps: 1800
   batch_size: 256
   schedule: cosine
+  time_limit_s: null
   log_interval: 100
 demos:
-  path: /work/runs/demos_mixed_dagger2
+  path:
+  - /work/runs/demos/small4
+  - /work/runs/demos/small3
+  - /work/runs/demos/small4d
+  - /work/runs/demos/small3d
+  - /work/runs/demos/sh8self
+  - /work/runs/demos/sh8self2
+  - /work/runs/demos/sh48self
+  - /work/runs/demos/shmaze32self
+  - /work/runs/demos/r2c4
+  - /work/runs/demos/r2c3
+  - /work/runs/demos/r2s8
+  - /work/runs/demos/r2s48
+  - /work/runs/demos/r2sm32
   holdout: 0.05
+  storage: memmap
   ratio: 0.0
   ratio_final: null
   decay_frames: 0
@@ -116,6 +131,6 @@ stop_soc_ratio: 1.03
 stop_success_rate: 0.99
 time_limit_s: 1800.0
 checkpoint_interval: 51200
-progress: true
+progress: false
 resume: null
-init: pretrained
+init: benchmarks/results/pogema/runs/iql-ft1800-small4rc-w192-mixed

@@ -1,0 +1,4 @@
+- reference=none
+- progress=false
+- suite=mazes
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small5-w192-mixed

@@ -1,0 +1,5 @@
+- progress=false
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small5i-w192-mixed
+- suite=mazes
+- shield=pibt
+- reference=none

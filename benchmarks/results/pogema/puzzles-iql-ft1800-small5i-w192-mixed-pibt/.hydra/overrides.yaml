@@ -1,0 +1,4 @@
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small5i-w192-mixed
+- shield=pibt
+- progress=false

@@ -1,0 +1,4 @@
+- progress=false
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small5i-w192-mixed
+- suite=random
+- shield=pibt
