@@ -711,6 +711,7 @@ TABLES = {
         *((f"shipped {when} (`{run}`)", held_out, f"iql {run}", run) for run, held_out, when in PREVIOUS_SHIPPED
           if run != SHIPPED_RUN),
         (f"this model (`{SHIPPED_RUN}`)", SHIPPED_HELD_OUT, f"iql {SHIPPED_RUN}", SHIPPED_RUN)))),
+    "model-cost:table": (MODEL_MD, lambda: comm_cost_table("comm_cost_pretrained.json")),
     "pogema:table": (README, lambda: pogema_readme(load_runs())),
     "pogema:results": (RESULTS_MD, lambda: pogema_results(load_runs())),
     "throughput:table": (README, throughput_table),
