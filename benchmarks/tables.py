@@ -948,15 +948,19 @@ TABLES = {
                                                                          "iql-ft1800-small4rc-w192-mixed")),
     "per-agent-small5:table": (RESULTS_MD, lambda: per_agent_table(
         "per_agent_random_10x10_small.json", "per_agent_random_10x10_small5.json",
-        only={"per_agent_random_10x10_small.json": ("rule (joint)", "rule (independent)",
+        "per_agent_random_10x10_small5_s1.json",
+        only={"per_agent_random_10x10_small5_s1.json": ("iql iql-ft1800-small5i-w192-mixed-s1",),
+              "per_agent_random_10x10_small.json": ("rule (joint)", "rule (independent)",
                                                     "iql iql-ft1800-small4r-w192-mixed",
                                                     "iql iql-ft1800-small4rc-w192-mixed")})),
+    "per-agent-small5-s1-paired:table": (RESULTS_MD, lambda: paired_table("per_agent_random_10x10_small5_s1.json")),
     "per-agent-small5-paired:table": (RESULTS_MD, lambda: paired_table("per_agent_random_10x10_small5.json")),
     "pogema-small5:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("maze5 + CBS at 3 and 4 agents, its shielded moves at 8, in crowds and mazes (above)",
          "iql-ft1800-small4rc-w192-mixed"),
         ("maze5 + those sets + a second round of each, from small4rc's states", "iql-ft1800-small5-w192-mixed"),
-        ("the same sets, from small4rc's weights", "iql-ft1800-small5i-w192-mixed")))),
+        ("the same sets, from small4rc's weights", "iql-ft1800-small5i-w192-mixed"),
+        ("the same, `seed=1`", "iql-ft1800-small5i-w192-mixed-s1")))),
     "pogema-small5-paired:table": (RESULTS_MD, lambda: pogema_paired_table("iql-ft1800-small4rc-w192-mixed",
                                                                           "iql-ft1800-small5i-w192-mixed")),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((

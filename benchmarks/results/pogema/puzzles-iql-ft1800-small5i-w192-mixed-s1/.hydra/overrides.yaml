@@ -1,0 +1,4 @@
+- reference=none
+- progress=false
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small5i-w192-mixed-s1
+- suite=puzzles
