@@ -39,6 +39,12 @@ SHIPPED_RUN = "iql-ft1800-small5i-w192-mixed"  #: the run ``policy=pretrained`` 
 SHIPPED_HELD_OUT = "per_agent_random_10x10_small5.json"  #: its ``per_agent_eval.py`` rows (held-out random 10×10)
 #: The models shipped before it: (run, its ``per_agent_eval.py`` rows, when it was shipped).
 PREVIOUS_SHIPPED = (("iql-ft-dagger2-mixed", "per_agent_random_10x10_fine_tune.json", "2026-12-20 – 24"),)
+
+
+def previous_shipped_rows() -> tuple[tuple[str, str, str, str], ...]:
+    """:func:`standing_table` rows of the models shipped before the current one."""
+    return tuple((f"shipped {when} (`{run}`)", held_out, f"iql {run}", run) for run, held_out, when in PREVIOUS_SHIPPED
+                 if run != SHIPPED_RUN)
 README_POLICIES = (SHIPPED_RUN, "dqn-bc-small", "rule", "lacam", "lacam_star")
 
 
@@ -305,6 +311,11 @@ def standing_table(rows: tuple[tuple[str, str, str, str | None], ...], agents=(2
             + "`, `".join(sets) + "`, the published rows' over the same instances:\n\n" + "\n".join(lines) + "\n")
 
 
+def read_run(run_dir: Path) -> tuple[dict, dict]:
+    """A committed run's composed config and its ``eval.json`` (recorded like :func:`read_result`'s)."""
+    return yaml.safe_load(read_path(run_dir / "config.yaml")), json.loads(read_path(run_dir / "eval.json"))
+
+
 def lineage_table(run: str | None = None) -> str:
     """MODEL.md: the chain of committed runs behind ``run`` (default the shipped one), each started from the one
     above it (``init=``): its demonstration sets, their transitions, its cloning steps, rate and minutes."""
@@ -313,8 +324,8 @@ def lineage_table(run: str | None = None) -> str:
         run_dir = POGEMA_RESULTS / "runs" / name
         if not run_dir.is_dir():
             raise SystemExit(f"error: {run_dir.relative_to(ROOT)}: no committed run (the init= of the one after it)")
-        config = yaml.safe_load(read_path(run_dir / "config.yaml"))
-        chain.append((name, config, json.loads(read_path(run_dir / "eval.json"))))
+        config, result = read_run(run_dir)
+        chain.append((name, config, result))
         init = config.get("init")
         name = None if init in (None, "pretrained") else Path(init).name
     lines = ["| step | run (`benchmarks/results/pogema/runs/…`) | demonstration sets | transitions | BC steps | rate "
@@ -419,7 +430,7 @@ def per_agent_table(*names: str, only: dict[str, tuple[str, ...]] | None = None)
 
     def how(policy: str, r: dict, data: dict) -> str:
         run_dir = ROOT / next(d for d in data["args"]["runs"] if Path(d).name == r["run"])
-        run, config = json.loads(read_path(run_dir / "eval.json")), yaml.safe_load(read_path(run_dir / "config.yaml"))
+        config, run = read_run(run_dir)
         schedule = config.get("pretrain", {}).get("schedule", "constant")
         start = f"from init={config['init']}, " if config.get("init") else ""
         bc = (f"{start}BC {run['pretrain_steps']:,} steps{'' if schedule == 'constant' else f' ({schedule} rate)'} on "
@@ -708,8 +719,7 @@ TABLES = {
     "lineage:table": (MODEL_MD, lineage_table),
     "model-standing:table": (MODEL_MD, lambda: standing_table((
         ("the no-learning rule (`joint` up to 5 agents)", "per_agent_random_10x10_wider.json", "rule (joint)", "rule"),
-        *((f"shipped {when} (`{run}`)", held_out, f"iql {run}", run) for run, held_out, when in PREVIOUS_SHIPPED
-          if run != SHIPPED_RUN),
+        *previous_shipped_rows(),
         (f"this model (`{SHIPPED_RUN}`)", SHIPPED_HELD_OUT, f"iql {SHIPPED_RUN}", SHIPPED_RUN)))),
     "model-cost:table": (MODEL_MD, lambda: comm_cost_table("comm_cost_pretrained.json")),
     "pogema:table": (README, lambda: pogema_readme(load_runs())),
@@ -722,7 +732,7 @@ TABLES = {
         "per_agent_random_10x10.json", SHIPPED_HELD_OUT, only={SHIPPED_HELD_OUT: (f"iql {SHIPPED_RUN}",)})),
     "per-agent-standing:table": (README, lambda: standing_table((
         ("the no-learning rule (`joint` up to 5 agents)", "per_agent_random_10x10_wider.json", "rule (joint)", "rule"),
-        *((f"shipped {when} (`{run}`)", held_out, f"iql {run}", run) for run, held_out, when in PREVIOUS_SHIPPED),
+        *previous_shipped_rows(),
         ("192 wide, furthest-first then shielded teachers (`iql-ft1800-sh7-w192-mixed`)",
          "per_agent_random_10x10_wider.json", "iql iql-ft1800-sh7-w192-mixed", "iql-ft1800-sh7-w192-mixed"),
         ("the same + an eighth round, three in crowds and four in mazes (`iql-ft1800-maze3-w192-mixed`)",
