@@ -99,6 +99,13 @@ demos:
   - /work/runs/demos/r2s8
   - /work/runs/demos/r2s48
   - /work/runs/demos/r2sm32
+  - /work/runs/demos/r3c4
+  - /work/runs/demos/r3c3
+  - /work/runs/demos/r3s8
+  - /work/runs/demos/r3s48
+  - /work/runs/demos/r3sm32
+  - /work/runs/demos/r3p3
+  - /work/runs/demos/r3p4
   holdout: 0.05
   storage: memmap
   ratio: 0.0
@@ -133,4 +140,4 @@ time_limit_s: 1800.0
 checkpoint_interval: 51200
 progress: false
 resume: null
-init: benchmarks/results/pogema/runs/iql-ft1800-small4rc-w192-mixed
+init: benchmarks/results/pogema/runs/iql-ft1800-small5i-w192-mixed

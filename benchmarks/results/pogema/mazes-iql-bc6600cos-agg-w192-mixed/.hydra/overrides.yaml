@@ -1,0 +1,4 @@
+- progress=false
+- policy=benchmarks/results/pogema/runs/iql-bc6600cos-agg-w192-mixed
+- suite=mazes
+- reference=none

@@ -1,0 +1,5 @@
+- progress=false
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small6ip-w192-mixed
+- shield=pibt
+- suite=mazes
+- reference=none

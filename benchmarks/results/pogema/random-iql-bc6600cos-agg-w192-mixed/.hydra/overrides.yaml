@@ -1,0 +1,3 @@
+- progress=false
+- policy=benchmarks/results/pogema/runs/iql-bc6600cos-agg-w192-mixed
+- suite=random

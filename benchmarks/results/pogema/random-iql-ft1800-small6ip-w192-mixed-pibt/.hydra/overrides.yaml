@@ -1,0 +1,4 @@
+- progress=false
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small6ip-w192-mixed
+- shield=pibt
+- suite=random
