@@ -35,16 +35,17 @@ RESULTS_MD = ROOT / "benchmarks" / "RESULTS.md"
 README_PUBLISHED = ("LaCAM", "SCRIMP", "DCC", "MAPF-GPT-DDG-2M", "MAPF-GPT-2M", "QPLEX", "IQL")
 #: Our policies in the README's headline table, pure and with each execution option (RESULTS.md shows every run):
 #: the shipped per-agent model (``policy=pretrained``), the seed's joint dqn, the no-learning rule, our planners.
-SHIPPED_RUN = "iql-ft1800-small5i-w192-mixed"  #: the run ``policy=pretrained`` was exported from (its MODEL.md)
-SHIPPED_HELD_OUT = "per_agent_random_10x10_small5.json"  #: its ``per_agent_eval.py`` rows (held-out random 10×10)
+SHIPPED_RUN = "iql-ft1800-small6ip-w192-mixed"  #: the run ``policy=pretrained`` was exported from (its MODEL.md)
+SHIPPED_HELD_OUT = "per_agent_random_10x10_small6.json"  #: its ``per_agent_eval.py`` rows (held-out random 10×10)
 #: The models shipped before it: (run, its ``per_agent_eval.py`` rows, when it was shipped).
-PREVIOUS_SHIPPED = (("iql-ft-dagger2-mixed", "per_agent_random_10x10_fine_tune.json", "2026-12-20 – 24"),)
+PREVIOUS_SHIPPED = (("iql-ft-dagger2-mixed", "per_agent_random_10x10_fine_tune.json", "2026-12-20 – 24"),
+                    ("iql-ft1800-small5i-w192-mixed", "per_agent_random_10x10_small5.json", "2026-12-24"))
 
 
-def previous_shipped_rows() -> tuple[tuple[str, str, str, str], ...]:
-    """:func:`standing_table` rows of the models shipped before the current one."""
+def previous_shipped_rows(listed: tuple[str, ...] = ()) -> tuple[tuple[str, str, str, str], ...]:
+    """:func:`standing_table` rows of the models shipped before the current one, less the ``listed`` runs."""
     return tuple((f"shipped {when} (`{run}`)", held_out, f"iql {run}", run) for run, held_out, when in PREVIOUS_SHIPPED
-                 if run != SHIPPED_RUN)
+                 if run != SHIPPED_RUN and run not in listed)
 README_POLICIES = (SHIPPED_RUN, "dqn-bc-small", "rule", "lacam", "lacam_star")
 
 
@@ -732,7 +733,7 @@ TABLES = {
         "per_agent_random_10x10.json", SHIPPED_HELD_OUT, only={SHIPPED_HELD_OUT: (f"iql {SHIPPED_RUN}",)})),
     "per-agent-standing:table": (README, lambda: standing_table((
         ("the no-learning rule (`joint` up to 5 agents)", "per_agent_random_10x10_wider.json", "rule (joint)", "rule"),
-        *previous_shipped_rows(),
+        *previous_shipped_rows(listed=("iql-ft1800-small5i-w192-mixed",)),
         ("192 wide, furthest-first then shielded teachers (`iql-ft1800-sh7-w192-mixed`)",
          "per_agent_random_10x10_wider.json", "iql iql-ft1800-sh7-w192-mixed", "iql-ft1800-sh7-w192-mixed"),
         ("the same + an eighth round, three in crowds and four in mazes (`iql-ft1800-maze3-w192-mixed`)",
@@ -751,8 +752,10 @@ TABLES = {
          "per_agent_random_10x10_small.json", "iql iql-ft1800-small4rc-w192-mixed", "iql-ft1800-small4rc-w192-mixed"),
         ("maze5 + those sets + a second round of each from small4rc's states (`iql-ft1800-small5-w192-mixed`)",
          "per_agent_random_10x10_small5.json", "iql iql-ft1800-small5-w192-mixed", "iql-ft1800-small5-w192-mixed"),
-        (f"**the shipped model**: the same sets from small4rc's weights (`{SHIPPED_RUN}`)", SHIPPED_HELD_OUT,
-         f"iql {SHIPPED_RUN}", SHIPPED_RUN),
+        ("the same sets from small4rc's weights (`iql-ft1800-small5i-w192-mixed`, shipped 2026-12-24)",
+         "per_agent_random_10x10_small5.json", "iql iql-ft1800-small5i-w192-mixed", "iql-ft1800-small5i-w192-mixed"),
+        (f"**the shipped model**: + a third round and CBS on 5–8-sided maps, from small5i's states (`{SHIPPED_RUN}`)",
+         SHIPPED_HELD_OUT, f"iql {SHIPPED_RUN}", SHIPPED_RUN),
         ("192 wide, CBS/LaCAM teachers (`iql-ft1800-auto4-w192-mixed`)", "per_agent_random_10x10_cbs_rounds.json",
          "iql iql-ft1800-auto4-w192-mixed", "iql-ft1800-auto4-w192-mixed")))),
     "per-agent-mixers:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_mixers.json")),
@@ -973,6 +976,20 @@ TABLES = {
         ("the same, `seed=1`", "iql-ft1800-small5i-w192-mixed-s1")))),
     "pogema-small5-paired:table": (RESULTS_MD, lambda: pogema_paired_table("iql-ft1800-small4rc-w192-mixed",
                                                                           "iql-ft1800-small5i-w192-mixed")),
+    "per-agent-small6:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_small5.json", "per_agent_random_10x10_small6.json", "per_agent_random_10x10_agg.json",
+        only={"per_agent_random_10x10_small5.json": ("rule (joint)", "rule (independent)",
+                                                     "iql iql-ft1800-small5i-w192-mixed"),
+              "per_agent_random_10x10_agg.json": ("iql iql-bc6600cos-agg-w192-mixed",)})),
+    "per-agent-small6-paired:table": (RESULTS_MD, lambda: paired_table("per_agent_random_10x10_small6.json",
+                                                                      "per_agent_random_10x10_agg.json")),
+    "pogema-small6:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("the first two rounds, from small4rc's weights (above)", "iql-ft1800-small5i-w192-mixed"),
+        ("+ a third round of the five kinds, from small5i's states and weights", "iql-ft1800-small6i-w192-mixed"),
+        ("+ CBS from its states on 5–8-sided maps at 3 and 4 agents", "iql-ft1800-small6ip-w192-mixed"),
+        ("those 20 sets, from random weights in one run", "iql-bc6600cos-agg-w192-mixed")))),
+    "pogema-small6-paired:table": (RESULTS_MD, lambda: pogema_paired_table("iql-ft1800-small5i-w192-mixed",
+                                                                          "iql-ft1800-small6ip-w192-mixed")),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

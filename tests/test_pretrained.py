@@ -19,7 +19,7 @@ from mapf_torchrl.runs import PLAY_KEYS, PRETRAINED_DIR, RESULT_FILES, export_ru
 ROOT = Path(__file__).resolve().parent.parent
 #: The committed run the package's model was exported from (its MODEL.md says how it was trained).
 POGEMA_RESULTS = ROOT / "benchmarks" / "results" / "pogema"
-SHIPPED_FROM = POGEMA_RESULTS / "runs" / "iql-ft1800-small5i-w192-mixed"
+SHIPPED_FROM = POGEMA_RESULTS / "runs" / "iql-ft1800-small6ip-w192-mixed"
 #: Its committed POGEMA result (the README's row), played before the export.
 SHIPPED_PUZZLES = POGEMA_RESULTS / f"puzzles-{SHIPPED_FROM.name}" / "benchmark.json"
 
