@@ -42,10 +42,17 @@ PREVIOUS_SHIPPED = (("iql-ft-dagger2-mixed", "per_agent_random_10x10_fine_tune.j
                     ("iql-ft1800-small5i-w192-mixed", "per_agent_random_10x10_small5.json", "2026-12-24"))
 
 
-def previous_shipped_rows(listed: tuple[str, ...] = ()) -> tuple[tuple[str, str, str, str], ...]:
-    """:func:`standing_table` rows of the models shipped before the current one, less the ``listed`` runs."""
-    return tuple((f"shipped {when} (`{run}`)", held_out, f"iql {run}", run) for run, held_out, when in PREVIOUS_SHIPPED
-                 if run != SHIPPED_RUN and run not in listed)
+def standing_rows(*rows: tuple[str, str, str, str]) -> tuple[tuple[str, str, str, str], ...]:
+    """:func:`standing_table` rows: the no-learning rule, each model shipped before the current one that ``rows`` do
+    not list themselves, then ``rows``."""
+    listed = {row[3] for row in rows}
+    previous = tuple((f"shipped {when} (`{run}`)", held_out, f"iql {run}", run)
+                     for run, held_out, when in PREVIOUS_SHIPPED if run != SHIPPED_RUN and run not in listed)
+    rule = ("the no-learning rule (`joint` up to 5 agents)", "per_agent_random_10x10_wider.json", "rule (joint)",
+            "rule")
+    return (rule, *previous, *rows)
+
+
 README_POLICIES = (SHIPPED_RUN, "dqn-bc-small", "rule", "lacam", "lacam_star")
 
 
@@ -718,9 +725,7 @@ def round_tables(name: str, files: tuple[str, str], base: tuple[str, str], new: 
 #: Marker name: (the file it is in, its renderer).
 TABLES = {
     "lineage:table": (MODEL_MD, lineage_table),
-    "model-standing:table": (MODEL_MD, lambda: standing_table((
-        ("the no-learning rule (`joint` up to 5 agents)", "per_agent_random_10x10_wider.json", "rule (joint)", "rule"),
-        *previous_shipped_rows(),
+    "model-standing:table": (MODEL_MD, lambda: standing_table(standing_rows(
         (f"this model (`{SHIPPED_RUN}`)", SHIPPED_HELD_OUT, f"iql {SHIPPED_RUN}", SHIPPED_RUN)))),
     "model-cost:table": (MODEL_MD, lambda: comm_cost_table("comm_cost_pretrained.json")),
     "pogema:table": (README, lambda: pogema_readme(load_runs())),
@@ -731,9 +736,7 @@ TABLES = {
     "compile-cost:table": (README, compile_cost_table),
     "per-agent:table": (README, lambda: per_agent_table(
         "per_agent_random_10x10.json", SHIPPED_HELD_OUT, only={SHIPPED_HELD_OUT: (f"iql {SHIPPED_RUN}",)})),
-    "per-agent-standing:table": (README, lambda: standing_table((
-        ("the no-learning rule (`joint` up to 5 agents)", "per_agent_random_10x10_wider.json", "rule (joint)", "rule"),
-        *previous_shipped_rows(listed=("iql-ft1800-small5i-w192-mixed",)),
+    "per-agent-standing:table": (README, lambda: standing_table(standing_rows(
         ("192 wide, furthest-first then shielded teachers (`iql-ft1800-sh7-w192-mixed`)",
          "per_agent_random_10x10_wider.json", "iql iql-ft1800-sh7-w192-mixed", "iql-ft1800-sh7-w192-mixed"),
         ("the same + an eighth round, three in crowds and four in mazes (`iql-ft1800-maze3-w192-mixed`)",
