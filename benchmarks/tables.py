@@ -708,17 +708,18 @@ def compile_cost_table() -> str:
     return "\n".join(lines) + "\n"
 
 
-def round_tables(name: str, files: tuple[str, str], base: tuple[str, str], new: tuple[str, str]) -> dict:
+def round_tables(name: str, files: tuple[str, str], base: tuple[str, str], new: tuple[str, str],
+                 *more: tuple[str, str]) -> dict:
     """RESULTS: the four tables of a round's section, ``new`` run against ``base`` ((label, run) each).
 
-    ``files``: the base's and the new run's ``per_agent_eval.py`` results (the base's rule and policy rows only);
-    ``per-agent-<name>`` side by side, ``per-agent-<name>-paired`` against the rule, ``pogema-<name>`` the CSR,
-    ``pogema-<name>-paired`` instance by instance.
+    ``files``: the base's and the new runs' ``per_agent_eval.py`` results (the base's rule and policy rows only);
+    ``per-agent-<name>`` side by side, ``per-agent-<name>-paired`` against the rule, ``pogema-<name>`` the CSR
+    (``more`` runs of the round below ``new``), ``pogema-<name>-paired`` ``new`` instance by instance.
     """
     keep = {files[0]: ("rule (joint)", "rule (independent)", f"iql {base[1]}")}
     return {f"per-agent-{name}:table": (RESULTS_MD, lambda: per_agent_table(*files, only=keep)),
             f"per-agent-{name}-paired:table": (RESULTS_MD, lambda: paired_table(files[1])),
-            f"pogema-{name}:table": (RESULTS_MD, lambda: pogema_csr_table((base, new))),
+            f"pogema-{name}:table": (RESULTS_MD, lambda: pogema_csr_table((base, new, *more))),
             f"pogema-{name}-paired:table": (RESULTS_MD, lambda: pogema_paired_table(base[1], new[1]))}
 
 
@@ -759,6 +760,8 @@ TABLES = {
          "per_agent_random_10x10_small5.json", "iql iql-ft1800-small5i-w192-mixed", "iql-ft1800-small5i-w192-mixed"),
         (f"**the shipped model**: + a third round and CBS on 5–8-sided maps, from small5i's states (`{SHIPPED_RUN}`)",
          SHIPPED_HELD_OUT, f"iql {SHIPPED_RUN}", SHIPPED_RUN),
+        ("+ a fourth round from its states and weights, not shipped (`iql-ft1800-small7-w192-mixed`)",
+         "per_agent_random_10x10_small7.json", "iql iql-ft1800-small7-w192-mixed", "iql-ft1800-small7-w192-mixed"),
         ("192 wide, CBS/LaCAM teachers (`iql-ft1800-auto4-w192-mixed`)", "per_agent_random_10x10_cbs_rounds.json",
          "iql iql-ft1800-auto4-w192-mixed", "iql-ft1800-auto4-w192-mixed")))),
     "per-agent-mixers:table": (RESULTS_MD, lambda: per_agent_table("per_agent_random_10x10_mixers.json")),
@@ -993,6 +996,14 @@ TABLES = {
         ("those 20 sets, from random weights in one run", "iql-bc6600cos-agg-w192-mixed")))),
     "pogema-small6-paired:table": (RESULTS_MD, lambda: pogema_paired_table("iql-ft1800-small5i-w192-mixed",
                                                                           "iql-ft1800-small6ip-w192-mixed")),
+    **round_tables("small7", ("per_agent_random_10x10_small6.json", "per_agent_random_10x10_small7.json"),
+                   ("a third round and CBS on 5–8-sided maps, from small5i's states (above)",
+                    "iql-ft1800-small6ip-w192-mixed"),
+                   ("+ a fourth round of those seven kinds and CBS at 2 agents on 5–8-sided maps, from its states "
+                    "and weights", "iql-ft1800-small7-w192-mixed"),
+                   ("small6ip's own cloning again, `seed=1`", "iql-ft1800-small6ip-w192-mixed-s1")),
+    "pogema-small7-seed:table": (RESULTS_MD, lambda: pogema_paired_table("iql-ft1800-small6ip-w192-mixed",
+                                                                         "iql-ft1800-small6ip-w192-mixed-s1")),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

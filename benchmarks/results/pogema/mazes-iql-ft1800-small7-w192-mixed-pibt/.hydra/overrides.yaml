@@ -1,0 +1,5 @@
+- progress=false
+- shield=pibt
+- suite=mazes
+- reference=none
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small7-w192-mixed

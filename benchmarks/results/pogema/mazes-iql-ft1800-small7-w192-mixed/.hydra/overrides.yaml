@@ -1,0 +1,4 @@
+- progress=false
+- suite=mazes
+- reference=none
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small7-w192-mixed

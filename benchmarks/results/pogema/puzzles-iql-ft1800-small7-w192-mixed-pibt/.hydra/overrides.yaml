@@ -1,0 +1,4 @@
+- progress=false
+- shield=pibt
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small7-w192-mixed
