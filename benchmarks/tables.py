@@ -23,6 +23,7 @@ from pathlib import Path
 
 import yaml
 
+from mapf_torchrl.runs import AVERAGED_FROM
 from mapf_torchrl.utils import write_text_atomic
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -438,6 +439,10 @@ def per_agent_table(*names: str, only: dict[str, tuple[str, ...]] | None = None)
 
     def how(policy: str, r: dict, data: dict) -> str:
         run_dir = ROOT / next(d for d in data["args"]["runs"] if Path(d).name == r["run"])
+        if (run_dir / AVERAGED_FROM).is_file():
+            runs = json.loads(read_path(run_dir / AVERAGED_FROM))["runs"]
+            return (f"{policy}: the mean of the weights of {', '.join(f'`{Path(d).name}`' for d in runs)}, "
+                    f"{r['train_seconds'] / 60:.0f} min of training in all")
         config, run = read_run(run_dir)
         schedule = config.get("pretrain", {}).get("schedule", "constant")
         start = f"from init={config['init']}, " if config.get("init") else ""
@@ -1004,6 +1009,19 @@ TABLES = {
                    ("small6ip's own cloning again, `seed=1`", "iql-ft1800-small6ip-w192-mixed-s1")),
     "pogema-small7-seed:table": (RESULTS_MD, lambda: pogema_paired_table("iql-ft1800-small6ip-w192-mixed",
                                                                          "iql-ft1800-small6ip-w192-mixed-s1")),
+    "per-agent-avg:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_small6.json", "per_agent_random_10x10_small7.json", "per_agent_random_10x10_avg.json",
+        only={"per_agent_random_10x10_small6.json": ("rule (joint)", "rule (independent)",
+                                                     "iql iql-ft1800-small6ip-w192-mixed"),
+              "per_agent_random_10x10_small7.json": ("iql iql-ft1800-small6ip-w192-mixed-s1",
+                                                     "iql iql-ft1800-small7-w192-mixed")})),
+    "per-agent-avg-paired:table": (RESULTS_MD, lambda: paired_table("per_agent_random_10x10_avg.json")),
+    "pogema-avg:table": (RESULTS_MD, lambda: pogema_csr_table((
+        ("small6ip, `seed=0` (shipped)", "iql-ft1800-small6ip-w192-mixed"),
+        ("small6ip, `seed=1`", "iql-ft1800-small6ip-w192-mixed-s1"),
+        ("small7", "iql-ft1800-small7-w192-mixed"),
+        ("the mean of small6ip's two seeds' weights", "iql-ft1800-small6ip-w192-mixed-avg2"),
+        ("the mean of all three's", "iql-ft1800-small7-w192-mixed-avg3")))),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

@@ -15,13 +15,14 @@ import functools
 import shutil
 from pathlib import Path
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 
 from . import builders as B
 from .algorithms import Algorithm, get_algo
 from .checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
 from .config import TrainConfig
-from .utils import atomic_path, write_text_atomic
+from .utils import atomic_path, write_json_atomic, write_text_atomic
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,4 +187,41 @@ def export_run(run_dir: str | Path, out_dir: str | Path, key: str = "run_dir", w
         if (run.run_dir / name).is_file():
             with atomic_path(out / name) as tmp:
                 shutil.copyfile(run.run_dir / name, tmp)
+    return out / CHECKPOINT
+
+
+#: What :func:`average_runs` writes beside its checkpoint: the runs it averaged.
+AVERAGED_FROM = "averaged_from.json"
+
+
+def average_runs(run_dirs, out_dir: str | Path) -> Path:
+    """Write one network whose weights are the mean of ``run_dirs``' (a uniform "model soup", Wortsman et al. 2022).
+
+    Averaging weights works where the runs were fine-tuned from the same weights (two seeds of one ``init=`` step);
+    from different starts the mean is usually no network at all, so measure it like any run. ``out_dir`` gets the
+    mean actor, the first run's config, the runs' counters summed (the training it cost), no learning curve, and
+    :data:`AVERAGED_FROM` naming the runs; all written atomically. It loads with :func:`load_run`.
+
+    Raises:
+        ValueError: fewer than two runs, one that is no run or a joint one (:func:`load_per_agent_runs`), a network
+            that differs from the first's (naming the options), or ``out_dir`` one of the runs.
+    """
+    run_dirs = [Path(r) for r in run_dirs]
+    if len(run_dirs) < 2:
+        raise ValueError(f"average the weights of two runs or more, not {len(run_dirs)}")
+    runs = load_per_agent_runs(run_dirs, key="run_dir")
+    first, out = runs[0], Path(out_dir)
+    for r in runs[1:]:
+        if differ := network_differences(r.cfg, first.cfg):
+            raise ValueError(f"{r.run_dir}: its network is not the one of {first.run_dir}: it has {', '.join(differ)}")
+    if any(out.resolve() == r.run_dir.resolve() for r in runs):
+        raise ValueError(f"{out}: write the average into another directory, not over one of its runs")
+    actor = {k: torch.stack([r.checkpoint["actor"][k] for r in runs]).mean(0) if v.is_floating_point() else v
+             for k, v in first.checkpoint["actor"].items()}
+    counters = {k: sum(r.checkpoint["counters"].get(k, 0) for r in runs)
+                for k, v in first.checkpoint["counters"].items() if isinstance(v, (int, float))}
+    out.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(out, {"actor": actor, "config": first.checkpoint["config"], "counters": counters})
+    write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(first.checkpoint["config"]))
+    write_json_atomic(out / AVERAGED_FROM, {"runs": [r.as_posix() for r in run_dirs], "weights": "uniform"})
     return out / CHECKPOINT

@@ -1,0 +1,4 @@
+- progress=false
+- suite=mazes
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small6ip-w192-mixed-avg2
+- reference=none

@@ -1,0 +1,4 @@
+- progress=false
+- suite=mazes
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small7-w192-mixed-avg3
+- reference=none

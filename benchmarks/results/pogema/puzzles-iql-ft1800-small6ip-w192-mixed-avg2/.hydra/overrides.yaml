@@ -1,0 +1,3 @@
+- progress=false
+- suite=puzzles
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small6ip-w192-mixed-avg2

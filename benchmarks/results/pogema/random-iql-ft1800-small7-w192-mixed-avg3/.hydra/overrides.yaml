@@ -1,0 +1,3 @@
+- progress=false
+- suite=random
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small7-w192-mixed-avg3
