@@ -145,16 +145,16 @@ def init_from(learner, source: str | Path) -> Run:
     return run
 
 
-def network_differences(source: DictConfig, cfg: DictConfig) -> list[str]:
-    """The ``algo.name`` and ``observation``/``model`` options where ``source`` differs from ``cfg``, each as the
-    override that would give ``source``'s value: ``model.hidden=[192] (this run [64])``."""
+def network_differences(source: DictConfig, cfg: DictConfig, ours: str = "this run") -> list[str]:
+    """The ``algo.name`` and ``observation``/``model`` options where ``source`` differs from ``cfg`` (``ours``), each
+    as the override that would give ``source``'s value: ``model.hidden=[192] (this run [64])``."""
     def flat(c: DictConfig) -> dict:
         return {"algo.name": c.algo.name,
                 **{f"{group}.{k}": v for group in ("observation", "model")
                    for k, v in OmegaConf.to_container(c[group], resolve=True).items()}}
 
-    theirs, ours = flat(source), flat(cfg)
-    return [f"{k}={_value(theirs[k])} (this run {_value(ours.get(k))})" for k in theirs if theirs[k] != ours.get(k)]
+    theirs, mine = flat(source), flat(cfg)
+    return [f"{k}={_value(theirs[k])} ({ours} {_value(mine.get(k))})" for k in theirs if theirs[k] != mine.get(k)]
 
 
 def _value(v) -> str:
@@ -212,7 +212,7 @@ def average_runs(run_dirs, out_dir: str | Path) -> Path:
     runs = load_per_agent_runs(run_dirs, key="run_dir")
     first, out = runs[0], Path(out_dir)
     for r in runs[1:]:
-        if differ := network_differences(r.cfg, first.cfg):
+        if differ := network_differences(r.cfg, first.cfg, ours=first.run_dir.name):
             raise ValueError(f"{r.run_dir}: its network is not the one of {first.run_dir}: it has {', '.join(differ)}")
     if any(out.resolve() == r.run_dir.resolve() for r in runs):
         raise ValueError(f"{out}: write the average into another directory, not over one of its runs")
@@ -221,7 +221,7 @@ def average_runs(run_dirs, out_dir: str | Path) -> Path:
     counters = {k: sum(r.checkpoint["counters"].get(k, 0) for r in runs)
                 for k, v in first.checkpoint["counters"].items() if isinstance(v, (int, float))}
     out.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(out, {"actor": actor, "config": first.checkpoint["config"], "counters": counters})
     write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(first.checkpoint["config"]))
     write_json_atomic(out / AVERAGED_FROM, {"runs": [r.as_posix() for r in run_dirs], "weights": "uniform"})
-    return out / CHECKPOINT
+    # the checkpoint last: until it is there, the directory is no run (load_run refuses it)
+    return save_checkpoint(out, {"actor": actor, "config": first.checkpoint["config"], "counters": counters})

@@ -61,7 +61,8 @@ def test_average_runs_writes_the_mean_of_the_weights_and_it_plays(tmp_path):
 
 @pytest.mark.parametrize("runs, out, message", [
     (SEEDS[:1], "out", r"average the weights of two runs or more, not 1"),
-    ((SEEDS[0], RUNS / "iql-comm2-mixed"), "out", r"its network is not the one of .*: it has model\.hidden="),
+    ((SEEDS[0], RUNS / "iql-comm2-mixed"), "out",
+     r"its network is not the one of .*: it has model\.hidden=\[64\] \(iql-ft1800-small6ip-w192-mixed \[192\]\)"),
     ((SEEDS[0], RUNS / "dqn-bc-small-n2"), "out", r"is algo=dqn: only per-agent runs"),
     (SEEDS, SEEDS[1], r"not over one of its runs"),
 ])
