@@ -23,8 +23,7 @@ from pathlib import Path
 
 import yaml
 
-from mapf_torchrl.runs import AVERAGED_FROM
-from mapf_torchrl.utils import write_text_atomic
+from mapf_torchrl.utils import AVERAGED_FROM, write_text_atomic
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS_DIR = ROOT / "benchmarks" / "results"

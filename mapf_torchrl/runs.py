@@ -22,7 +22,7 @@ from . import builders as B
 from .algorithms import Algorithm, get_algo
 from .checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
 from .config import TrainConfig
-from .utils import atomic_path, write_json_atomic, write_text_atomic
+from .utils import AVERAGED_FROM, atomic_path, write_json_atomic, write_text_atomic
 
 
 @dataclasses.dataclass(frozen=True)
@@ -189,9 +189,6 @@ def export_run(run_dir: str | Path, out_dir: str | Path, key: str = "run_dir", w
                 shutil.copyfile(run.run_dir / name, tmp)
     return out / CHECKPOINT
 
-
-#: What :func:`average_runs` writes beside its checkpoint: the runs it averaged.
-AVERAGED_FROM = "averaged_from.json"
 
 
 def average_runs(run_dirs, out_dir: str | Path) -> Path:

@@ -72,6 +72,11 @@ def json_safe(value):
     return value
 
 
+#: The file :func:`mapf_torchrl.runs.average_runs` writes beside an averaged network, naming the runs it averaged.
+#: It is here, not in ``runs.py``, so that ``benchmarks/tables.py`` reads run directories without importing torch.
+AVERAGED_FROM = "averaged_from.json"
+
+
 def write_json_atomic(path: str | os.PathLike, data) -> None:
     """Write ``data`` to ``path`` atomically as indented strict JSON (NaN as null, other objects as ``str``)."""
     import json
