@@ -28,6 +28,8 @@ from mapf_torchrl.utils import AVERAGED_FROM, write_text_atomic
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS_DIR = ROOT / "benchmarks" / "results"
 POGEMA_RESULTS = RESULTS_DIR / "pogema"
+VALIDATION_RESULTS = RESULTS_DIR / "validation"  #: benchmark runs on benchmarks/validation (make_validation.py)
+VALIDATION_SETS = ("val-small.json.gz", "val-random.json.gz", "val-mazes.json.gz")
 README = ROOT / "README.md"
 MODEL_MD = ROOT / "mapf_torchrl" / "data" / "pretrained" / "MODEL.md"
 RESULTS_MD = ROOT / "benchmarks" / "RESULTS.md"
@@ -93,10 +95,10 @@ def rate(value: float | None) -> str:
     return "n/a" if value is None else f"{value:,.0f}"
 
 
-def load_runs() -> dict[str, list[dict]]:
-    """``{suite: [benchmark.json, …]}``, in a fixed order (by directory name)."""
+def load_runs(root: Path = POGEMA_RESULTS) -> dict[str, list[dict]]:
+    """``{suite: [benchmark.json, …]}`` of the benchmark runs under ``root``, in a fixed order (by directory name)."""
     runs: dict[str, list[dict]] = {}
-    for path in sorted(POGEMA_RESULTS.glob("*/benchmark.json")):
+    for path in sorted(root.glob("*/benchmark.json")):
         result = json.loads(path.read_text())
         result["dir"] = path.parent.relative_to(ROOT).as_posix()
         runs.setdefault(result["suite"], []).append(result)
@@ -224,12 +226,14 @@ def pogema_results(runs) -> str:
     return "\n".join(lines)
 
 
-def pogema_csr_table(rows: tuple[tuple[str, str], ...], sets: tuple[str, ...] = ("puzzles", "random", "mazes")) -> str:
+def pogema_csr_table(rows: tuple[tuple[str, str], ...], sets: tuple[str, ...] = ("puzzles", "random", "mazes"),
+                     root: Path = POGEMA_RESULTS) -> str:
     """RESULTS: per-agent runs side by side, pure CSR on each of ``sets`` and agent count, and its sum over them.
 
-    ``rows``: (label, run name); each run's benchmark on each set is the one without ``loop_break`` or a shield.
+    ``rows``: (label, run name); each run's benchmark on each set (under ``root``) is the one without
+    ``loop_break`` or a shield.
     """
-    runs = load_runs()
+    runs = load_runs(root)
     suites = [s for s in sets if s in runs]
     counts = {s: sorted({x["num_agents"] for r in runs[s] for x in r["summary"]}) for s in suites}
     lines = ["| run | " + " | ".join(f"`{s}` " + " / ".join(map(str, counts[s])) for s in suites) + " | sum |",
@@ -238,20 +242,15 @@ def pogema_csr_table(rows: tuple[tuple[str, str], ...], sets: tuple[str, ...] = 
         by_suite = pure_csr(runs, name, suites)
         cells = [" / ".join(f"{by_suite[s][n]:.3f}" for n in counts[s]) for s in suites]
         total = sum(by_suite[s][n] for s in suites for n in counts[s])
-        lines.append(f"| {label} (`{name}`) | " + " | ".join(cells) + f" | {total:.3f} |")
+        run = f"{label} (`{name}`)" if label else f"`{name}`"
+        lines.append(f"| {run} | " + " | ".join(cells) + f" | {total:.3f} |")
     return "\n".join(lines) + "\n"
 
 
-def pogema_paired_table(base: str, new: str, sets: tuple[str, ...] = ("puzzles", "random", "mazes")) -> str:
-    """RESULTS: run ``new``'s pure CSR minus run ``base``'s on the same POGEMA instances, per set and agent count.
-
-    The standard error is of the mean per-instance difference (the two runs play identical instances, so the
-    pairing removes the instances' own difficulty); gained / lost count the instances only one of them solved.
-    """
-    runs = load_runs()
-    lines = [f"`{new}` against `{base}`, instance by instance (pure, the same POGEMA instances):", "",
-             "| set | agents | instances | CSR difference ± standard error | solved by the new run only | "
-             "by the base only |", "|---|---:|---:|---:|---:|---:|"]
+def paired_cells(base: str, new: str, sets: tuple[str, ...], root: Path = POGEMA_RESULTS) -> list[tuple]:
+    """``(set, agents, instances, mean CSR difference, its standard error, gained, lost)`` per set and agent count:
+    run ``new``'s pure CSR minus run ``base``'s on the same instances (the sets under ``root``)."""
+    runs, cells = load_runs(root), []
     for s in (s for s in sets if s in runs):
         solved = {name: {(x["map_name"], x["seed"], x["num_agents"]): x["CSR"]
                          for x in pure_benchmark(runs, name, s)["rows"]} for name in (base, new)}
@@ -259,10 +258,61 @@ def pogema_paired_table(base: str, new: str, sets: tuple[str, ...] = ("puzzles",
             raise SystemExit(f"error: {base} and {new} played different {s} instances")
         for n in sorted({k[2] for k in solved[base]}):
             diff = [solved[new][k] - solved[base][k] for k in solved[base] if k[2] == n]
-            se = statistics.stdev(diff) / math.sqrt(len(diff))
-            lines.append(f"| `{s}` | {n} | {len(diff)} | {statistics.fmean(diff):+.3f} ± {se:.3f} | "
-                         f"{sum(d > 0 for d in diff)} | {sum(d < 0 for d in diff)} |")
+            cells.append((s, n, len(diff), statistics.fmean(diff), statistics.stdev(diff) / math.sqrt(len(diff)),
+                          sum(d > 0 for d in diff), sum(d < 0 for d in diff)))
+    return cells
+
+
+def paired_sum(cells: list[tuple]) -> tuple[float, float]:
+    """The difference of two runs' CSR sums and its standard error (the cells are independent draws)."""
+    return sum(c[3] for c in cells), math.sqrt(sum(c[4] ** 2 for c in cells))
+
+
+def pogema_paired_table(base: str, new: str, sets: tuple[str, ...] = ("puzzles", "random", "mazes"),
+                        root: Path = POGEMA_RESULTS, total: bool = False) -> str:
+    """RESULTS: run ``new``'s pure CSR minus run ``base``'s on the same POGEMA instances, per set and agent count.
+
+    The standard error is of the mean per-instance difference (the two runs play identical instances, so the
+    pairing removes the instances' own difficulty); gained / lost count the instances only one of them solved.
+    ``total``: a last row, the difference of the CSR sums (:func:`paired_sum`).
+    """
+    what = "POGEMA" if root == POGEMA_RESULTS else "validation"
+    cells = paired_cells(base, new, sets, root)
+    lines = [f"`{new}` against `{base}`, instance by instance (pure, the same {what} instances):", "",
+             "| set | agents | instances | CSR difference ± standard error | solved by the new run only | "
+             "by the base only |", "|---|---:|---:|---:|---:|---:|"]
+    lines += [f"| `{s}` | {n} | {k} | {mean:+.3f} ± {se:.3f} | {gained} | {lost} |"
+              for s, n, k, mean, se, gained, lost in cells]
+    if total:
+        diff, se = paired_sum(cells)
+        lines.append(f"| sum | | | {diff:+.3f} ± {se:.3f} | {sum(c[5] for c in cells)} | {sum(c[6] for c in cells)} |")
     return "\n".join(lines) + "\n"
+
+
+def validation_table(base: str, rows: tuple[tuple[str, str], ...]) -> str:
+    """RESULTS: each run's pure CSR sum on the validation split and on POGEMA, with its rank and its difference
+    from run ``base``'s, instance by instance (:func:`paired_sum`); then the ranks' Spearman correlation.
+
+    The validation split is for choosing runs; the ranks say whether it orders them as the benchmark does.
+    """
+    splits = ((VALIDATION_RESULTS, VALIDATION_SETS), (POGEMA_RESULTS, ("puzzles", "random", "mazes")))
+    sums, ranks = {}, {}
+    for root, sets in splits:
+        runs = load_runs(root)
+        sums[root] = {name: sum(sum(by_n.values()) for by_n in pure_csr(runs, name, sets).values())
+                      for _, name in rows}
+        ranks[root] = {name: k + 1 for k, name in enumerate(sorted(sums[root], key=sums[root].get, reverse=True))}
+    lines = [f"| run | validation sum (rank) | − `{base}`'s | POGEMA sum (rank) | − `{base}`'s |",
+             "|---|---:|---:|---:|---:|"]
+    for label, name in rows:
+        cells = []
+        for root, sets in splits:
+            diff = "" if name == base else "{:+.3f} ± {:.3f}".format(*paired_sum(paired_cells(base, name, sets, root)))
+            cells += [f"{sums[root][name]:.3f} ({ranks[root][name]})", diff]
+        lines.append(f"| {label} (`{name}`) | " + " | ".join(cells) + " |")
+    n, square = len(rows), sum((ranks[VALIDATION_RESULTS][m] - ranks[POGEMA_RESULTS][m]) ** 2 for _, m in rows)
+    rho = 1 - 6 * square / (n * (n * n - 1))
+    return "\n".join(lines) + f"\n\nSpearman's rank correlation of the two sums over these {n} runs: {rho:.2f}.\n"
 
 
 def pure_benchmark(runs: dict[str, list[dict]], name: str, suite: str) -> dict:
@@ -270,7 +320,7 @@ def pure_benchmark(runs: dict[str, list[dict]], name: str, suite: str) -> dict:
     pure = [r for r in runs[suite] if policy_name(r) == name and not r["config"]["loop_break"]
             and not r["config"].get("shield")]
     if len(pure) != 1:
-        raise SystemExit(f"error: {len(pure)} pure {suite} benchmarks of {name} in {POGEMA_RESULTS}")
+        raise SystemExit(f"error: {len(pure)} pure {suite} benchmarks of {name} in {RESULTS_DIR}")
     return pure[0]
 
 
@@ -727,6 +777,17 @@ def round_tables(name: str, files: tuple[str, str], base: tuple[str, str], new: 
             f"pogema-{name}-paired:table": (RESULTS_MD, lambda: pogema_paired_table(base[1], new[1]))}
 
 
+#: The runs of RESULTS' "A validation split for choosing runs", (label, run name).
+VALIDATION_ROWS = (("step 8", "iql-ft1800-small5i-w192-mixed"),
+                   ("step 8, `seed=1`", "iql-ft1800-small5i-w192-mixed-s1"),
+                   ("step 9 without the small-map sets", "iql-ft1800-small6i-w192-mixed"),
+                   ("step 9, shipped", "iql-ft1800-small6ip-w192-mixed"),
+                   ("step 9, `seed=1`", "iql-ft1800-small6ip-w192-mixed-s1"),
+                   ("step 10", "iql-ft1800-small7-w192-mixed"),
+                   ("the mean of step 9's two seeds' weights", "iql-ft1800-small6ip-w192-mixed-avg2"),
+                   ("that and step 10's", "iql-ft1800-small7-w192-mixed-avg3"),
+                   ("step 9's sets from random weights", "iql-bc6600cos-agg-w192-mixed"))
+
 #: Marker name: (the file it is in, its renderer).
 TABLES = {
     "lineage:table": (MODEL_MD, lineage_table),
@@ -1021,6 +1082,13 @@ TABLES = {
         ("small7", "iql-ft1800-small7-w192-mixed"),
         ("the mean of small6ip's two seeds' weights", "iql-ft1800-small6ip-w192-mixed-avg2"),
         ("the mean of all three's", "iql-ft1800-small7-w192-mixed-avg3")))),
+    "validation:table": (RESULTS_MD, lambda: pogema_csr_table(VALIDATION_ROWS + (("no learning", "rule"),),
+                                                               VALIDATION_SETS, root=VALIDATION_RESULTS)),
+    "validation-ranks:table": (RESULTS_MD, lambda: validation_table("iql-ft1800-small6ip-w192-mixed",
+                                                                    VALIDATION_ROWS)),
+    "validation-seed:table": (RESULTS_MD, lambda: pogema_paired_table(
+        "iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed-s1", VALIDATION_SETS,
+        root=VALIDATION_RESULTS, total=True)),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

@@ -212,6 +212,28 @@ def test_bad_instance_files(tmp_path, content, message):
         pg.load_instances(path)
 
 
+@pytest.mark.parametrize("name", ["mine.json", "mine.json.gz"])
+def test_write_instances_round_trips_what_load_instances_reads(tmp_path, name):
+    instances = pg.pogema_benchmark("puzzles", 3)[:4]
+    path = pg.write_instances(tmp_path / name, instances)
+    assert (path.read_bytes()[:2] == b"\x1f\x8b") == name.endswith(".gz")
+    back = pg.load_instances(path)
+    assert [(i.map_name, i.seed) for i in back] == [(i.map_name, i.seed) for i in instances]
+    for a, b in zip(back, instances):
+        assert np.array_equal(a.grid, b.grid) and np.array_equal(a.starts, b.starts)
+        assert np.array_equal(a.goals, b.goals)
+
+
+def test_write_instances_refuses_a_bad_instance_and_leaves_no_file(tmp_path):
+    good = pg.pogema_benchmark("puzzles", 2)[0]
+    bad = pg.BenchmarkInstance(good.grid, good.starts, good.starts[::-1][:1], "bad", 0)  # one goal, two agents
+    with pytest.raises(ValueError, match=r"record 1 \(bad\)"):
+        pg.write_instances(tmp_path / "x.json", [good, bad])
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ValueError, match="no instances"):
+        pg.write_instances(tmp_path / "x.json", [])
+
+
 # --------------------------------------------------------------------------- the protocol
 
 

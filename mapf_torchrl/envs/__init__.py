@@ -12,7 +12,14 @@ from .dynamics import (
 from .grid import Instance, bfs_distance_map, movingai_instance, read_map, read_scen, validate_instance
 from .instances import InstancePool, InstanceSource, MazeInstances, RandomInstances, parse_ascii_map, seed_instance
 from .mapf_env import MAPFEnv
-from .pogema import POGEMA_SETS, BenchmarkInstance, load_instances, pogema_benchmark, published_results
+from .pogema import (
+    POGEMA_SETS,
+    BenchmarkInstance,
+    load_instances,
+    pogema_benchmark,
+    published_results,
+    write_instances,
+)
 from .rewards import HEURISTICS, RewardConfig, get_heuristic, register_heuristic
 
 __all__ = [
@@ -45,4 +52,5 @@ __all__ = [
     "resolve_moves",
     "seed_instance",
     "validate_instance",
+    "write_instances",
 ]

@@ -20,6 +20,9 @@ import re
 from functools import lru_cache
 from pathlib import Path
 
+import numpy as np
+
+from ..utils import atomic_path
 from .grid import Instance, validate_instance
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data" / "pogema"
@@ -139,6 +142,28 @@ def load_instances(path: str | os.PathLike, num_agents: int | None = None) -> li
     except (ValueError, OSError, EOFError) as err:
         raise ValueError(f"instance file {path} is not JSON (or gzipped JSON): {err}") from None
     return _select(_records_to_instances(records, f"instance file {path}"), num_agents, f"instance file {path}")
+
+
+def instance_records(instances) -> list[dict]:
+    """The module's JSON records of ``instances`` (:class:`Instance` or :class:`BenchmarkInstance`)."""
+    return [{"map_name": getattr(inst, "map_name", "") or f"instance-{k}", "seed": getattr(inst, "seed", None),
+             "grid": np.asarray(inst.grid).astype(int).tolist(), "starts": np.asarray(inst.starts).tolist(),
+             "goals": np.asarray(inst.goals).tolist()} for k, inst in enumerate(instances)]
+
+
+def write_instances(path: str | os.PathLike, instances) -> Path:
+    """Write ``instances`` as an instance file :func:`load_instances` reads (gzipped where ``path`` ends in
+    ``.gz``), atomically; each is validated first, so a file written is a file that loads."""
+    instances = list(instances)
+    if not instances:
+        raise ValueError("write_instances: no instances to write")
+    records = instance_records(instances)
+    _records_to_instances(records, f"instance file {path}")  # one ValueError naming the bad record
+    data = json.dumps(records, separators=(",", ":")).encode()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(gzip.compress(data, mtime=0) if path.suffix == ".gz" else data)
+    return path
 
 
 def published_results(set_name: str) -> dict[str, list[dict]]:

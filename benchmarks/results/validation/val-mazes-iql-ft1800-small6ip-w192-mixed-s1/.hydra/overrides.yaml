@@ -1,0 +1,5 @@
+- suite=benchmarks/validation/val-mazes.json.gz
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small6ip-w192-mixed-s1
+- reference=none
+- planner_time_limit=5
+- progress=false

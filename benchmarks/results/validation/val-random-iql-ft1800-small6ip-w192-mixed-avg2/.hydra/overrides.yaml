@@ -1,0 +1,5 @@
+- suite=benchmarks/validation/val-random.json.gz
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small6ip-w192-mixed-avg2
+- reference=none
+- planner_time_limit=5
+- progress=false

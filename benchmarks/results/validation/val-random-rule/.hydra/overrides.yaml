@@ -1,0 +1,5 @@
+- suite=benchmarks/validation/val-random.json.gz
+- policy=rule
+- reference=none
+- planner_time_limit=5
+- progress=false

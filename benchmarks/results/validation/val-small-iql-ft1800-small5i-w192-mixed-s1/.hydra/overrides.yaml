@@ -1,0 +1,5 @@
+- suite=benchmarks/validation/val-small.json.gz
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small5i-w192-mixed-s1
+- reference=auto
+- planner_time_limit=5
+- progress=false

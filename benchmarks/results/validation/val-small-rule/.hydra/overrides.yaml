@@ -1,0 +1,5 @@
+- suite=benchmarks/validation/val-small.json.gz
+- policy=rule
+- reference=auto
+- planner_time_limit=5
+- progress=false
