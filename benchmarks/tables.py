@@ -788,6 +788,13 @@ VALIDATION_ROWS = (("step 8", "iql-ft1800-small5i-w192-mixed"),
                    ("that and step 10's", "iql-ft1800-small7-w192-mixed-avg3"),
                    ("step 9's sets from random weights", "iql-bc6600cos-agg-w192-mixed"))
 
+#: Step 9's three seeds and the means of their weights (RESULTS, "A third seed of step 9").
+SEEDS3_ROWS = (("`seed=0`, shipped", "iql-ft1800-small6ip-w192-mixed"),
+               ("`seed=1`", "iql-ft1800-small6ip-w192-mixed-s1"),
+               ("`seed=2`", "iql-ft1800-small6ip-w192-mixed-s2"),
+               ("the mean of the first two's weights", "iql-ft1800-small6ip-w192-mixed-avg2"),
+               ("the mean of all three's", "iql-ft1800-small6ip-w192-mixed-avg3"))
+
 #: Marker name: (the file it is in, its renderer).
 TABLES = {
     "lineage:table": (MODEL_MD, lineage_table),
@@ -1089,6 +1096,16 @@ TABLES = {
     "validation-seed:table": (RESULTS_MD, lambda: pogema_paired_table(
         "iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed-s1", VALIDATION_SETS,
         root=VALIDATION_RESULTS, total=True)),
+    "validation-seeds3:table": (RESULTS_MD, lambda: validation_table("iql-ft1800-small6ip-w192-mixed", SEEDS3_ROWS)),
+    "per-agent-seeds3:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_small6.json", "per_agent_random_10x10_small7.json", "per_agent_random_10x10_avg.json",
+        "per_agent_random_10x10_seeds3.json",
+        only={"per_agent_random_10x10_small6.json": ("rule (joint)", "iql iql-ft1800-small6ip-w192-mixed"),
+              "per_agent_random_10x10_small7.json": ("iql iql-ft1800-small6ip-w192-mixed-s1",),
+              "per_agent_random_10x10_avg.json": ("iql iql-ft1800-small6ip-w192-mixed-avg2",),
+              "per_agent_random_10x10_seeds3.json": ("iql iql-ft1800-small6ip-w192-mixed-s2",
+                                                     "iql iql-ft1800-small6ip-w192-mixed-avg3")})),
+    "pogema-seeds3:table": (RESULTS_MD, lambda: pogema_csr_table(SEEDS3_ROWS)),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),
