@@ -247,10 +247,10 @@ def pogema_csr_table(rows: tuple[tuple[str, str], ...], sets: tuple[str, ...] = 
     return "\n".join(lines) + "\n"
 
 
-def paired_cells(base: str, new: str, sets: tuple[str, ...], root: Path = POGEMA_RESULTS) -> list[tuple]:
+def paired_cells(runs: dict[str, list[dict]], base: str, new: str, sets: tuple[str, ...]) -> list[tuple]:
     """``(set, agents, instances, mean CSR difference, its standard error, gained, lost)`` per set and agent count:
-    run ``new``'s pure CSR minus run ``base``'s on the same instances (the sets under ``root``)."""
-    runs, cells = load_runs(root), []
+    run ``new``'s pure CSR minus run ``base``'s on the same instances (``runs``: :func:`load_runs`)."""
+    cells = []
     for s in (s for s in sets if s in runs):
         solved = {name: {(x["map_name"], x["seed"], x["num_agents"]): x["CSR"]
                          for x in pure_benchmark(runs, name, s)["rows"]} for name in (base, new)}
@@ -277,7 +277,7 @@ def pogema_paired_table(base: str, new: str, sets: tuple[str, ...] = ("puzzles",
     ``total``: a last row, the difference of the CSR sums (:func:`paired_sum`).
     """
     what = "POGEMA" if root == POGEMA_RESULTS else "validation"
-    cells = paired_cells(base, new, sets, root)
+    cells = paired_cells(load_runs(root), base, new, sets)
     lines = [f"`{new}` against `{base}`, instance by instance (pure, the same {what} instances):", "",
              "| set | agents | instances | CSR difference ± standard error | solved by the new run only | "
              "by the base only |", "|---|---:|---:|---:|---:|---:|"]
@@ -296,10 +296,10 @@ def validation_table(base: str, rows: tuple[tuple[str, str], ...]) -> str:
     The validation split is for choosing runs; the ranks say whether it orders them as the benchmark does.
     """
     splits = ((VALIDATION_RESULTS, VALIDATION_SETS), (POGEMA_RESULTS, ("puzzles", "random", "mazes")))
+    runs = {root: load_runs(root) for root, _ in splits}
     sums, ranks = {}, {}
     for root, sets in splits:
-        runs = load_runs(root)
-        sums[root] = {name: sum(sum(by_n.values()) for by_n in pure_csr(runs, name, sets).values())
+        sums[root] = {name: sum(sum(by_n.values()) for by_n in pure_csr(runs[root], name, sets).values())
                       for _, name in rows}
         ranks[root] = {name: k + 1 for k, name in enumerate(sorted(sums[root], key=sums[root].get, reverse=True))}
     lines = [f"| run | validation sum (rank) | − `{base}`'s | POGEMA sum (rank) | − `{base}`'s |",
@@ -307,8 +307,8 @@ def validation_table(base: str, rows: tuple[tuple[str, str], ...]) -> str:
     for label, name in rows:
         cells = []
         for root, sets in splits:
-            diff = "" if name == base else "{:+.3f} ± {:.3f}".format(*paired_sum(paired_cells(base, name, sets, root)))
-            cells += [f"{sums[root][name]:.3f} ({ranks[root][name]})", diff]
+            diff = paired_sum(paired_cells(runs[root], base, name, sets)) if name != base else None
+            cells += [f"{sums[root][name]:.3f} ({ranks[root][name]})", "{:+.3f} ± {:.3f}".format(*diff) if diff else ""]
         lines.append(f"| {label} (`{name}`) | " + " | ".join(cells) + " |")
     n, square = len(rows), sum((ranks[VALIDATION_RESULTS][m] - ranks[POGEMA_RESULTS][m]) ** 2 for _, m in rows)
     rho = 1 - 6 * square / (n * (n * n - 1))

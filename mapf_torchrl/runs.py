@@ -190,7 +190,6 @@ def export_run(run_dir: str | Path, out_dir: str | Path, key: str = "run_dir", w
     return out / CHECKPOINT
 
 
-
 def average_runs(run_dirs, out_dir: str | Path) -> Path:
     """Write one network whose weights are the mean of ``run_dirs``' (a uniform "model soup", Wortsman et al. 2022).
 
