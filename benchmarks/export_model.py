@@ -7,7 +7,8 @@ The package ships one such export as ``policy=pretrained`` (``mapf_torchrl/data/
 ``--results`` also copies the run's ``eval.json`` and ``learning_curve.png``: what ``tables.py`` reads of a run
 committed under ``benchmarks/results/pogema/runs``. It refuses a joint network (a ``dqn`` run plays one map size
 and agent count only) and a model over ``--max-mb`` (5 MB: the issue's bound on what the package carries). Its
-MODEL.md is written by hand.
+MODEL.md is written by hand. ``--set model.max_neighbours=4`` exports the same weights to play with another value of
+an option that changes no weight (``runs.PLAY_OPTIONS``), recorded in the export's ``exported_from.json``.
 """
 
 from __future__ import annotations
@@ -23,7 +24,10 @@ def main() -> None:
     parser.add_argument("out_dir", type=Path)
     parser.add_argument("--max-mb", type=float, default=5.0)
     parser.add_argument("--results", action="store_true", help="also copy the run's eval.json and learning curve")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="play the weights with this option changed (runs.PLAY_OPTIONS); repeatable")
     args = parser.parse_args()
+    import yaml
     from mapf_torchrl.runs import export_run, load_run
 
     try:
@@ -33,7 +37,13 @@ def main() -> None:
         weights = sum(t.numel() * t.element_size() for t in run.checkpoint["actor"].values()) / 1e6
         if weights > args.max_mb:
             raise ValueError(f"its weights are {weights:.2f} MB, over --max-mb {args.max_mb}")
-        path = export_run(args.run_dir, args.out_dir, with_results=args.results)
+        play = {}
+        for item in args.set:
+            key, sep, value = item.partition("=")
+            if not sep:
+                raise ValueError(f"--set {item}: give KEY=VALUE")
+            play[key] = yaml.safe_load(value)
+        path = export_run(args.run_dir, args.out_dir, with_results=args.results, play=play)
     except ValueError as e:
         sys.exit(f"error: {e}")
     mb = path.stat().st_size / 1e6

@@ -23,13 +23,14 @@ from pathlib import Path
 
 import yaml
 
-from mapf_torchrl.utils import AVERAGED_FROM, write_text_atomic
+from mapf_torchrl.utils import AVERAGED_FROM, EXPORTED_FROM, write_text_atomic
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS_DIR = ROOT / "benchmarks" / "results"
 POGEMA_RESULTS = RESULTS_DIR / "pogema"
 VALIDATION_RESULTS = RESULTS_DIR / "validation"  #: benchmark runs on benchmarks/validation (make_validation.py)
 VALIDATION_SETS = ("val-small.json.gz", "val-random.json.gz", "val-mazes.json.gz")
+CROWD_SCREEN = RESULTS_DIR / "crowd_screen"  #: crowd_screen.py: play-time variants on validation's crowded cells
 README = ROOT / "README.md"
 MODEL_MD = ROOT / "mapf_torchrl" / "data" / "pretrained" / "MODEL.md"
 RESULTS_MD = ROOT / "benchmarks" / "RESULTS.md"
@@ -37,11 +38,12 @@ RESULTS_MD = ROOT / "benchmarks" / "RESULTS.md"
 README_PUBLISHED = ("LaCAM", "SCRIMP", "DCC", "MAPF-GPT-DDG-2M", "MAPF-GPT-2M", "QPLEX", "IQL")
 #: Our policies in the README's headline table, pure and with each execution option (RESULTS.md shows every run):
 #: the shipped per-agent model (``policy=pretrained``), the seed's joint dqn, the no-learning rule, our planners.
-SHIPPED_RUN = "iql-ft1800-small6ip-w192-mixed"  #: the run ``policy=pretrained`` was exported from (its MODEL.md)
-SHIPPED_HELD_OUT = "per_agent_random_10x10_small6.json"  #: its ``per_agent_eval.py`` rows (held-out random 10×10)
+SHIPPED_RUN = "iql-ft1800-small6ip-w192-mixed-k4"  #: the run ``policy=pretrained`` was exported from (its MODEL.md)
+SHIPPED_HELD_OUT = "per_agent_random_10x10_small6_k4.json"  #: its ``per_agent_eval.py`` rows (held-out random 10×10)
 #: The models shipped before it: (run, its ``per_agent_eval.py`` rows, when it was shipped).
 PREVIOUS_SHIPPED = (("iql-ft-dagger2-mixed", "per_agent_random_10x10_fine_tune.json", "2026-12-20 – 24"),
-                    ("iql-ft1800-small5i-w192-mixed", "per_agent_random_10x10_small5.json", "2026-12-24"))
+                    ("iql-ft1800-small5i-w192-mixed", "per_agent_random_10x10_small5.json", "2026-12-24"),
+                    ("iql-ft1800-small6ip-w192-mixed", "per_agent_random_10x10_small6.json", "2026-12-24 – 25"))
 
 
 def standing_rows(*rows: tuple[str, str, str, str]) -> tuple[tuple[str, str, str, str], ...]:
@@ -227,23 +229,27 @@ def pogema_results(runs) -> str:
 
 
 def pogema_csr_table(rows: tuple[tuple[str, str], ...], sets: tuple[str, ...] = ("puzzles", "random", "mazes"),
-                     root: Path = POGEMA_RESULTS) -> str:
+                     root: Path = POGEMA_RESULTS, base: str | None = None) -> str:
     """RESULTS: per-agent runs side by side, pure CSR on each of ``sets`` and agent count, and its sum over them.
 
     ``rows``: (label, run name); each run's benchmark on each set (under ``root``) is the one without
-    ``loop_break`` or a shield.
+    ``loop_break`` or a shield. ``base``: a last column, each sum's difference from run ``base``'s, instance by
+    instance (:func:`paired_sum`).
     """
     runs = load_runs(root)
     suites = [s for s in sets if s in runs]
     counts = {s: sorted({x["num_agents"] for r in runs[s] for x in r["summary"]}) for s in suites}
-    lines = ["| run | " + " | ".join(f"`{s}` " + " / ".join(map(str, counts[s])) for s in suites) + " | sum |",
-             "|---|" + "---|" * len(suites) + "---:|"]
+    head, rule = (f" − `{base}`'s |", "---:|") if base else ("", "")
+    lines = ["| run | " + " | ".join(f"`{s}` " + " / ".join(map(str, counts[s])) for s in suites) + " | sum |" + head,
+             "|---|" + "---|" * len(suites) + "---:|" + rule]
     for label, name in rows:
         by_suite = pure_csr(runs, name, suites)
         cells = [" / ".join(f"{by_suite[s][n]:.3f}" for n in counts[s]) for s in suites]
         total = sum(by_suite[s][n] for s in suites for n in counts[s])
         run = f"{label} (`{name}`)" if label else f"`{name}`"
-        lines.append(f"| {run} | " + " | ".join(cells) + f" | {total:.3f} |")
+        diff = "{:+.3f} ± {:.3f}".format(*paired_sum(paired_cells(runs, base, name, suites))) \
+            if base and name != base else ""
+        lines.append(f"| {run} | " + " | ".join(cells) + f" | {total:.3f} |" + (f" {diff} |" if base else ""))
     return "\n".join(lines) + "\n"
 
 
@@ -257,10 +263,14 @@ def paired_cells(runs: dict[str, list[dict]], base: str, new: str, sets: tuple[s
         if solved[base].keys() != solved[new].keys():
             raise SystemExit(f"error: {base} and {new} played different {s} instances")
         for n in sorted({k[2] for k in solved[base]}):
-            diff = [solved[new][k] - solved[base][k] for k in solved[base] if k[2] == n]
-            cells.append((s, n, len(diff), statistics.fmean(diff), statistics.stdev(diff) / math.sqrt(len(diff)),
-                          sum(d > 0 for d in diff), sum(d < 0 for d in diff)))
+            cells.append((s, n, *paired_cell([solved[new][k] - solved[base][k] for k in solved[base] if k[2] == n])))
     return cells
+
+
+def paired_cell(diff: list[float]) -> tuple[int, float, float, int, int]:
+    """``(instances, mean difference, its standard error, gained, lost)`` of per-instance differences."""
+    return (len(diff), statistics.fmean(diff), statistics.stdev(diff) / math.sqrt(len(diff)),
+            sum(d > 0 for d in diff), sum(d < 0 for d in diff))
 
 
 def paired_sum(cells: list[tuple]) -> tuple[float, float]:
@@ -311,8 +321,36 @@ def validation_table(base: str, rows: tuple[tuple[str, str], ...]) -> str:
             cells += [f"{sums[root][name]:.3f} ({ranks[root][name]})", "{:+.3f} ± {:.3f}".format(*diff) if diff else ""]
         lines.append(f"| {label} (`{name}`) | " + " | ".join(cells) + " |")
     n, square = len(rows), sum((ranks[VALIDATION_RESULTS][m] - ranks[POGEMA_RESULTS][m]) ** 2 for _, m in rows)
+    if n < 3:  # two runs: the ranks agree or they do not
+        return "\n".join(lines) + "\n"
     rho = 1 - 6 * square / (n * (n * n - 1))
     return "\n".join(lines) + f"\n\nSpearman's rank correlation of the two sums over these {n} runs: {rho:.2f}.\n"
+
+
+def crowd_screen_table(root: Path = CROWD_SCREEN, names: list[str] | None = None) -> str:
+    """RESULTS: each ``crowd_screen.py`` variant's CSR per crowded validation cell, its sum, the sum's difference
+    from the base's, instance by instance (:func:`paired_sum`), and its seconds; ``names``: these, in this order."""
+    results = {p.stem: json.loads(p.read_text()) for p in sorted(root.glob("*.json"))}
+    names = names or ["base", *sorted(n for n in results if n != "base")]
+    base = results["base"]
+    cells = list(base["cells"])
+    if missing := [n for n in names if n not in results]:
+        raise SystemExit(f"error: {', '.join(missing)}: no such variant in {root} (crowd_screen.py writes them)")
+    captions = list(dict.fromkeys(measured(results[n]) for n in names))
+    lines = [";\n".join(captions) + ". Pure CSR, seconds of one thread beside other jobs:", "",
+             "| variant | " + " | ".join(cells) + " | sum | − base's | s |", "|---|" + "---:|" * (len(cells) + 3)]
+    for name in names:
+        r = results[name]
+        if r["run"] != base["run"] or list(r["cells"]) != cells:
+            raise SystemExit(f"error: {root / name}.json screens another run or other cells than the base")
+        total, se = paired_sum([(c, None, *paired_cell([a - b for a, b in zip(r["cells"][c], base["cells"][c],
+                                                                              strict=True)])) for c in cells])
+        csr = [statistics.fmean(r["cells"][c]) for c in cells]
+        label = {"base": "the run as trained", "set": f"`{r['value']}`"}.get(r["kind"]) or \
+            "mean Q-values of " + ", ".join(f"`{Path(m).name}`" for m in r["value"].split(","))
+        lines.append(f"| {label} | " + " | ".join(f"{v:.3f}" for v in csr) + f" | {sum(csr):.3f} | "
+                     + ("" if name == "base" else f"{total:+.3f} ± {se:.3f}") + f" | {r['wall_s']:.0f} |")
+    return "\n".join(lines) + "\n"
 
 
 def pure_benchmark(runs: dict[str, list[dict]], name: str, suite: str) -> dict:
@@ -376,8 +414,15 @@ def read_run(run_dir: Path) -> tuple[dict, dict]:
 
 def lineage_table(run: str | None = None) -> str:
     """MODEL.md: the chain of committed runs behind ``run`` (default the shipped one), each started from the one
-    above it (``init=``): its demonstration sets, their transitions, its cloning steps, rate and minutes."""
-    chain, name = [], run or SHIPPED_RUN
+    above it (``init=``): its demonstration sets, their transitions, its cloning steps, rate and minutes. A model
+    exported with play options (:data:`EXPORTED_FROM`) is its source run's chain, with a line on the options."""
+    chain, name, played = [], run or SHIPPED_RUN, ""
+    if (POGEMA_RESULTS / "runs" / name / EXPORTED_FROM).is_file():
+        exported = json.loads(read_path(POGEMA_RESULTS / "runs" / name / EXPORTED_FROM))
+        options = ", ".join(f"`{k}={v}`" for k, v in exported["play"].items())
+        played = (f" `{name}` is the last run's weights exported to play with {options} "
+                  "(`export_model.py --set`), no training.")
+        name = Path(exported["run"]).name
     while name is not None:
         run_dir = POGEMA_RESULTS / "runs" / name
         if not run_dir.is_dir():
@@ -399,7 +444,7 @@ def lineage_table(run: str | None = None) -> str:
     start = "from random weights" if first is None else f"from `init={first}`"
     return ("\n".join(lines) + f"\n\n{len(chain)} runs, the first {start}; {minutes:.0f} minutes of cloning in all "
             "(each run's `eval.json`). 5 % of each run's transitions are held out, so the counts are 95 % of the "
-            "sets' sizes.\n")
+            f"sets' sizes.{played}\n")
 
 
 def throughput_table() -> str:
@@ -492,6 +537,10 @@ def per_agent_table(*names: str, only: dict[str, tuple[str, ...]] | None = None)
             runs = json.loads(read_path(run_dir / AVERAGED_FROM))["runs"]
             return (f"{policy}: the mean of the weights of {', '.join(f'`{Path(d).name}`' for d in runs)}, "
                     f"{r['train_seconds'] / 60:.0f} min of training in all")
+        if (run_dir / EXPORTED_FROM).is_file():
+            exported = json.loads(read_path(run_dir / EXPORTED_FROM))
+            options = ", ".join(f"`{k}={v}`" for k, v in exported["play"].items())
+            return f"{policy}: the weights of `{Path(exported['run']).name}`, played with {options}"
         config, run = read_run(run_dir)
         schedule = config.get("pretrain", {}).get("schedule", "constant")
         start = f"from init={config['init']}, " if config.get("init") else ""
@@ -795,6 +844,17 @@ SEEDS3_ROWS = (("`seed=0`, shipped", "iql-ft1800-small6ip-w192-mixed"),
                ("the mean of the first two's weights", "iql-ft1800-small6ip-w192-mixed-avg2"),
                ("the mean of all three's", "iql-ft1800-small6ip-w192-mixed-avg3"))
 
+#: How many neighbours to hear (RESULTS): step 9 as trained, and its weights played hearing the 4 nearest.
+NEIGHBOURS_ROWS = (("step 9 as trained, 8 neighbours", "iql-ft1800-small6ip-w192-mixed"),
+                   ("its weights hearing 4 (`export_model.py --set model.max_neighbours=4`), shipped",
+                    "iql-ft1800-small6ip-w192-mixed-k4"))
+#: small7's step trained hearing 8 (the default), 4 and 16 neighbours.
+TRAINED_NEIGHBOURS_ROWS = (("8 neighbours", "iql-ft1800-small7-w192-mixed"),
+                           ("4", "iql-ft1800-small7-k4-w192-mixed"), ("16", "iql-ft1800-small7-k16-w192-mixed"))
+#: crowd_screen.py's variants in the order RESULTS shows them.
+CROWD_SCREEN_ROWS = ["base", "max_neighbours=2", "max_neighbours=3", "max_neighbours=4", "max_neighbours=6",
+                     "max_neighbours=16", "comm_radius=3", "comm_radius=7", "ensemble3"]
+
 #: Marker name: (the file it is in, its renderer).
 TABLES = {
     "lineage:table": (MODEL_MD, lineage_table),
@@ -830,7 +890,10 @@ TABLES = {
          "per_agent_random_10x10_small5.json", "iql iql-ft1800-small5-w192-mixed", "iql-ft1800-small5-w192-mixed"),
         ("the same sets from small4rc's weights (`iql-ft1800-small5i-w192-mixed`, shipped 2026-12-24)",
          "per_agent_random_10x10_small5.json", "iql iql-ft1800-small5i-w192-mixed", "iql-ft1800-small5i-w192-mixed"),
-        (f"**the shipped model**: + a third round and CBS on 5–8-sided maps, from small5i's states (`{SHIPPED_RUN}`)",
+        ("+ a third round and CBS on 5–8-sided maps, from small5i's states (`iql-ft1800-small6ip-w192-mixed`, shipped "
+         "2026-12-24 – 25)", "per_agent_random_10x10_small6.json", "iql iql-ft1800-small6ip-w192-mixed",
+         "iql-ft1800-small6ip-w192-mixed"),
+        (f"**the shipped model**: its weights, hearing the 4 nearest neighbours instead of 8 (`{SHIPPED_RUN}`)",
          SHIPPED_HELD_OUT, f"iql {SHIPPED_RUN}", SHIPPED_RUN),
         ("+ a fourth round from its states and weights, not shipped (`iql-ft1800-small7-w192-mixed`)",
          "per_agent_random_10x10_small7.json", "iql iql-ft1800-small7-w192-mixed", "iql-ft1800-small7-w192-mixed"),
@@ -1106,6 +1169,18 @@ TABLES = {
               "per_agent_random_10x10_seeds3.json": ("iql iql-ft1800-small6ip-w192-mixed-s2",
                                                      "iql iql-ft1800-small6ip-w192-mixed-avg3")})),
     "pogema-seeds3:table": (RESULTS_MD, lambda: pogema_csr_table(SEEDS3_ROWS)),
+    "crowd-screen:table": (RESULTS_MD, lambda: crowd_screen_table(names=CROWD_SCREEN_ROWS)),
+    "validation-neighbours:table": (RESULTS_MD, lambda: validation_table("iql-ft1800-small6ip-w192-mixed",
+                                                                         NEIGHBOURS_ROWS)),
+    "pogema-neighbours:table": (RESULTS_MD, lambda: pogema_csr_table(NEIGHBOURS_ROWS)),
+    "pogema-neighbours-paired:table": (RESULTS_MD, lambda: pogema_paired_table(
+        "iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed-k4", total=True)),
+    "per-agent-neighbours:table": (RESULTS_MD, lambda: per_agent_table(
+        "per_agent_random_10x10_small6.json", "per_agent_random_10x10_small6_k4.json",
+        only={"per_agent_random_10x10_small6.json": ("rule (joint)", "iql iql-ft1800-small6ip-w192-mixed"),
+              "per_agent_random_10x10_small6_k4.json": ("iql iql-ft1800-small6ip-w192-mixed-k4",)})),
+    "validation-trained-neighbours:table": (RESULTS_MD, lambda: pogema_csr_table(
+        TRAINED_NEIGHBOURS_ROWS, VALIDATION_SETS, root=VALIDATION_RESULTS, base="iql-ft1800-small7-w192-mixed")),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

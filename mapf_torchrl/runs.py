@@ -17,12 +17,13 @@ from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import ValidationError
 
 from . import builders as B
 from .algorithms import Algorithm, get_algo
-from .checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
+from .checkpoint import load_checkpoint, save_checkpoint
 from .config import TrainConfig
-from .utils import AVERAGED_FROM, atomic_path, write_json_atomic, write_text_atomic
+from .utils import AVERAGED_FROM, EXPORTED_FROM, atomic_path, write_json_atomic, write_text_atomic
 
 
 @dataclasses.dataclass(frozen=True)
@@ -163,31 +164,70 @@ def _value(v) -> str:
 
 #: What a run writes about itself at its end, which ``export_run(..., with_results=True)`` carries along.
 RESULT_FILES = ("eval.json", "learning_curve.png")
+#: The options a model may be exported with other than its run's (``export_run(..., play=...)``): they change how
+#: the trained network plays, never its weights.
+PLAY_OPTIONS = ("model.max_neighbours", "model.comm_radius")
 
 
-def export_run(run_dir: str | Path, out_dir: str | Path, key: str = "run_dir", with_results: bool = False) -> Path:
+def play_config(run: Run, play: dict) -> dict:
+    """``run``'s config with the :data:`PLAY_OPTIONS` in ``play`` (``{"model.max_neighbours": 4}``) set.
+
+    Raises:
+        ValueError: a key that is not a play option, a value out of its range, or a network the new config
+            does not load the run's weights into.
+    """
+    from .config import validate
+
+    if other := sorted(set(play) - set(PLAY_OPTIONS)):
+        raise ValueError(f"{', '.join(other)}: not a play option (they change the weights or the instances): "
+                         f"{', '.join(PLAY_OPTIONS)}")
+    cfg = run.cfg.copy()
+    for k, v in play.items():
+        try:
+            OmegaConf.update(cfg, k, v)
+        except ValidationError as e:
+            raise ValueError(f"{k}={v}: {str(e.msg).splitlines()[0]}") from None
+    validate(cfg)
+    played = Run(run.run_dir, cfg, run.checkpoint, run.key)
+    played.make_actor(played.make_env())  # the weights still load
+    config = OmegaConf.create(run.checkpoint["config"])
+    for k, v in play.items():
+        OmegaConf.update(config, k, v)
+    return OmegaConf.to_container(config)
+
+
+def export_run(run_dir: str | Path, out_dir: str | Path, key: str = "run_dir", with_results: bool = False,
+               play: dict | None = None) -> Path:
     """Write what playing a run needs (its actor's weights, config, counters, curve) into ``out_dir``.
 
     ``out_dir/checkpoint.pt`` loads with :func:`load_run` like the run itself, at about a quarter of
     its size; ``out_dir/config.yaml`` is the run's composed config. ``with_results`` also copies the run's
-    :data:`RESULT_FILES` that exist (what ``benchmarks/tables.py`` reads of a committed run). All are written
-    atomically.
+    :data:`RESULT_FILES` that exist (what ``benchmarks/tables.py`` reads of a committed run). ``play`` sets
+    :data:`PLAY_OPTIONS` in the exported config (:func:`play_config`), recorded in :data:`EXPORTED_FROM`. All
+    are written atomically, the checkpoint last.
 
     Raises:
-        ValueError: ``run_dir`` is no run (:func:`load_run`), or ``out_dir`` is ``run_dir`` itself.
+        ValueError: ``run_dir`` is no run (:func:`load_run`), ``out_dir`` is ``run_dir`` itself, ``play`` is
+            refused by :func:`play_config`, or it is given with ``with_results`` (the run's own evaluation).
     """
     run = load_run(run_dir, key=key)
     out = Path(out_dir)
     if out.resolve() == run.run_dir.resolve():
         raise ValueError(f"{key}={run_dir}: export it into another directory, not over the run itself")
+    if play and with_results:
+        raise ValueError("the run's own results were measured with its own options, not with the play options")
+    config = play_config(run, play) if play else run.checkpoint["config"]
     out.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(out, {k: run.checkpoint[k] for k in PLAY_KEYS if k in run.checkpoint})
-    write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(run.checkpoint["config"]))
+    write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(config))
+    if play:
+        write_json_atomic(out / EXPORTED_FROM, {"run": Path(run_dir).as_posix(), "play": dict(play)})
     for name in RESULT_FILES if with_results else ():
         if (run.run_dir / name).is_file():
             with atomic_path(out / name) as tmp:
                 shutil.copyfile(run.run_dir / name, tmp)
-    return out / CHECKPOINT
+    # the checkpoint last: until it is there, the directory is no run (load_run refuses it)
+    return save_checkpoint(out, {**{k: run.checkpoint[k] for k in PLAY_KEYS if k in run.checkpoint},
+                                 "config": config})
 
 
 def average_runs(run_dirs, out_dir: str | Path) -> Path:

@@ -75,6 +75,9 @@ def json_safe(value):
 #: The file :func:`mapf_torchrl.runs.average_runs` writes beside an averaged network, naming the runs it averaged.
 #: It is here, not in ``runs.py``, so that ``benchmarks/tables.py`` reads run directories without importing torch.
 AVERAGED_FROM = "averaged_from.json"
+#: The file :func:`mapf_torchrl.runs.export_run` writes beside a model exported with play options: the run it came
+#: from and the options it changed.
+EXPORTED_FROM = "exported_from.json"
 
 
 def write_json_atomic(path: str | os.PathLike, data) -> None:

@@ -81,6 +81,7 @@ def load_benchmark(name: str):
 
     spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # what dataclasses look their module up in
     spec.loader.exec_module(module)
     return module
 

@@ -14,12 +14,16 @@ from hydra import compose, initialize_config_dir
 from conftest import compose_train, run_cli, tiny
 from mapf_torchrl.cli import CONFIG_DIR, compose_config
 from mapf_torchrl.evaluate import check_run_dir, run_evaluation
+from mapf_torchrl.comm import CommQNet
 from mapf_torchrl.runs import PLAY_KEYS, PRETRAINED_DIR, RESULT_FILES, export_run, load_run, policy_dir
+from mapf_torchrl.utils import EXPORTED_FROM
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The committed run the package's model was exported from (its MODEL.md says how it was trained).
 POGEMA_RESULTS = ROOT / "benchmarks" / "results" / "pogema"
-SHIPPED_FROM = POGEMA_RESULTS / "runs" / "iql-ft1800-small6ip-w192-mixed"
+SHIPPED_FROM = POGEMA_RESULTS / "runs" / "iql-ft1800-small6ip-w192-mixed-k4"
+#: The trained run whose weights it plays (``SHIPPED_FROM`` is its export with ``model.max_neighbours=4``).
+TRAINED = POGEMA_RESULTS / "runs" / "iql-ft1800-small6ip-w192-mixed"
 #: Its committed POGEMA result (the README's row), played before the export.
 SHIPPED_PUZZLES = POGEMA_RESULTS / f"puzzles-{SHIPPED_FROM.name}" / "benchmark.json"
 
@@ -38,7 +42,7 @@ def test_shipped_model_is_the_committed_run_with_only_what_playing_needs():
     assert (PRETRAINED_DIR / "MODEL.md").is_file() and (PRETRAINED_DIR / "config.yaml").is_file()
     assert shipped.algo.action_mode == "factored"  # a per-agent network: any map size, any agent count
     assert (shipped.cfg.observation.name, shipped.cfg.model.name) == ("fov", "comm")
-    assert shipped.checkpoint["actor"].keys() == source.checkpoint["actor"].keys()
+    assert shipped.cfg == source.cfg and shipped.checkpoint["actor"].keys() == source.checkpoint["actor"].keys()
     for name, weight in shipped.checkpoint["actor"].items():
         assert torch.equal(weight, source.checkpoint["actor"][name]), name
 
@@ -61,7 +65,7 @@ def test_an_exported_model_is_not_resumed(tmp_path):
 
 
 def test_export_round_trip_and_refusals(tmp_path):
-    path = export_run(SHIPPED_FROM, tmp_path / "model")
+    path = export_run(TRAINED, tmp_path / "model")
     exported = load_run(tmp_path / "model")
     assert path.is_file() and set(exported.checkpoint) == set(PLAY_KEYS)
     assert OmegaConf.load(tmp_path / "model" / "config.yaml") == OmegaConf.create(exported.checkpoint["config"])
@@ -72,13 +76,37 @@ def test_export_round_trip_and_refusals(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+def test_export_with_play_options_keeps_the_weights_and_says_where_they_came_from(tmp_path):
+    export_run(TRAINED, tmp_path / "k4", play={"model.max_neighbours": 4})
+    source, exported = load_run(TRAINED), load_run(tmp_path / "k4")
+    assert (source.cfg.model.max_neighbours, exported.cfg.model.max_neighbours) == (8, 4)
+    assert OmegaConf.load(tmp_path / "k4" / "config.yaml").model.max_neighbours == 4
+    net = next(m for m in exported.actor.modules() if isinstance(m, CommQNet))
+    assert net.max_neighbours == 4
+    assert all(torch.equal(v, source.checkpoint["actor"][k]) for k, v in exported.checkpoint["actor"].items())
+    assert json.loads((tmp_path / "k4" / EXPORTED_FROM).read_text()) == {
+        "run": TRAINED.as_posix(), "play": {"model.max_neighbours": 4}}
+    # the shipped model is this export: the same weights and config
+    shipped = load_run(PRETRAINED_DIR)
+    assert shipped.cfg == exported.cfg and json.loads((PRETRAINED_DIR / EXPORTED_FROM).read_text())["play"] == {
+        "model.max_neighbours": 4}
+    for play, match in (({"model.hidden": [64]}, "model.hidden: not a play option"),
+                        ({"model.max_neighbours": 0}, r"model.max_neighbours=0: must be >= 1"),
+                        ({"model.max_neighbours": "many"}, "model.max_neighbours=many: Value 'many'")):
+        with pytest.raises(ValueError, match=match):
+            export_run(TRAINED, tmp_path / "bad", play=play)
+    with pytest.raises(ValueError, match="measured with its own options"):
+        export_run(TRAINED, tmp_path / "bad", play={"model.max_neighbours": 4}, with_results=True)
+    assert not (tmp_path / "bad").exists()
+
+
 def test_export_with_results_carries_the_runs_own_evaluation(tmp_path):
     """What tables.py reads of a committed run comes along, byte for byte; without the flag it stays behind."""
-    export_run(SHIPPED_FROM, tmp_path / "plain")
-    export_run(SHIPPED_FROM, tmp_path / "full", with_results=True)
+    export_run(TRAINED, tmp_path / "plain")
+    export_run(TRAINED, tmp_path / "full", with_results=True)
     assert not (tmp_path / "plain" / "eval.json").exists()
     for name in RESULT_FILES:
-        assert (tmp_path / "full" / name).read_bytes() == (SHIPPED_FROM / name).read_bytes()
+        assert (tmp_path / "full" / name).read_bytes() == (TRAINED / name).read_bytes()
 
 
 def test_pretrained_plays_the_committed_puzzle_rows(tmp_path):

@@ -50,7 +50,7 @@ model:
   distance_prior: 0.0
   comm_rounds: 2
   comm_radius: null
-  max_neighbours: 8
+  max_neighbours: 4
   heads: 4
   conv_channels: 64
 exploration:

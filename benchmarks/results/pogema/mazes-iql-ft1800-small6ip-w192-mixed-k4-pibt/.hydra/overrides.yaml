@@ -1,0 +1,5 @@
+- suite=mazes
+- progress=false
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small6ip-w192-mixed-k4
+- shield=pibt
+- reference=none

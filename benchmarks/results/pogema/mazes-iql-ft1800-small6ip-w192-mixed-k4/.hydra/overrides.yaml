@@ -1,0 +1,4 @@
+- suite=mazes
+- progress=false
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small6ip-w192-mixed-k4
+- reference=none

@@ -1,0 +1,53 @@
+"""``benchmarks/crowd_screen.py``: play-time variants of one run on the validation split's crowded cells."""
+
+from __future__ import annotations
+
+import json
+import statistics
+from pathlib import Path
+
+import pytest
+import torch
+
+from conftest import load_benchmark
+
+ROOT = Path(__file__).resolve().parent.parent
+RUN = ROOT / "benchmarks" / "results" / "pogema" / "runs" / "iql-ft1800-small6ip-w192-mixed"
+SCREEN = ROOT / "benchmarks" / "results" / "crowd_screen"
+
+
+def test_the_committed_screen_is_read_and_paired(capsys):
+    """The committed variants are read, not played; the table's difference is the difference of the sums."""
+    load_benchmark("crowd_screen").main([str(RUN), "--set", "model.max_neighbours=4"])
+    row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| `model.max_neighbours=4`"))
+    data = {n: json.loads((SCREEN / f"{n}.json").read_text()) for n in ("base", "max_neighbours=4")}
+    assert data["base"]["run"] == data["max_neighbours=4"]["run"] == RUN.relative_to(ROOT).as_posix()
+    sums = {n: sum(statistics.fmean(v) for v in d["cells"].values()) for n, d in data.items()}
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[-3] == f"{sums['max_neighbours=4']:.3f}"
+    assert cells[-2].startswith(f"{sums['max_neighbours=4'] - sums['base']:+.3f} ± ")
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--set", "model.hidden=[64]"], "model.hidden: not a play option"),
+    (["--set", "model.max_neighbours"], "give KEY=VALUE"),
+    (["--set", "model.max_neighbours=0"], "model.max_neighbours=0: must be >= 1"),
+    (["--ensemble", "nowhere"], "no such run directory"),
+])
+def test_refusals_come_before_anything_is_played(args, message, tmp_path):
+    with pytest.raises(SystemExit, match=f"^error: .*{message}"):
+        load_benchmark("crowd_screen").main([str(RUN), *args, "--out", str(tmp_path)])
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_ensemble_of_one_network_plays_as_that_network():
+    from mapf_torchrl.runs import load_run
+
+    screen = load_benchmark("crowd_screen")
+    run = load_run(RUN)
+    env = run.make_env(num_envs=3, seed=5)
+    td = env.reset()
+    alone = run.make_actor(env)(td.clone())
+    both = screen.QEnsemble([run.make_actor(env), run.make_actor(env)])(td.clone())
+    assert torch.allclose(both["agents", "action_value"], alone["agents", "action_value"], atol=1e-6)
+    assert torch.equal(both["agents", "action"], alone["agents", "action"])
