@@ -16,12 +16,19 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
 
 import torch
+from omegaconf import OmegaConf
+
+from mapf_torchrl.benchmark import BenchmarkConfig, play
+from mapf_torchrl.envs import load_instances
+from mapf_torchrl.runs import Run, load_per_agent_runs, parse_play_options, play_config
+from mapf_torchrl.utils import provenance, write_json_atomic
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -56,18 +63,10 @@ class Player:
 
 def variant_player(base, kind: str, value: str) -> Player:
     """One variant of ``base`` (a loaded per-agent run) as a :class:`Player`."""
-    from mapf_torchrl.runs import Run, load_per_agent_runs, play_config
-
     if kind == "base":
         return Player(base.algo, base.cfg, base.make_actor)
     if kind == "set":
-        key, sep, v = value.partition("=")
-        if not sep:
-            raise ValueError(f"--set {value}: give KEY=VALUE")
-        import yaml
-        from omegaconf import OmegaConf
-
-        cfg = OmegaConf.merge(base.cfg, play_config(base, {key: yaml.safe_load(v)}))
+        cfg = OmegaConf.merge(base.cfg, play_config(base, parse_play_options([value])))
         run = Run(base.run_dir, cfg, base.checkpoint, base.key)
         return Player(run.algo, run.cfg, run.make_actor)
     members = load_per_agent_runs(value.split(","), key="--ensemble")
@@ -76,14 +75,6 @@ def variant_player(base, kind: str, value: str) -> Player:
 
 def screen(base, name: str, kind: str, value: str, player: Player, out: Path) -> dict:
     """Play ``player`` (one variant of ``base``), or read it; returns its ``{"cells": {cell: [CSR, …]}, …}``."""
-    import json
-
-    from omegaconf import OmegaConf
-
-    from mapf_torchrl.benchmark import BenchmarkConfig, play
-    from mapf_torchrl.envs import load_instances
-    from mapf_torchrl.utils import provenance, write_json_atomic
-
     path = out / f"{name}.json"
     if path.is_file():
         return json.loads(path.read_text())
@@ -108,7 +99,6 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=tables.CROWD_SCREEN)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    from mapf_torchrl.runs import load_per_agent_runs
 
     variants = [("base", "base", "")] + [(s.replace("model.", ""), "set", s) for s in args.set]
     variants += [(f"ensemble{len(e.split(','))}", "ensemble", e) for e in args.ensemble]

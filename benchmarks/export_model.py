@@ -27,8 +27,7 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="play the weights with this option changed (runs.PLAY_OPTIONS); repeatable")
     args = parser.parse_args()
-    import yaml
-    from mapf_torchrl.runs import export_run, load_run
+    from mapf_torchrl.runs import export_run, load_run, parse_play_options
 
     try:
         run = load_run(args.run_dir)
@@ -37,13 +36,7 @@ def main() -> None:
         weights = sum(t.numel() * t.element_size() for t in run.checkpoint["actor"].values()) / 1e6
         if weights > args.max_mb:
             raise ValueError(f"its weights are {weights:.2f} MB, over --max-mb {args.max_mb}")
-        play = {}
-        for item in args.set:
-            key, sep, value = item.partition("=")
-            if not sep:
-                raise ValueError(f"--set {item}: give KEY=VALUE")
-            play[key] = yaml.safe_load(value)
-        path = export_run(args.run_dir, args.out_dir, with_results=args.results, play=play)
+        path = export_run(args.run_dir, args.out_dir, with_results=args.results, play=parse_play_options(args.set))
     except ValueError as e:
         sys.exit(f"error: {e}")
     mb = path.stat().st_size / 1e6

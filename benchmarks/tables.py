@@ -1170,6 +1170,7 @@ TABLES = {
                                                      "iql iql-ft1800-small6ip-w192-mixed-avg3")})),
     "pogema-seeds3:table": (RESULTS_MD, lambda: pogema_csr_table(SEEDS3_ROWS)),
     "crowd-screen:table": (RESULTS_MD, lambda: crowd_screen_table(names=CROWD_SCREEN_ROWS)),
+    "crowd-screen-small7:table": (RESULTS_MD, lambda: crowd_screen_table(RESULTS_DIR / "crowd_screen_small7")),
     "validation-neighbours:table": (RESULTS_MD, lambda: validation_table("iql-ft1800-small6ip-w192-mixed",
                                                                          NEIGHBOURS_ROWS)),
     "pogema-neighbours:table": (RESULTS_MD, lambda: pogema_csr_table(NEIGHBOURS_ROWS)),

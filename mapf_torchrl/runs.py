@@ -22,7 +22,7 @@ from omegaconf.errors import ValidationError
 from . import builders as B
 from .algorithms import Algorithm, get_algo
 from .checkpoint import load_checkpoint, save_checkpoint
-from .config import TrainConfig
+from .config import TrainConfig, validate
 from .utils import AVERAGED_FROM, EXPORTED_FROM, atomic_path, write_json_atomic, write_text_atomic
 
 
@@ -169,6 +169,23 @@ RESULT_FILES = ("eval.json", "learning_curve.png")
 PLAY_OPTIONS = ("model.max_neighbours", "model.comm_radius")
 
 
+def parse_play_options(items) -> dict:
+    """``["model.max_neighbours=4", …]`` (the command lines' ``--set``) as ``{"model.max_neighbours": 4, …}``.
+
+    Raises:
+        ValueError: an item without ``=``.
+    """
+    import yaml
+
+    play = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--set {item}: give KEY=VALUE")
+        play[key] = yaml.safe_load(value)
+    return play
+
+
 def play_config(run: Run, play: dict) -> dict:
     """``run``'s config with the :data:`PLAY_OPTIONS` in ``play`` (``{"model.max_neighbours": 4}``) set.
 
@@ -176,8 +193,6 @@ def play_config(run: Run, play: dict) -> dict:
         ValueError: a key that is not a play option, a value out of its range, or a network the new config
             does not load the run's weights into.
     """
-    from .config import validate
-
     if other := sorted(set(play) - set(PLAY_OPTIONS)):
         raise ValueError(f"{', '.join(other)}: not a play option (they change the weights or the instances): "
                          f"{', '.join(PLAY_OPTIONS)}")
@@ -221,6 +236,8 @@ def export_run(run_dir: str | Path, out_dir: str | Path, key: str = "run_dir", w
     write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(config))
     if play:
         write_json_atomic(out / EXPORTED_FROM, {"run": Path(run_dir).as_posix(), "play": dict(play)})
+    else:  # an export over an earlier one with play options: its record would no longer hold
+        (out / EXPORTED_FROM).unlink(missing_ok=True)
     for name in RESULT_FILES if with_results else ():
         if (run.run_dir / name).is_file():
             with atomic_path(out / name) as tmp:

@@ -98,6 +98,8 @@ def test_export_with_play_options_keeps_the_weights_and_says_where_they_came_fro
     with pytest.raises(ValueError, match="measured with its own options"):
         export_run(TRAINED, tmp_path / "bad", play={"model.max_neighbours": 4}, with_results=True)
     assert not (tmp_path / "bad").exists()
+    export_run(TRAINED, tmp_path / "k4")  # exported again as trained: the record goes with the option
+    assert load_run(tmp_path / "k4").cfg.model.max_neighbours == 8 and not (tmp_path / "k4" / EXPORTED_FROM).exists()
 
 
 def test_export_with_results_carries_the_runs_own_evaluation(tmp_path):
