@@ -332,10 +332,10 @@ def crowd_screen_table(root: Path = CROWD_SCREEN, names: list[str] | None = None
     from the base's, instance by instance (:func:`paired_sum`), and its seconds; ``names``: these, in this order."""
     results = {p.stem: json.loads(p.read_text()) for p in sorted(root.glob("*.json"))}
     names = names or ["base", *sorted(n for n in results if n != "base")]
+    if missing := [n for n in dict.fromkeys(["base", *names]) if n not in results]:
+        raise SystemExit(f"error: {', '.join(missing)}: no such variant in {root} (crowd_screen.py writes them)")
     base = results["base"]
     cells = list(base["cells"])
-    if missing := [n for n in names if n not in results]:
-        raise SystemExit(f"error: {', '.join(missing)}: no such variant in {root} (crowd_screen.py writes them)")
     captions = list(dict.fromkeys(measured(results[n]) for n in names))
     lines = [";\n".join(captions) + ". Pure CSR, seconds of one thread beside other jobs:", "",
              "| variant | " + " | ".join(cells) + " | sum | − base's | s |", "|---|" + "---:|" * (len(cells) + 3)]
@@ -412,17 +412,24 @@ def read_run(run_dir: Path) -> tuple[dict, dict]:
     return yaml.safe_load(read_path(run_dir / "config.yaml")), json.loads(read_path(run_dir / "eval.json"))
 
 
+def exported_from(run_dir: Path) -> tuple[str, str] | None:
+    """For a model exported with play options (:data:`EXPORTED_FROM`): its source run's name and the options as
+    ``"`model.max_neighbours=4`"``; else ``None``."""
+    if not (run_dir / EXPORTED_FROM).is_file():
+        return None
+    exported = json.loads(read_path(run_dir / EXPORTED_FROM))
+    return Path(exported["run"]).name, ", ".join(f"`{k}={v}`" for k, v in exported["play"].items())
+
+
 def lineage_table(run: str | None = None) -> str:
     """MODEL.md: the chain of committed runs behind ``run`` (default the shipped one), each started from the one
     above it (``init=``): its demonstration sets, their transitions, its cloning steps, rate and minutes. A model
     exported with play options (:data:`EXPORTED_FROM`) is its source run's chain, with a line on the options."""
     chain, name, played = [], run or SHIPPED_RUN, ""
-    if (POGEMA_RESULTS / "runs" / name / EXPORTED_FROM).is_file():
-        exported = json.loads(read_path(POGEMA_RESULTS / "runs" / name / EXPORTED_FROM))
-        options = ", ".join(f"`{k}={v}`" for k, v in exported["play"].items())
-        played = (f" `{name}` is the last run's weights exported to play with {options} "
+    if exported := exported_from(POGEMA_RESULTS / "runs" / name):
+        played = (f" `{name}` is the last run's weights exported to play with {exported[1]} "
                   "(`export_model.py --set`), no training.")
-        name = Path(exported["run"]).name
+        name = exported[0]
     while name is not None:
         run_dir = POGEMA_RESULTS / "runs" / name
         if not run_dir.is_dir():
@@ -537,10 +544,8 @@ def per_agent_table(*names: str, only: dict[str, tuple[str, ...]] | None = None)
             runs = json.loads(read_path(run_dir / AVERAGED_FROM))["runs"]
             return (f"{policy}: the mean of the weights of {', '.join(f'`{Path(d).name}`' for d in runs)}, "
                     f"{r['train_seconds'] / 60:.0f} min of training in all")
-        if (run_dir / EXPORTED_FROM).is_file():
-            exported = json.loads(read_path(run_dir / EXPORTED_FROM))
-            options = ", ".join(f"`{k}={v}`" for k, v in exported["play"].items())
-            return f"{policy}: the weights of `{Path(exported['run']).name}`, played with {options}"
+        if exported := exported_from(run_dir):
+            return f"{policy}: the weights of `{exported[0]}`, played with {exported[1]}"
         config, run = read_run(run_dir)
         schedule = config.get("pretrain", {}).get("schedule", "constant")
         start = f"from init={config['init']}, " if config.get("init") else ""

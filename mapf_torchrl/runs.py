@@ -196,19 +196,19 @@ def play_config(run: Run, play: dict) -> dict:
     if other := sorted(set(play) - set(PLAY_OPTIONS)):
         raise ValueError(f"{', '.join(other)}: not a play option (they change the weights or the instances): "
                          f"{', '.join(PLAY_OPTIONS)}")
-    cfg = run.cfg.copy()
-    for k, v in play.items():
-        try:
-            OmegaConf.update(cfg, k, v)
-        except ValidationError as e:
-            raise ValueError(f"{k}={v}: {str(e.msg).splitlines()[0]}") from None
+    def with_play(config: DictConfig) -> DictConfig:
+        for k, v in play.items():
+            try:
+                OmegaConf.update(config, k, v)
+            except ValidationError as e:
+                raise ValueError(f"{k}={v}: {str(e.msg).splitlines()[0]}") from None
+        return config
+
+    cfg = with_play(run.cfg.copy())  # typed by the schema: wrong types and ranges are refused here
     validate(cfg)
     played = Run(run.run_dir, cfg, run.checkpoint, run.key)
     played.make_actor(played.make_env())  # the weights still load
-    config = OmegaConf.create(run.checkpoint["config"])
-    for k, v in play.items():
-        OmegaConf.update(config, k, v)
-    return OmegaConf.to_container(config)
+    return OmegaConf.to_container(with_play(OmegaConf.create(run.checkpoint["config"])))
 
 
 def export_run(run_dir: str | Path, out_dir: str | Path, key: str = "run_dir", with_results: bool = False,
