@@ -14,6 +14,7 @@ Tables from long training runs whose result files are gone are not generated: th
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import re
@@ -97,12 +98,20 @@ def rate(value: float | None) -> str:
     return "n/a" if value is None else f"{value:,.0f}"
 
 
+@functools.lru_cache(maxsize=None)
+def _benchmark_json(path: Path, mtime_ns: int) -> dict:
+    """One parsed ``benchmark.json`` (keyed by its mtime too, so a rewritten file is read again): the renderers only
+    read these, and a full run of this script would otherwise parse the 47 MB of them once per table."""
+    result = json.loads(path.read_text())
+    result["dir"] = path.parent.relative_to(ROOT).as_posix()
+    return result
+
+
 def load_runs(root: Path = POGEMA_RESULTS) -> dict[str, list[dict]]:
     """``{suite: [benchmark.json, …]}`` of the benchmark runs under ``root``, in a fixed order (by directory name)."""
     runs: dict[str, list[dict]] = {}
     for path in sorted(root.glob("*/benchmark.json")):
-        result = json.loads(path.read_text())
-        result["dir"] = path.parent.relative_to(ROOT).as_posix()
+        result = _benchmark_json(path, path.stat().st_mtime_ns)
         runs.setdefault(result["suite"], []).append(result)
     return runs
 
@@ -874,7 +883,15 @@ TABLES = {
     "compile-cost:table": (README, compile_cost_table),
     "per-agent:table": (README, lambda: per_agent_table(
         "per_agent_random_10x10.json", SHIPPED_HELD_OUT, only={SHIPPED_HELD_OUT: (f"iql {SHIPPED_RUN}",)})),
-    "per-agent-standing:table": (README, lambda: standing_table(standing_rows(
+    "per-agent-headline:table": (README, lambda: standing_table((
+        ("the no-learning rule (`joint` up to 5 agents)", "per_agent_random_10x10_wider.json", "rule (joint)", "rule"),
+        ("shipped 2026-12-20 – 24, a two-command recipe (`iql-ft-dagger2-mixed`)",
+         "per_agent_random_10x10_fine_tune.json", "iql iql-ft-dagger2-mixed", "iql-ft-dagger2-mixed"),
+        ("nine cloning runs later, as trained (`iql-ft1800-small6ip-w192-mixed`)", "per_agent_random_10x10_small6.json",
+         "iql iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed"),
+        (f"**shipped**: those weights hearing 4 neighbours instead of 8 (`{SHIPPED_RUN}`)", SHIPPED_HELD_OUT,
+         f"iql {SHIPPED_RUN}", SHIPPED_RUN)))),
+    "per-agent-standing:table": (RESULTS_MD, lambda: standing_table(standing_rows(
         ("192 wide, furthest-first then shielded teachers (`iql-ft1800-sh7-w192-mixed`)",
          "per_agent_random_10x10_wider.json", "iql iql-ft1800-sh7-w192-mixed", "iql-ft1800-sh7-w192-mixed"),
         ("the same + an eighth round, three in crowds and four in mazes (`iql-ft1800-maze3-w192-mixed`)",
