@@ -336,13 +336,32 @@ def validation_table(base: str, rows: tuple[tuple[str, str], ...]) -> str:
     return "\n".join(lines) + f"\n\nSpearman's rank correlation of the two sums over these {n} runs: {rho:.2f}.\n"
 
 
-def crowd_screen_table(root: Path = CROWD_SCREEN, names: list[str] | None = None) -> str:
-    """RESULTS: each ``crowd_screen.py`` variant's CSR per crowded validation cell, its sum, the sum's difference
-    from the base's, instance by instance (:func:`paired_sum`), and its seconds; ``names``: these, in this order."""
-    results = {p.stem: json.loads(p.read_text()) for p in sorted(root.glob("*.json"))}
+def crowd_screen_results(root: Path, names: list[str] | None = None) -> tuple[dict[str, dict], list[str]]:
+    """``crowd_screen.py``'s variants in ``root`` (``{name: result}``) and ``names`` (default: the base, then the
+    rest sorted); an error where one is missing or screens another run or other cells than the base."""
+    results = {p.stem: json.loads(read_path(p)) for p in sorted(root.glob("*.json"))}
     names = names or ["base", *sorted(n for n in results if n != "base")]
     if missing := [n for n in dict.fromkeys(["base", *names]) if n not in results]:
         raise SystemExit(f"error: {', '.join(missing)}: no such variant in {root} (crowd_screen.py writes them)")
+    base = results["base"]
+    for name in names:
+        if results[name]["run"] != base["run"] or list(results[name]["cells"]) != list(base["cells"]):
+            raise SystemExit(f"error: {root / name}.json screens another run or other cells than the base")
+    return results, names
+
+
+def screen_gain(result: dict, base: dict) -> tuple[list[float], float, float]:
+    """A screened variant's CSR per cell, and its sum's difference from the base's ± standard error (paired)."""
+    cells = list(base["cells"])
+    total, se = paired_sum([(c, None, *paired_cell([a - b for a, b in zip(result["cells"][c], base["cells"][c],
+                                                                          strict=True)])) for c in cells])
+    return [statistics.fmean(result["cells"][c]) for c in cells], total, se
+
+
+def crowd_screen_table(root: Path = CROWD_SCREEN, names: list[str] | None = None) -> str:
+    """RESULTS: each ``crowd_screen.py`` variant's CSR per crowded validation cell, its sum, the sum's difference
+    from the base's, instance by instance (:func:`paired_sum`), and its seconds; ``names``: these, in this order."""
+    results, names = crowd_screen_results(root, names)
     base = results["base"]
     cells = list(base["cells"])
     captions = list(dict.fromkeys(measured(results[n]) for n in names))
@@ -350,16 +369,32 @@ def crowd_screen_table(root: Path = CROWD_SCREEN, names: list[str] | None = None
              "| variant | " + " | ".join(cells) + " | sum | − base's | s |", "|---|" + "---:|" * (len(cells) + 3)]
     for name in names:
         r = results[name]
-        if r["run"] != base["run"] or list(r["cells"]) != cells:
-            raise SystemExit(f"error: {root / name}.json screens another run or other cells than the base")
-        total, se = paired_sum([(c, None, *paired_cell([a - b for a, b in zip(r["cells"][c], base["cells"][c],
-                                                                              strict=True)])) for c in cells])
-        csr = [statistics.fmean(r["cells"][c]) for c in cells]
+        csr, total, se = screen_gain(r, base)
         label = {"base": "the run as trained", "set": f"`{r['value']}`"}.get(r["kind"]) or \
             "mean Q-values of " + ", ".join(f"`{Path(m).name}`" for m in r["value"].split(","))
         lines.append(f"| {label} | " + " | ".join(f"{v:.3f}" for v in csr) + f" | {sum(csr):.3f} | "
                      + ("" if name == "base" else f"{total:+.3f} ± {se:.3f}") + f" | {r['wall_s']:.0f} |")
     return "\n".join(lines) + "\n"
+
+
+def crowd_screen_gains(screens: tuple[tuple[str, Path], ...], variants: tuple[str, ...]) -> str:
+    """RESULTS: one row per screened network (``(label, crowd_screen.py --out dir)``): its sum as trained and each
+    of ``variants``' sum with its paired difference from that, on the same crowded validation cells."""
+    lines, captions = [], []
+    for label, root in screens:
+        results, _ = crowd_screen_results(root, list(variants))
+        base = results["base"]
+        captions += [measured(results[n]) for n in ("base", *variants)]
+        cells = [f"{sum(screen_gain(base, base)[0]):.3f}"]
+        for name in variants:
+            csr, total, se = screen_gain(results[name], base)
+            cells.append(f"{sum(csr):.3f} ({total:+.3f} ± {se:.3f})")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    head = ["| network | as trained | " + " | ".join(f"`model.{v}`" for v in variants) + " |",
+            "|---|" + "---:|" * (len(variants) + 1)]
+    return (";\n".join(dict.fromkeys(captions)) + ". The CSR summed over `val-random` 32 / 48 / 64 and `val-mazes`"
+            " 32 / 64, pure, and in brackets its difference from the network as trained, instance by instance:\n\n"
+            + "\n".join(head + lines) + "\n")
 
 
 def pure_benchmark(runs: dict[str, list[dict]], name: str, suite: str) -> dict:
@@ -866,8 +901,8 @@ NEIGHBOURS_ROWS = (("step 9 as trained, 8 neighbours", "iql-ft1800-small6ip-w192
 TRAINED_NEIGHBOURS_ROWS = (("8 neighbours", "iql-ft1800-small7-w192-mixed"),
                            ("4", "iql-ft1800-small7-k4-w192-mixed"), ("16", "iql-ft1800-small7-k16-w192-mixed"))
 #: crowd_screen.py's variants in the order RESULTS shows them.
-CROWD_SCREEN_ROWS = ["base", "max_neighbours=2", "max_neighbours=3", "max_neighbours=4", "max_neighbours=6",
-                     "max_neighbours=16", "comm_radius=3", "comm_radius=7", "ensemble3"]
+CROWD_SCREEN_ROWS = ["base", "max_neighbours=2", "max_neighbours=3", "max_neighbours=4", "max_neighbours=5",
+                     "max_neighbours=6", "max_neighbours=16", "comm_radius=3", "comm_radius=7", "ensemble3"]
 
 #: Marker name: (the file it is in, its renderer).
 TABLES = {
@@ -1192,7 +1227,14 @@ TABLES = {
                                                      "iql iql-ft1800-small6ip-w192-mixed-avg3")})),
     "pogema-seeds3:table": (RESULTS_MD, lambda: pogema_csr_table(SEEDS3_ROWS)),
     "crowd-screen:table": (RESULTS_MD, lambda: crowd_screen_table(names=CROWD_SCREEN_ROWS)),
-    "crowd-screen-small7:table": (RESULTS_MD, lambda: crowd_screen_table(RESULTS_DIR / "crowd_screen_small7")),
+    "crowd-screen-small7:table": (RESULTS_MD, lambda: crowd_screen_table(RESULTS_DIR / "crowd_screen_small7",
+                                                                         ["base", "max_neighbours=4"])),
+    "crowd-screen-networks:table": (RESULTS_MD, lambda: crowd_screen_gains((
+        ("step 9, seed 0 (`iql-ft1800-small6ip-w192-mixed`)", CROWD_SCREEN),
+        ("step 9, seed 1 (`iql-ft1800-small6ip-w192-mixed-s1`)", RESULTS_DIR / "crowd_screen_s1"),
+        ("step 9, seed 2 (`iql-ft1800-small6ip-w192-mixed-s2`)", RESULTS_DIR / "crowd_screen_s2"),
+        ("step 10 (`iql-ft1800-small7-w192-mixed`)", RESULTS_DIR / "crowd_screen_small7")),
+        ("max_neighbours=4", "max_neighbours=5", "max_neighbours=6"))),
     "validation-neighbours:table": (RESULTS_MD, lambda: validation_table("iql-ft1800-small6ip-w192-mixed",
                                                                          NEIGHBOURS_ROWS)),
     "pogema-neighbours:table": (RESULTS_MD, lambda: pogema_csr_table(NEIGHBOURS_ROWS)),

@@ -51,3 +51,28 @@ def test_an_ensemble_of_one_network_plays_as_that_network():
     both = screen.QEnsemble([run.make_actor(env), run.make_actor(env)])(td.clone())
     assert torch.allclose(both["agents", "action_value"], alone["agents", "action_value"], atol=1e-6)
     assert torch.equal(both["agents", "action"], alone["agents", "action"])
+
+
+def _screen(root: Path, name: str, run: str, cells: dict[str, list[float]]) -> None:
+    root.mkdir(exist_ok=True)
+    (root / f"{name}.json").write_text(json.dumps({
+        "run": run, "variant": name, "kind": "base" if name == "base" else "set", "value": f"model.{name}",
+        "cells": cells, "wall_s": 1.0, "command": f"crowd_screen.py {run}", "commit": "0000000", "date": "2026-12-25",
+        "machine": "test"}))
+
+
+def test_the_gains_table_pairs_each_network_with_its_own_base(tmp_path):
+    """One row per network; each variant's difference is from that network as trained, not from another's."""
+    tables = load_benchmark("tables")
+    _screen(tmp_path / "a", "base", "runs/a", {"x 32": [1, 0, 0, 0], "y 64": [0, 0]})
+    _screen(tmp_path / "a", "max_neighbours=4", "runs/a", {"x 32": [1, 1, 1, 0], "y 64": [1, 0]})
+    _screen(tmp_path / "b", "base", "runs/b", {"x 32": [1, 1, 1, 1], "y 64": [1, 1]})
+    _screen(tmp_path / "b", "max_neighbours=4", "runs/b", {"x 32": [1, 1, 1, 1], "y 64": [0, 1]})
+    text = tables.crowd_screen_gains((("net a", tmp_path / "a"), ("net b", tmp_path / "b")), ("max_neighbours=4",))
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.strip("|").split("|")[1:]]
+            for line in text.splitlines() if line.startswith("| net")}
+    assert rows["net a"][0] == "0.250" and rows["net a"][1].startswith("1.250 (+1.000 ± ")
+    assert rows["net b"][0] == "2.000" and rows["net b"][1].startswith("1.500 (-0.500 ± ")
+    (tmp_path / "b" / "max_neighbours=4.json").unlink()
+    with pytest.raises(SystemExit, match="max_neighbours=4: no such variant"):
+        tables.crowd_screen_gains((("net b", tmp_path / "b"),), ("max_neighbours=4",))
