@@ -900,6 +900,11 @@ NEIGHBOURS_ROWS = (("step 9 as trained, 8 neighbours", "iql-ft1800-small6ip-w192
 #: small7's step trained hearing 8 (the default), 4 and 16 neighbours.
 TRAINED_NEIGHBOURS_ROWS = (("8 neighbours", "iql-ft1800-small7-w192-mixed"),
                            ("4", "iql-ft1800-small7-k4-w192-mixed"), ("16", "iql-ft1800-small7-k16-w192-mixed"))
+#: step 9's recipe with its six crowd sets listed four times, beside step 9; each as trained, then hearing 4.
+CROWD_WEIGHT_ROWS = ((("step 9 (`demos.path` lists each set once)", "iql-ft1800-small6ip-w192-mixed"),
+                      ("the crowd sets listed 4 times", "iql-ft1800-small6ipx4-w192-mixed")),
+                     (("step 9 hearing 4, shipped", "iql-ft1800-small6ip-w192-mixed-k4"),
+                      ("the crowd sets listed 4 times, hearing 4", "iql-ft1800-small6ipx4-w192-mixed-k4")))
 #: crowd_screen.py's variants in the order RESULTS shows them.
 CROWD_SCREEN_ROWS = ["base", "max_neighbours=2", "max_neighbours=3", "max_neighbours=4", "max_neighbours=5",
                      "max_neighbours=6", "max_neighbours=16", "comm_radius=3", "comm_radius=7", "ensemble3"]
@@ -1246,6 +1251,8 @@ TABLES = {
               "per_agent_random_10x10_small6_k4.json": ("iql iql-ft1800-small6ip-w192-mixed-k4",)})),
     "validation-trained-neighbours:table": (RESULTS_MD, lambda: pogema_csr_table(
         TRAINED_NEIGHBOURS_ROWS, VALIDATION_SETS, root=VALIDATION_RESULTS, base="iql-ft1800-small7-w192-mixed")),
+    "validation-crowd-weight:table": (RESULTS_MD, lambda: "\n".join(pogema_csr_table(
+        rows, VALIDATION_SETS, root=VALIDATION_RESULTS, base=rows[0][1]) for rows in CROWD_WEIGHT_ROWS)),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),

@@ -325,7 +325,8 @@ class ReplayConfig:
 class DemosConfig:
     """Planner demonstrations a run learns from (made by ``python -m mapf_torchrl.demos``)."""
 
-    #: a demonstrations dir (its manifest.json), or a list of them (any agent counts: [demos/a,demos/b]); null: none
+    #: a demonstrations dir (its manifest.json), or a list of them (any agent counts: [demos/a,demos/b]; a dir listed
+    #: k times is sampled k times as often); null: none
     path: Any = None
     #: held out of training, for the accuracy logged (the last transitions: whole instances but one)
     holdout: float = ranged(0.05, between(0, 1, hi_open=True))

@@ -176,6 +176,15 @@ def test_dirs_of_several_agent_counts_load_as_one_ensemble(fov_demos, tmp_path):
         load_demos(train_cfg.demos.path, compose_train(*train_cfg_overrides(out, five), "demos.ratio=0.5"))
 
 
+def test_a_dir_listed_twice_is_sampled_twice_as_often(fov_demos):
+    """demos.path=[a, a]: a's transitions are in the buffer twice, so a weighs double beside other dirs."""
+    _, out, manifest = fov_demos
+    train_cfg = compose_train(*train_cfg_overrides(out, out), "demos.storage=memory")
+    rb, _, _ = load_demos(train_cfg.demos.path, train_cfg)
+    rows, n = rb.storage._storage, manifest["transitions"]
+    assert len(rb) == 2 * n and (rows[:n] == rows[n:]).all()
+
+
 def train_cfg_overrides(*paths):
     return ("experiment=random_mixed", "env.num_agents=3", "pretrain=bc", f"demos.path=[{','.join(map(str, paths))}]")
 
