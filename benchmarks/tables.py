@@ -287,6 +287,31 @@ def paired_sum(cells: list[tuple]) -> tuple[float, float]:
     return sum(c[3] for c in cells), math.sqrt(sum(c[4] ** 2 for c in cells))
 
 
+def play_gain_table(pairs: tuple[tuple[str, str, str], ...], played: str,
+                    sets: tuple[str, ...] = ("puzzles", "random", "mazes"), root: Path = POGEMA_RESULTS) -> str:
+    """RESULTS: for each ``(label, base run, new run)`` (a run and one way of playing it, ``played``), both pure CSR
+    sums over
+    ``sets``, the difference instance by instance (:func:`paired_sum`), and the largest agent count of each set but
+    the first; then the mean over the pairs (its standard error from theirs, the pairs being independent)."""
+    runs = load_runs(root)
+    last = {s: max(pure_csr(runs, pairs[0][1], (s,))[s]) for s in sets[1:]}
+    lines = [f"| network | as trained | {played} | difference | " + " | ".join(f"`{s}` {n}" for s, n in last.items())
+             + " |", "|---|" + "---:|" * (3 + len(last))]
+    totals = []
+    for label, base, new in pairs:
+        csr = {name: pure_csr(runs, name, sets) for name in (base, new)}
+        sums = [sum(sum(by_n.values()) for by_n in csr[name].values()) for name in (base, new)]
+        diff, se = paired_sum(paired_cells(runs, base, new, sets))
+        totals.append((*sums, diff, se))
+        lines.append(f"| {label} | {sums[0]:.3f} | {sums[1]:.3f} | {diff:+.3f} ± {se:.3f} | "
+                     + " | ".join(f"{csr[base][s][n]:.3f} → {csr[new][s][n]:.3f}" for s, n in last.items()) + " |")
+    k = len(totals)
+    mean = [sum(t[i] for t in totals) / k for i in range(3)]
+    lines.append(f"| mean of the {k} | {mean[0]:.3f} | {mean[1]:.3f} | {mean[2]:+.3f} ± "
+                 f"{math.sqrt(sum(t[3] ** 2 for t in totals)) / k:.3f} |" + " |" * len(last))
+    return "\n".join(lines) + "\n"
+
+
 def pogema_paired_table(base: str, new: str, sets: tuple[str, ...] = ("puzzles", "random", "mazes"),
                         root: Path = POGEMA_RESULTS, total: bool = False) -> str:
     """RESULTS: run ``new``'s pure CSR minus run ``base``'s on the same POGEMA instances, per set and agent count.
@@ -1251,6 +1276,10 @@ TABLES = {
               "per_agent_random_10x10_small6_k4.json": ("iql iql-ft1800-small6ip-w192-mixed-k4",)})),
     "validation-trained-neighbours:table": (RESULTS_MD, lambda: pogema_csr_table(
         TRAINED_NEIGHBOURS_ROWS, VALIDATION_SETS, root=VALIDATION_RESULTS, base="iql-ft1800-small7-w192-mixed")),
+    "pogema-neighbours-seeds:table": (RESULTS_MD, lambda: play_gain_table(tuple(
+        (f"step 9, seed {k} (`{run}`)", run, f"{run}-k4") for k, run in enumerate(
+            ("iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed-s1",
+             "iql-ft1800-small6ip-w192-mixed-s2"))), "hearing 4")),
     "validation-crowd-weight:table": (RESULTS_MD, lambda: "\n".join(pogema_csr_table(
         rows, VALIDATION_SETS, root=VALIDATION_RESULTS, base=rows[0][1]) for rows in CROWD_WEIGHT_ROWS)),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((

@@ -1,0 +1,4 @@
+- suite=mazes
+- reference=none
+- progress=false
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small6ip-w192-mixed-s2-k4

@@ -1,0 +1,3 @@
+- suite=puzzles
+- progress=false
+- policy=benchmarks/results/pogema/runs/iql-ft1800-small6ip-w192-mixed-s2-k4
