@@ -290,9 +290,8 @@ def paired_sum(cells: list[tuple]) -> tuple[float, float]:
 def play_gain_table(pairs: tuple[tuple[str, str, str], ...], played: str,
                     sets: tuple[str, ...] = ("puzzles", "random", "mazes"), root: Path = POGEMA_RESULTS) -> str:
     """RESULTS: for each ``(label, base run, new run)`` (a run and one way of playing it, ``played``), both pure CSR
-    sums over
-    ``sets``, the difference instance by instance (:func:`paired_sum`), and the largest agent count of each set but
-    the first; then the mean over the pairs (its standard error from theirs, the pairs being independent)."""
+    sums over ``sets``, the difference instance by instance (:func:`paired_sum`), and the largest agent count of each
+    set but the first; then the mean over the pairs (its standard error from theirs, the pairs being independent)."""
     runs = load_runs(root)
     last = {s: max(pure_csr(runs, pairs[0][1], (s,))[s]) for s in sets[1:]}
     lines = [f"| network | as trained | {played} | difference | " + " | ".join(f"`{s}` {n}" for s, n in last.items())
@@ -405,10 +404,13 @@ def crowd_screen_table(root: Path = CROWD_SCREEN, names: list[str] | None = None
 def crowd_screen_gains(screens: tuple[tuple[str, Path], ...], variants: tuple[str, ...]) -> str:
     """RESULTS: one row per screened network (``(label, crowd_screen.py --out dir)``): its sum as trained and each
     of ``variants``' sum with its paired difference from that, on the same crowded validation cells."""
-    lines, captions = [], []
+    lines, captions, cells_of = [], [], None
     for label, root in screens:
         results, _ = crowd_screen_results(root, list(variants))
         base = results["base"]
+        if cells_of not in (None, list(base["cells"])):
+            raise SystemExit(f"error: {root} screens other cells than {screens[0][1]}")
+        cells_of = list(base["cells"])
         captions += [measured(results[n]) for n in ("base", *variants)]
         cells = [f"{sum(screen_gain(base, base)[0]):.3f}"]
         for name in variants:
@@ -417,8 +419,8 @@ def crowd_screen_gains(screens: tuple[tuple[str, Path], ...], variants: tuple[st
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     head = ["| network | as trained | " + " | ".join(f"`model.{v}`" for v in variants) + " |",
             "|---|" + "---:|" * (len(variants) + 1)]
-    return (";\n".join(dict.fromkeys(captions)) + ". The CSR summed over `val-random` 32 / 48 / 64 and `val-mazes`"
-            " 32 / 64, pure, and in brackets its difference from the network as trained, instance by instance:\n\n"
+    return (";\n".join(dict.fromkeys(captions)) + f". The CSR summed over {', '.join(cells_of)}, pure, and in brackets"
+            " its difference from the network as trained, instance by instance:\n\n"
             + "\n".join(head + lines) + "\n")
 
 
