@@ -1282,6 +1282,10 @@ TABLES = {
         (f"step 9, seed {k} (`{run}`)", run, f"{run}-k4") for k, run in enumerate(
             ("iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed-s1",
              "iql-ft1800-small6ip-w192-mixed-s2"))), "hearing 4")),
+    "validation-neighbours-seeds:table": (RESULTS_MD, lambda: validation_table(SHIPPED_RUN, tuple(
+        (f"step 9, seed {k}, hearing 4", f"{run}-k4") for k, run in enumerate(
+            ("iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed-s1",
+             "iql-ft1800-small6ip-w192-mixed-s2"))))),
     "validation-crowd-weight:table": (RESULTS_MD, lambda: "\n".join(pogema_csr_table(
         rows, VALIDATION_SETS, root=VALIDATION_RESULTS, base=rows[0][1]) for rows in CROWD_WEIGHT_ROWS)),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
