@@ -102,8 +102,8 @@ def rate(value: float | None) -> str:
 def _benchmark_json(path: Path, mtime_ns: int) -> dict:
     """One parsed ``benchmark.json`` (keyed by its mtime too, so a rewritten file is read again): the renderers only
     read these, and a full run of this script would otherwise parse the 47 MB of them once per table."""
-    result = json.loads(path.read_text())
-    result["dir"] = path.parent.relative_to(ROOT).as_posix()
+    result, where = json.loads(path.read_text()), path.parent.resolve()
+    result["dir"] = (where.relative_to(ROOT) if where.is_relative_to(ROOT) else where).as_posix()
     return result
 
 

@@ -102,3 +102,31 @@ def test_every_link_into_results_md_names_one_of_its_headings():
     links = re.findall(r"RESULTS\.md#([^)\s]+)\)", (ROOT / "README.md").read_text())
     own = re.findall(r"\]\(#([^)\s]+)\)", results)  # RESULTS.md's links into itself (its contents)
     assert links and own and not sorted(set(links + own) - anchors), sorted(set(links + own) - anchors)
+
+
+def _benchmark(root: Path, suite: str, policy: str, solved: list[float]) -> None:
+    """A ``benchmark.json`` of ``policy`` on ``suite``: one agent count (4), one instance per entry of ``solved``."""
+    import json
+
+    rows = [{"map_name": f"m{k}", "seed": k, "num_agents": 4, "CSR": c} for k, c in enumerate(solved)]
+    out = root / f"{suite}-{policy}"
+    out.mkdir(parents=True)
+    (out / "benchmark.json").write_text(json.dumps({
+        "suite": suite, "config": {"policy": f"runs/{policy}", "loop_break": False, "shield": None}, "rows": rows,
+        "summary": [{"num_agents": 4, "CSR": sum(solved) / len(solved)}]}))
+
+
+def test_a_play_gain_is_paired_per_network_and_averaged(tmp_path):
+    """play_gain_table: each network against its own way of playing, and the mean of the differences."""
+    tables = load_tables()
+    for policy, a, b in (("net", [0, 0, 1, 1], [1, 0, 0, 1]), ("net-k4", [1, 1, 1, 1], [1, 0, 1, 1]),
+                         ("other", [1, 1, 0, 0], [0, 0, 0, 0]), ("other-k4", [1, 1, 0, 0], [0, 0, 0, 0])):
+        _benchmark(tmp_path, "puzzles", policy, a)
+        _benchmark(tmp_path, "random", policy, b)
+    text = tables.play_gain_table((("a", "net", "net-k4"), ("b", "other", "other-k4")), "hearing 4",
+                                  sets=("puzzles", "random"), root=tmp_path)
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in text.splitlines()[2:]]
+    assert rows[0][:4] == ["a", "1.000", "1.750", rows[0][3]] and rows[0][3].startswith("+0.750 ± ")
+    assert rows[0][4] == "0.500 → 0.750"  # random at its largest count (4)
+    assert rows[1][1:4] == ["0.500", "0.500", "+0.000 ± 0.000"]
+    assert rows[2][:4] == ["mean of the 2", "0.750", "1.125", rows[2][3]] and rows[2][3].startswith("+0.375 ± ")
