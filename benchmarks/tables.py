@@ -299,7 +299,7 @@ def play_gain_table(pairs: tuple[tuple[str, str, str], ...], played: str,
     totals = []
     for label, base, new in pairs:
         csr = {name: pure_csr(runs, name, sets) for name in (base, new)}
-        sums = [sum(sum(by_n.values()) for by_n in csr[name].values()) for name in (base, new)]
+        sums = [csr_sum(runs, name, sets) for name in (base, new)]
         diff, se = paired_sum(paired_cells(runs, base, new, sets))
         totals.append((*sums, diff, se))
         lines.append(f"| {label} | {sums[0]:.3f} | {sums[1]:.3f} | {diff:+.3f} ± {se:.3f} | "
@@ -342,8 +342,7 @@ def validation_table(base: str, rows: tuple[tuple[str, str], ...]) -> str:
     runs = {root: load_runs(root) for root, _ in splits}
     sums, ranks = {}, {}
     for root, sets in splits:
-        sums[root] = {name: sum(sum(by_n.values()) for by_n in pure_csr(runs[root], name, sets).values())
-                      for _, name in rows}
+        sums[root] = {name: csr_sum(runs[root], name, sets) for _, name in rows}
         ranks[root] = {name: k + 1 for k, name in enumerate(sorted(sums[root], key=sums[root].get, reverse=True))}
     lines = [f"| run | validation sum (rank) | − `{base}`'s | POGEMA sum (rank) | − `{base}`'s |",
              "|---|---:|---:|---:|---:|"]
@@ -374,12 +373,16 @@ def crowd_screen_results(root: Path, names: list[str] | None = None) -> tuple[di
     return results, names
 
 
+def screen_csr(result: dict) -> list[float]:
+    """A screened variant's mean CSR per cell, in its cells' order."""
+    return [statistics.fmean(v) for v in result["cells"].values()]
+
+
 def screen_gain(result: dict, base: dict) -> tuple[list[float], float, float]:
     """A screened variant's CSR per cell, and its sum's difference from the base's ± standard error (paired)."""
-    cells = list(base["cells"])
     total, se = paired_sum([(c, None, *paired_cell([a - b for a, b in zip(result["cells"][c], base["cells"][c],
-                                                                          strict=True)])) for c in cells])
-    return [statistics.fmean(result["cells"][c]) for c in cells], total, se
+                                                                          strict=True)])) for c in base["cells"]])
+    return screen_csr(result), total, se
 
 
 def crowd_screen_table(root: Path = CROWD_SCREEN, names: list[str] | None = None) -> str:
@@ -412,7 +415,7 @@ def crowd_screen_gains(screens: tuple[tuple[str, Path], ...], variants: tuple[st
             raise SystemExit(f"error: {root} screens other cells than {screens[0][1]}")
         cells_of = list(base["cells"])
         captions += [measured(results[n]) for n in ("base", *variants)]
-        cells = [f"{sum(screen_gain(base, base)[0]):.3f}"]
+        cells = [f"{sum(screen_csr(base)):.3f}"]
         for name in variants:
             csr, total, se = screen_gain(results[name], base)
             cells.append(f"{sum(csr):.3f} ({total:+.3f} ± {se:.3f})")
@@ -431,6 +434,11 @@ def pure_benchmark(runs: dict[str, list[dict]], name: str, suite: str) -> dict:
     if len(pure) != 1:
         raise SystemExit(f"error: {len(pure)} pure {suite} benchmarks of {name} in {RESULTS_DIR}")
     return pure[0]
+
+
+def csr_sum(runs: dict[str, list[dict]], name: str, suites) -> float:
+    """Run ``name``'s pure CSR summed over every set and agent count it played (:func:`pure_csr`)."""
+    return sum(sum(by_n.values()) for by_n in pure_csr(runs, name, suites).values())
 
 
 def pure_csr(runs: dict[str, list[dict]], name: str, suites) -> dict[str, dict[int, float]]:

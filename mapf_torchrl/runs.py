@@ -196,6 +196,7 @@ def play_config(run: Run, play: dict) -> dict:
     if other := sorted(set(play) - set(PLAY_OPTIONS)):
         raise ValueError(f"{', '.join(other)}: not a play option (they change the weights or the instances): "
                          f"{', '.join(PLAY_OPTIONS)}")
+
     def with_play(config: DictConfig) -> DictConfig:
         for k, v in play.items():
             try:
