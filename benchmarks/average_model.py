@@ -8,8 +8,11 @@ cost per step::
         benchmarks/results/pogema/runs/iql-ft1800-small6ip-w192-mixed-s1 \\
         --out benchmarks/results/pogema/runs/iql-ft1800-small6ip-w192-mixed-avg2
 
+With ``--ensemble`` it keeps every network and plays the mean of their Q-values instead (``model.ensemble``: a
+Q-ensemble, one forward per run a step; the runs need no common start).
+
 The output loads as ``policy=<out>`` in ``evaluate`` and ``benchmark`` and in ``per_agent_eval.py``; its
-``averaged_from.json`` names the runs.
+``averaged_from.json`` names the runs and what was averaged.
 """
 
 from __future__ import annotations
@@ -23,14 +26,16 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path, nargs="+", help="run directories with the same network")
     parser.add_argument("--out", type=Path, required=True, help="directory for the averaged network")
+    parser.add_argument("--ensemble", action="store_true", help="average the Q-values, not the weights")
     args = parser.parse_args(argv)
-    from mapf_torchrl.runs import average_runs
+    from mapf_torchrl.runs import average_runs, ensemble_runs
 
     try:
-        path = average_runs(args.runs, args.out)
+        path = (ensemble_runs if args.ensemble else average_runs)(args.runs, args.out)
     except ValueError as e:
         sys.exit(f"error: {e}")
-    print(f"mean of {len(args.runs)} runs: {path.stat().st_size / 1e6:.2f} MB -> {path}")
+    what = "Q-values" if args.ensemble else "weights"
+    print(f"mean {what} of {len(args.runs)} runs: {path.stat().st_size / 1e6:.2f} MB -> {path}")
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import torch
 
-from mapf_torchrl.comm import CommQNet
+from mapf_torchrl.comm import CommEnsemble, CommQNet
 from mapf_torchrl.envs.grid import bfs_distances
 from mapf_torchrl.envs.observations import FovObservation
 from mapf_torchrl.shield import pibt_actions
@@ -35,8 +35,9 @@ def cpu_ms(f, reps: int) -> float:
     return (time.process_time() - start) / reps * 1e3
 
 
-def run_nets(runs, radius: int) -> dict[str, CommQNet]:
-    """The trained :class:`CommQNet` of each run (``pretrained`` or a run dir), by the run's directory name.
+def run_nets(runs, radius: int) -> dict[str, CommQNet | CommEnsemble]:
+    """The trained :class:`CommQNet` (or :class:`CommEnsemble`) of each run (``pretrained`` or a run dir), by the
+    run's directory name.
 
     Raises:
         ValueError: a run that does not load, is not ``observation=fov model=comm``, or reads another view radius
@@ -51,7 +52,7 @@ def run_nets(runs, radius: int) -> dict[str, CommQNet]:
         if kind != ("fov", "comm", radius):
             raise ValueError(f"--runs {name}: observation={kind[0]} model={kind[1]} env.fov_radius={kind[2]}; "
                              f"this script times observation=fov model=comm at --radius {radius}")
-        nets[Path(name).name] = next(m for m in run.actor.modules() if isinstance(m, CommQNet)).eval()
+        nets[Path(name).name] = next(m for m in run.actor.modules() if isinstance(m, (CommEnsemble, CommQNet))).eval()
     return nets
 
 
@@ -100,7 +101,8 @@ def main(argv=None) -> None:
 
         parameters = {k: sum(p.numel() for p in net.parameters()) for k, net in nets.items()}
         write_json_atomic(args.json, {**provenance(), "load_average_at_start": load, "radius": args.radius,
-                                      "reps": args.reps, "parameters": parameters, "rows": rows})
+                                      "reps": args.reps, "parameters": parameters, "rows": rows,
+                                      "classes": {k: type(net).__name__ for k, net in nets.items()}})
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ from omegaconf import OmegaConf
 
 from mapf_torchrl.benchmark import BenchmarkConfig, play
 from mapf_torchrl.envs import load_instances
-from mapf_torchrl.runs import Run, load_per_agent_runs, parse_play_options, play_config
+from mapf_torchrl.runs import Run, ensemble_of, load_per_agent_runs, parse_play_options, play_config
 from mapf_torchrl.utils import provenance, write_json_atomic
 
 HERE = Path(__file__).resolve().parent
@@ -36,20 +36,6 @@ sys.path.insert(0, str(HERE))
 import tables  # noqa: E402
 
 CELLS = (("val-random", 32), ("val-random", 48), ("val-random", 64), ("val-mazes", 32), ("val-mazes", 64))
-
-
-class QEnsemble(torch.nn.Module):
-    """Greedy on the mean of several actors' per-agent Q-values (each actor reads its own copy of the input)."""
-
-    def __init__(self, actors):
-        super().__init__()
-        self.actors = torch.nn.ModuleList(actors)
-
-    def forward(self, td):
-        q = torch.stack([a(td.clone(False))["agents", "action_value"] for a in self.actors]).mean(0)
-        td["agents", "action_value"] = q
-        td["agents", "action"] = q.argmax(-1)
-        return td
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,8 +55,8 @@ def variant_player(base, kind: str, value: str) -> Player:
         cfg = OmegaConf.merge(base.cfg, play_config(base, parse_play_options([value])))
         run = Run(base.run_dir, cfg, base.checkpoint, base.key)
         return Player(run.algo, run.cfg, run.make_actor)
-    members = load_per_agent_runs(value.split(","), key="--ensemble")
-    return Player(base.algo, base.cfg, lambda env: QEnsemble([m.make_actor(env) for m in members]))
+    run = ensemble_of(value.split(","))
+    return Player(run.algo, run.cfg, run.make_actor)
 
 
 def screen(base, name: str, kind: str, value: str, player: Player, out: Path) -> dict:

@@ -620,8 +620,9 @@ def per_agent_table(*names: str, only: dict[str, tuple[str, ...]] | None = None)
     def how(policy: str, r: dict, data: dict) -> str:
         run_dir = ROOT / next(d for d in data["args"]["runs"] if Path(d).name == r["run"])
         if (run_dir / AVERAGED_FROM).is_file():
-            runs = json.loads(read_path(run_dir / AVERAGED_FROM))["runs"]
-            return (f"{policy}: the mean of the weights of {', '.join(f'`{Path(d).name}`' for d in runs)}, "
+            averaged = json.loads(read_path(run_dir / AVERAGED_FROM))
+            of = "Q-values" if averaged.get("of") == "q_values" else "weights"
+            return (f"{policy}: the mean of the {of} of {', '.join(f'`{Path(d).name}`' for d in averaged['runs'])}, "
                     f"{r['train_seconds'] / 60:.0f} min of training in all")
         if exported := exported_from(run_dir):
             return f"{policy}: the weights of `{exported[0]}`, played with {exported[1]}"
@@ -787,12 +788,13 @@ def load_note(data: dict) -> str:
 def comm_cost_table(name: str = "comm_cost.json") -> str:
     """RESULTS.md: CPU ms per env step of the fov views, CommQNet and the PIBT shield against n (``comm_cost.py``)."""
     data = read_result(name)
-    nets = list(data["parameters"])
+    nets, classes = list(data["parameters"]), data.get("classes", {})  # files before ensembles: all CommQNet
     load = f"; {load_note(data)}" if "load_average_at_start" in data else ""  # the first files did not record it
     lines = [f"{measured(data)}: CPU milliseconds per call (one thread, batch 1, mean of {data['reps']}), "
              f"radius {data['radius']}{load}:", "",
-             "| agents | map | fov views | " + " | ".join(f"`CommQNet` {k} ({data['parameters'][k]:,} parameters)"
-                                                  for k in nets) + " | PIBT shield |",
+             "| agents | map | fov views | " + " | ".join(
+                 f"`{classes.get(k, 'CommQNet')}` {k} ({data['parameters'][k]:,} parameters)" for k in nets)
+             + " | PIBT shield |",
              "|---:|---|---:|" + "---:|" * len(nets) + "---:|"]
     lines += [f"| {r['agents']} | {r['map']} | {r['views_ms']:.2f} | " + " | ".join(
         f"{r['nets_ms'][k]:.2f}" for k in nets) + f" | {r['pibt_ms']:.2f} |" for r in data["rows"]]
@@ -940,6 +942,11 @@ CROWD_WEIGHT_ROWS = ((("step 9 (`demos.path` lists each set once)", "iql-ft1800-
                       ("the crowd sets listed 4 times", "iql-ft1800-small6ipx4-w192-mixed")),
                      (("step 9 hearing 4, shipped", "iql-ft1800-small6ip-w192-mixed-k4"),
                       ("the crowd sets listed 4 times, hearing 4", "iql-ft1800-small6ipx4-w192-mixed-k4")))
+#: The three seeds of step 9 hearing 4 and the mean of their Q-values (``average_model.py --ensemble``).
+ENSEMBLE_ROWS = tuple((f"step 9, seed {k}, hearing 4" + (", shipped" if k == 0 else ""), f"{run}-k4")
+                      for k, run in enumerate(("iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed-s1",
+                                               "iql-ft1800-small6ip-w192-mixed-s2"))) + \
+    (("the mean of their Q-values", "iql-ft1800-small6ip-w192-mixed-ens3-k4"),)
 #: crowd_screen.py's variants in the order RESULTS shows them.
 CROWD_SCREEN_ROWS = ["base", "max_neighbours=2", "max_neighbours=3", "max_neighbours=4", "max_neighbours=5",
                      "max_neighbours=6", "max_neighbours=16", "comm_radius=3", "comm_radius=7", "ensemble3"]
@@ -1294,6 +1301,9 @@ TABLES = {
         (f"step 9, seed {k}, hearing 4", f"{run}-k4") for k, run in enumerate(
             ("iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed-s1",
              "iql-ft1800-small6ip-w192-mixed-s2"))))),
+    "validation-ensemble:table": (RESULTS_MD, lambda: pogema_csr_table(
+        ENSEMBLE_ROWS, VALIDATION_SETS, root=VALIDATION_RESULTS, base=ENSEMBLE_ROWS[0][1])),
+    "comm-cost-ensemble:table": (RESULTS_MD, lambda: comm_cost_table("comm_cost_ensemble.json")),
     "validation-crowd-weight:table": (RESULTS_MD, lambda: "\n".join(pogema_csr_table(
         rows, VALIDATION_SETS, root=VALIDATION_RESULTS, base=rows[0][1]) for rows in CROWD_WEIGHT_ROWS)),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((

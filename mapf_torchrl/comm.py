@@ -197,6 +197,26 @@ class CommQNet(nn.Module):
         return (q, h) if self.emit_embedding else q
 
 
+class CommEnsemble(nn.Module):
+    """The mean of the Q-values (and embeddings) of several :class:`CommQNet`: one Q-ensemble, played greedily.
+
+    Its members are separately trained networks of one shape (:func:`~mapf_torchrl.runs.ensemble_runs` fills
+    them); the mean of their outputs, unlike the mean of their weights, needs no common start. Each member runs
+    its own forward, so a step costs ``len(members)`` times one network's.
+    """
+
+    def __init__(self, members):
+        super().__init__()
+        self.members = nn.ModuleList(members)
+        self.emit_embedding = self.members[0].emit_embedding
+
+    def forward(self, *inputs):
+        outs = [member(*inputs) for member in self.members]
+        if self.emit_embedding:
+            return tuple(torch.stack(o).mean(0) for o in zip(*outs))
+        return torch.stack(outs).mean(0)
+
+
 class StateSummary(nn.Module):
     """A size-free mixer state: the mean and the max of the agents' embeddings ``(…, n, d)`` → ``(…, 2d)``."""
 
@@ -204,7 +224,8 @@ class StateSummary(nn.Module):
         return torch.cat([embedding.mean(-2), embedding.amax(-2)], -1)
 
 
-def make_comm_actor(env, *, comm_radius: int | None = None, emit_embedding: bool = False, **hparams) -> QValueActor:
+def make_comm_actor(env, *, comm_radius: int | None = None, emit_embedding: bool = False, ensemble: int = 1,
+                    **hparams) -> QValueActor:
     """A :class:`CommQNet` for a factored ``observation=fov`` env, in a ``QValueActor`` on the ``("agents", …)`` keys.
 
     Reads :data:`COMM_IN_KEYS`; writes ``("agents", "action_value")``, ``("agents", "action")`` and
@@ -220,6 +241,7 @@ def make_comm_actor(env, *, comm_radius: int | None = None, emit_embedding: bool
         env: a :class:`~mapf_torchrl.envs.MAPFEnv` with ``action_mode="factored"`` and ``observation="fov"``.
         comm_radius: default the env's ``fov_radius``.
         emit_embedding: see above.
+        ensemble: more than 1: a :class:`CommEnsemble` of this many networks.
         **hparams: the other arguments of :class:`CommQNet`.
     """
     if not getattr(env, "factored", False) or ("agents", "scalars") not in env.observation_spec.keys(True):
@@ -227,12 +249,13 @@ def make_comm_actor(env, *, comm_radius: int | None = None, emit_embedding: bool
                          f"got observation={getattr(env, 'observation', None)!r}, "
                          f"action_mode={getattr(env, 'action_mode', None)!r}")
     lead = len(env.batch_size)
-    net = CommQNet(
+    nets = [CommQNet(
         view_shape=tuple(env.observation_spec["agents", "observation"].shape[lead + 1:]),
         num_scalars=env.observation_spec["agents", "scalars"].shape[-1],
         comm_radius=env.fov_radius if comm_radius is None else comm_radius, emit_embedding=emit_embedding,
         **hparams,
-    )
+    ) for _ in range(ensemble)]
+    net = nets[0] if ensemble == 1 else CommEnsemble(nets)
     out_keys = [("agents", "action_value")] + ([("agents", "embedding")] if emit_embedding else [])
     module = TensorDictModule(net, in_keys=list(COMM_IN_KEYS), out_keys=out_keys)
     if emit_embedding:

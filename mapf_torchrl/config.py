@@ -285,6 +285,9 @@ class ModelConfig:
     max_neighbours: int = ranged(8, COUNT)  #: comm: the nearest this many within comm_radius
     heads: int = ranged(4, COUNT)  #: comm: attention heads (a divisor of hidden[0])
     conv_channels: int = ranged(32, COUNT)  #: comm: width of the view encoder's 3x3 convolutions
+    #: comm: play the mean Q-values of this many trained networks (made with benchmarks/average_model.py
+    #: --ensemble; a run trains one)
+    ensemble: int = ranged(1, COUNT)
 
 
 @dataclasses.dataclass

@@ -275,7 +275,7 @@ def cnn_qnet(obs_shape, num_agents, num_actions, observation="distance", hidden=
 
 @register_model("comm")
 def comm_qnet(obs_shape, num_agents, num_actions, observation="fov", hidden=(64,), comm_rounds=2, comm_radius=None,
-              max_neighbours=8, heads=4, conv_channels=32, agent_ids=0, branching=False):
+              max_neighbours=8, heads=4, conv_channels=32, ensemble=1, agent_ids=0, branching=False):
     """Per-agent views, attention over neighbours, Q-head (:class:`~mapf_torchrl.comm.CommQNet`).
 
     It reads several keys (view, scalars, positions), so the per-agent algorithms build it as a whole
@@ -330,7 +330,7 @@ class WithPrior(nn.Module):
 
 #: The ``model`` config fields a factory may read (the others are the algorithm's: agent_id, distance_prior).
 NETWORK_FIELDS = ("hidden", "input", "init_std", "dueling", "channels", "radius", "branching", "comm_rounds",
-                  "comm_radius", "max_neighbours", "heads", "conv_channels")
+                  "comm_radius", "max_neighbours", "heads", "conv_channels", "ensemble")
 
 
 def model_kwargs(model_cfg) -> dict:

@@ -260,22 +260,74 @@ def average_runs(run_dirs, out_dir: str | Path) -> Path:
         ValueError: fewer than two runs, one that is no run or a joint one (:func:`load_per_agent_runs`), a network
             that differs from the first's (naming the options), or ``out_dir`` one of the runs.
     """
-    run_dirs = [Path(r) for r in run_dirs]
-    if len(run_dirs) < 2:
-        raise ValueError(f"average the weights of two runs or more, not {len(run_dirs)}")
-    runs = load_per_agent_runs(run_dirs, key="run_dir")
-    first, out = runs[0], Path(out_dir)
+    runs = _combinable(run_dirs, "average the weights of", out_dir)
+    actor = {k: torch.stack([r.checkpoint["actor"][k] for r in runs]).mean(0) if v.is_floating_point() else v
+             for k, v in runs[0].checkpoint["actor"].items()}
+    return _write_combined(runs, out_dir, actor, runs[0].checkpoint["config"], "weights")
+
+
+def ensemble_runs(run_dirs, out_dir: str | Path) -> Path:
+    """Write :func:`ensemble_of` ``run_dirs`` into ``out_dir``, as :func:`average_runs` writes its mean.
+
+    Raises:
+        ValueError: as :func:`ensemble_of`, or ``out_dir`` one of the runs.
+    """
+    runs = _combinable(run_dirs, "make an ensemble of", out_dir)
+    ensemble = ensemble_of(runs)
+    return _write_combined(runs, out_dir, ensemble.checkpoint["actor"], ensemble.checkpoint["config"], "q_values")
+
+
+def ensemble_of(runs) -> Run:
+    """One run that plays the mean of ``runs``' Q-values (``model.ensemble``, :class:`~.comm.CommEnsemble`).
+
+    Unlike :func:`average_runs` it keeps every network, so the runs need no common start, and a step costs one
+    forward per run. ``runs`` are run directories or loaded :class:`Run` objects; the result lives in memory, in
+    the first run's directory, with ``model.ensemble`` in its config.
+
+    Raises:
+        ValueError: as :func:`average_runs`, a run whose network is not ``model=comm``, or one that is an ensemble.
+    """
+    from .comm import CommEnsemble, CommQNet
+
+    runs = _combinable(runs, "make an ensemble of")
+    for r in runs:
+        if r.cfg.model.name != "comm" or r.cfg.model.ensemble > 1:
+            what = "an ensemble already" if r.cfg.model.name == "comm" else f"model={r.cfg.model.name}"
+            raise ValueError(f"{r.run_dir}: an ensemble is made of single model=comm networks; it is {what}")
+    config = OmegaConf.to_container(OmegaConf.create(runs[0].checkpoint["config"]))
+    config["model"]["ensemble"] = len(runs)
+    ensemble = Run(runs[0].run_dir, OmegaConf.merge(OmegaConf.structured(TrainConfig), config), {})
+    actor = ensemble.algo.make_actor(ensemble.make_env())
+    members = next(m for m in actor.modules() if isinstance(m, CommEnsemble)).members
+    for member, r in zip(members, runs):
+        member.load_state_dict(next(m for m in r.actor.modules() if isinstance(m, CommQNet)).state_dict())
+    return dataclasses.replace(ensemble, checkpoint={"actor": actor.state_dict(), "config": config})
+
+
+def _combinable(runs, what: str, out_dir=None) -> list[Run]:
+    """``runs`` (directories or :class:`Run` objects) loaded, if they are two or more per-agent runs of one network,
+    none of them ``out_dir``."""
+    if len(runs) < 2:
+        raise ValueError(f"{what} two runs or more, not {len(runs)}")
+    runs = [r if isinstance(r, Run) else load_per_agent_runs([r], key="run_dir")[0] for r in runs]
+    first = runs[0]
     for r in runs[1:]:
         if differ := network_differences(r.cfg, first.cfg, ours=first.run_dir.name):
             raise ValueError(f"{r.run_dir}: its network is not the one of {first.run_dir}: it has {', '.join(differ)}")
-    if any(out.resolve() == r.run_dir.resolve() for r in runs):
-        raise ValueError(f"{out}: write the average into another directory, not over one of its runs")
-    actor = {k: torch.stack([r.checkpoint["actor"][k] for r in runs]).mean(0) if v.is_floating_point() else v
-             for k, v in first.checkpoint["actor"].items()}
+    if out_dir is not None and any(Path(out_dir).resolve() == r.run_dir.resolve() for r in runs):
+        raise ValueError(f"{out_dir}: write the result into another directory, not over one of its runs")
+    return runs
+
+
+def _write_combined(runs: list[Run], out_dir, actor: dict, config, of: str) -> Path:
+    """Write the combination of ``runs`` into ``out_dir``: ``actor``, ``config``, their counters summed, and
+    :data:`AVERAGED_FROM` naming the runs and what was averaged (``of``); all atomically, the checkpoint last."""
+    out = Path(out_dir)
     counters = {k: sum(r.checkpoint["counters"].get(k, 0) for r in runs)
-                for k, v in first.checkpoint["counters"].items() if isinstance(v, (int, float))}
+                for k, v in runs[0].checkpoint["counters"].items() if isinstance(v, (int, float))}
     out.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(first.checkpoint["config"]))
-    write_json_atomic(out / AVERAGED_FROM, {"runs": [r.as_posix() for r in run_dirs], "weights": "uniform"})
+    write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(config))
+    write_json_atomic(out / AVERAGED_FROM, {"runs": [r.run_dir.as_posix() for r in runs], "weights": "uniform",
+                                            "of": of})
     # the checkpoint last: until it is there, the directory is no run (load_run refuses it)
-    return save_checkpoint(out, {"actor": actor, "config": first.checkpoint["config"], "counters": counters})
+    return save_checkpoint(out, {"actor": actor, "config": config, "counters": counters})

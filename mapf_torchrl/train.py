@@ -55,11 +55,12 @@ def train(cfg, run_dir: Path) -> dict:
     """Train, evaluate and write the run's files into ``run_dir``; returns the final metrics.
 
     Raises:
-        ValueError: a value out of its declared range (:func:`~mapf_torchrl.config.validate`), or a
+        ValueError: a value out of its declared range (:func:`~mapf_torchrl.config.validate`), ``model.ensemble``
+            above 1, or a
             ``resume`` whose ``total_frames`` is below the frames it has done, or an ``init`` that is no run or
             whose network does not fit (:func:`~mapf_torchrl.runs.init_from`); nothing is written then.
     """
-    validate(cfg, TrainConfig)
+    check_trainable(cfg)
     device = B.resolve_device(cfg.device)
     ckpt = load_checkpoint(cfg.resume) if cfg.resume else None
     total = whole_batches(cfg)
@@ -201,6 +202,18 @@ def train(cfg, run_dir: Path) -> dict:
     return finish(cfg, run_dir, metrics, counters, curve, rollout, gif_env)
 
 
+def check_trainable(cfg) -> None:
+    """:func:`~mapf_torchrl.config.validate`, and no ``model.ensemble`` (a run's config may play one, not train it).
+
+    Raises:
+        ValueError: the first problem, in one line.
+    """
+    validate(cfg, TrainConfig)
+    if cfg.model.ensemble > 1:
+        raise ValueError(f"model.ensemble={cfg.model.ensemble}: an ensemble is made of runs trained one by one "
+                         "(benchmarks/average_model.py --ensemble), not trained")
+
+
 def demo_ratio(cfg, frames: int) -> float:
     """DQfD's share of demonstrations in a batch after ``frames``: ``demos.ratio``, decaying linearly to
     ``demos.ratio_final`` over ``demos.decay_frames``."""
@@ -292,7 +305,7 @@ def _main(cfg: DictConfig) -> None:
 
 
 def main() -> None:
-    hydra_main_with_clean_errors(_main, "config", precheck=lambda cfg: validate(cfg, TrainConfig))
+    hydra_main_with_clean_errors(_main, "config", precheck=check_trainable)
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ import torch
 from tensordict.nn import TensorDictModule
 from torchrl.objectives import DQNLoss, SoftUpdate
 
-from mapf_torchrl.comm import CommQNet, CommRound, StateSummary, make_comm_actor, neighbours
+from mapf_torchrl.comm import CommEnsemble, CommQNet, CommRound, StateSummary, make_comm_actor, neighbours
 from mapf_torchrl.envs import MAPFEnv
 from mapf_torchrl.envs.observations import FOV_CHANNELS, FOV_SCALARS
 
@@ -125,6 +125,19 @@ def test_actor_masks_actions_and_emits_a_size_free_state():
     assert chosen.all()
     assert td["agents", "embedding"].shape == (2, 3, 32) and td["comm_state"].shape == (2, 64)
     torch.testing.assert_close(td["comm_state"], StateSummary()(td["agents", "embedding"]))
+
+
+def test_an_ensemble_is_the_mean_of_its_members_q_values_and_embeddings():
+    a, b = net(emit_embedding=True), net(emit_embedding=True)
+    torch.nn.init.normal_(b.scalars.weight)  # another network of the same shape
+    x = inputs([(3, 3), (3, 5), (12, 12)])
+    (qa, ha), (qb, hb) = a(*x), b(*x)
+    q, h = CommEnsemble([a, b])(*x)
+    assert not torch.allclose(qa, qb) and not torch.allclose(ha, hb)
+    torch.testing.assert_close(q, (qa + qb) / 2)
+    torch.testing.assert_close(h, (ha + hb) / 2)
+    env = MAPFEnv.random(8, 8, 3, batch_size=(2,), action_mode="factored", observation="fov", seed=0)
+    assert isinstance(make_comm_actor(env, hidden=32, ensemble=3).module[0].module, CommEnsemble)
 
 
 def test_bad_env():

@@ -32,7 +32,8 @@ def test_the_committed_screen_is_read_and_paired(capsys):
     (["--set", "model.hidden=[64]"], "model.hidden: not a play option"),
     (["--set", "model.max_neighbours"], "give KEY=VALUE"),
     (["--set", "model.max_neighbours=0"], "model.max_neighbours=0: must be >= 1"),
-    (["--ensemble", "nowhere"], "no such run directory"),
+    (["--ensemble", "nowhere,nowhere"], "no such run directory"),
+    (["--ensemble", str(RUN)], "make an ensemble of two runs or more, not 1"),
 ])
 def test_refusals_come_before_anything_is_played(args, message, tmp_path):
     with pytest.raises(SystemExit, match=f"^error: .*{message}"):
@@ -43,12 +44,12 @@ def test_refusals_come_before_anything_is_played(args, message, tmp_path):
 def test_an_ensemble_of_one_network_plays_as_that_network():
     from mapf_torchrl.runs import load_run
 
-    screen = load_benchmark("crowd_screen")
     run = load_run(RUN)
+    twice = load_benchmark("crowd_screen").variant_player(run, "ensemble", f"{RUN},{RUN}")
     env = run.make_env(num_envs=3, seed=5)
     td = env.reset()
     alone = run.make_actor(env)(td.clone())
-    both = screen.QEnsemble([run.make_actor(env), run.make_actor(env)])(td.clone())
+    both = twice.make_actor(env)(td.clone())
     assert torch.allclose(both["agents", "action_value"], alone["agents", "action_value"], atol=1e-6)
     assert torch.equal(both["agents", "action"], alone["agents", "action"])
 

@@ -10,7 +10,7 @@ import torch
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from conftest import compose_train, load_benchmark
-from mapf_torchrl.runs import AVERAGED_FROM, average_runs, load_per_agent_runs, load_run
+from mapf_torchrl.runs import AVERAGED_FROM, average_runs, ensemble_runs, load_per_agent_runs, load_run
 
 RUNS = Path(__file__).resolve().parent.parent / "benchmarks" / "results" / "pogema" / "runs"
 #: Two seeds of one fine-tuning step: the same network and starting weights (what averaging is for).
@@ -79,4 +79,36 @@ def test_average_model_script_says_what_is_wrong_in_one_line(tmp_path, capsys):
     with pytest.raises(SystemExit, match=r"^error: average the weights of two runs or more, not 1$"):
         script.main([str(SEEDS[0]), "--out", str(tmp_path / "out")])
     script.main([*map(str, SEEDS), "--out", str(tmp_path / "out")])
-    assert "mean of 2 runs" in capsys.readouterr().out and (tmp_path / "out" / "checkpoint.pt").is_file()
+    assert "mean weights of 2 runs" in capsys.readouterr().out and (tmp_path / "out" / "checkpoint.pt").is_file()
+
+
+def test_ensemble_runs_plays_the_mean_of_the_q_values(tmp_path):
+    ensemble_runs(SEEDS, tmp_path / "ens")
+    ens, a, b = load_run(tmp_path / "ens"), *(load_run(r) for r in SEEDS)
+    assert ens.cfg.model.ensemble == 2 and a.cfg.model.ensemble == 1
+    assert json.loads((tmp_path / "ens" / AVERAGED_FROM).read_text())["of"] == "q_values"
+    env = ens.make_env(num_envs=3, env=compose_train("experiment=random_mixed", "env.num_agents=6").env)
+    td = env.reset()
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        q = ens.make_actor(env)(td.clone())["agents", "action_value"]
+        qa, qb = (r.make_actor(env)(td.clone())["agents", "action_value"] for r in (a, b))
+    assert q.shape == (3, 6, 5) and not torch.allclose(qa, qb)
+    torch.testing.assert_close(q, (qa + qb) / 2)
+
+
+def test_ensemble_runs_refuses_an_ensemble_of_ensembles_and_nothing_is_written(tmp_path):
+    ensemble_runs(SEEDS, tmp_path / "ens")
+    with pytest.raises(ValueError, match=r"ens: an ensemble is made of single model=comm networks; it is an "
+                                         r"ensemble already"):
+        ensemble_runs([tmp_path / "ens", tmp_path / "ens"], tmp_path / "out")
+    with pytest.raises(ValueError, match=r"it has model\.ensemble=1 \(ens 2\)"):
+        ensemble_runs([tmp_path / "ens", SEEDS[0]], tmp_path / "out")
+    with pytest.raises(ValueError, match=r"make an ensemble of two runs or more, not 1"):
+        ensemble_runs(SEEDS[:1], tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_average_model_script_makes_an_ensemble(tmp_path, capsys):
+    load_benchmark("average_model").main([*map(str, SEEDS), "--ensemble", "--out", str(tmp_path / "out")])
+    assert "mean Q-values of 2 runs" in capsys.readouterr().out
+    assert load_run(tmp_path / "out").cfg.model.ensemble == 2

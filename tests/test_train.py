@@ -221,10 +221,12 @@ BAD_TRAIN = {
     # Declared ranges and cross checks (mapf_torchrl.config.validate), checked before Hydra creates the run dir.
     "gamma_above_one": (["gamma=1.5"], ("gamma=1.5: must be in (0, 1]",)),
     "fov_with_the_joint_dqn": (["observation=fov", "model=comm"], ("algo=dqn", "iql, vdn or qmix")),
+    "an_ensemble": (["algo=iql", "observation=fov", "model=comm", "model.ensemble=2"],
+                    ("model.ensemble=2", "runs trained one by one", "not trained")),
 }
 
 #: The cases rejected by the declared ranges: no Hydra run dir at all.
-RANGE_CASES = ("gamma_above_one", "fov_with_the_joint_dqn")
+RANGE_CASES = ("gamma_above_one", "fov_with_the_joint_dqn", "an_ensemble")
 #: Refused before Hydra starts a job (overrides, ranges): run in-process; the others run the real command line.
 BEFORE_HYDRA = ("unknown_group_option", "unknown_key", "wrong_type", *RANGE_CASES)
 
@@ -247,6 +249,7 @@ BAD_CONFIG = {
     "zero_eval_interval": (["eval_interval=0"], ("eval_interval=0", "null for no periodic evaluation")),
     "plus_key": (["+foo=1"], ("foo: not a key of this config",)),
     "value_the_model_does_not_read": (["model.channels=[8]"], ("model.channels=[8]", "model=mlp does not read it")),
+    "an_ensemble_of_another_model": (["model.ensemble=2"], ("model.ensemble=2", "model=comm does")),
     "unknown_compile_mode": (["compile=true", "compile.mode=fastest"], ("compile.mode=fastest", "max-autotune")),
 }
 
