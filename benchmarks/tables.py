@@ -942,6 +942,11 @@ CROWD_WEIGHT_ROWS = ((("step 9 (`demos.path` lists each set once)", "iql-ft1800-
                       ("the crowd sets listed 4 times", "iql-ft1800-small6ipx4-w192-mixed")),
                      (("step 9 hearing 4, shipped", "iql-ft1800-small6ip-w192-mixed-k4"),
                       ("the crowd sets listed 4 times, hearing 4", "iql-ft1800-small6ipx4-w192-mixed-k4")))
+#: Step 9 against its recipe with three more crowd sets, hearing 4 and as trained.
+CROWD_DATA_ROWS = ((("step 9 hearing 4, shipped", "iql-ft1800-small6ip-w192-mixed-k4"),
+                    ("with the three new crowd sets, hearing 4", "iql-ft1800-small6ipc5-w192-mixed-k4")),
+                   (("step 9, as trained", "iql-ft1800-small6ip-w192-mixed"),
+                    ("with the three new crowd sets, as trained", "iql-ft1800-small6ipc5-w192-mixed")))
 #: The three seeds of step 9 hearing 4 and the mean of their Q-values (``average_model.py --ensemble``).
 ENSEMBLE_ROWS = tuple((f"step 9, seed {k}, hearing 4" + (", shipped" if k == 0 else ""), f"{run}-k4")
                       for k, run in enumerate(("iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed-s1",
@@ -1301,6 +1306,8 @@ TABLES = {
         (f"step 9, seed {k}, hearing 4", f"{run}-k4") for k, run in enumerate(
             ("iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed-s1",
              "iql-ft1800-small6ip-w192-mixed-s2"))))),
+    "validation-crowd-data:table": (RESULTS_MD, lambda: "\n".join(pogema_csr_table(
+        rows, VALIDATION_SETS, root=VALIDATION_RESULTS, base=rows[0][1]) for rows in CROWD_DATA_ROWS)),
     "validation-ensemble:table": (RESULTS_MD, lambda: pogema_csr_table(
         ENSEMBLE_ROWS, VALIDATION_SETS, root=VALIDATION_RESULTS, base=ENSEMBLE_ROWS[0][1])),
     "comm-cost-ensemble:table": (RESULTS_MD, lambda: comm_cost_table("comm_cost_ensemble.json")),
