@@ -55,8 +55,7 @@ def train(cfg, run_dir: Path) -> dict:
     """Train, evaluate and write the run's files into ``run_dir``; returns the final metrics.
 
     Raises:
-        ValueError: a value out of its declared range (:func:`~mapf_torchrl.config.validate`), ``model.ensemble``
-            above 1, or a
+        ValueError: a value out of its declared range or ``model.ensemble`` above 1 (:func:`check_trainable`), a
             ``resume`` whose ``total_frames`` is below the frames it has done, or an ``init`` that is no run or
             whose network does not fit (:func:`~mapf_torchrl.runs.init_from`); nothing is written then.
     """
