@@ -262,6 +262,13 @@ def pogema_csr_table(rows: tuple[tuple[str, str], ...], sets: tuple[str, ...] = 
     return "\n".join(lines) + "\n"
 
 
+def validation_csr_tables(*groups: tuple[tuple[str, str], ...]) -> str:
+    """RESULTS: :func:`pogema_csr_table` on the validation split for each group of rows, each paired against its
+    group's first run."""
+    return "\n".join(pogema_csr_table(rows, VALIDATION_SETS, root=VALIDATION_RESULTS, base=rows[0][1])
+                     for rows in groups)
+
+
 def paired_cells(runs: dict[str, list[dict]], base: str, new: str, sets: tuple[str, ...]) -> list[tuple]:
     """``(set, agents, instances, mean CSR difference, its standard error, gained, lost)`` per set and agent count:
     run ``new``'s pure CSR minus run ``base``'s on the same instances (``runs``: :func:`load_runs`)."""
@@ -924,6 +931,9 @@ VALIDATION_ROWS = (("step 8", "iql-ft1800-small5i-w192-mixed"),
                    ("step 9's sets from random weights", "iql-bc6600cos-agg-w192-mixed"))
 
 #: Step 9's three seeds and the means of their weights (RESULTS, "A third seed of step 9").
+#: Step 9's three seeds (its cloning with seed=0, the shipped weights, 1 and 2).
+STEP9_SEEDS = ("iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed-s1",
+               "iql-ft1800-small6ip-w192-mixed-s2")
 SEEDS3_ROWS = (("`seed=0`, shipped", "iql-ft1800-small6ip-w192-mixed"),
                ("`seed=1`", "iql-ft1800-small6ip-w192-mixed-s1"),
                ("`seed=2`", "iql-ft1800-small6ip-w192-mixed-s2"),
@@ -947,11 +957,11 @@ CROWD_DATA_ROWS = ((("step 9 hearing 4, shipped", "iql-ft1800-small6ip-w192-mixe
                     ("with the three new crowd sets, hearing 4", "iql-ft1800-small6ipc5-w192-mixed-k4")),
                    (("step 9, as trained", "iql-ft1800-small6ip-w192-mixed"),
                     ("with the three new crowd sets, as trained", "iql-ft1800-small6ipc5-w192-mixed")))
-#: The three seeds of step 9 hearing 4 and the mean of their Q-values (``average_model.py --ensemble``).
-ENSEMBLE_ROWS = tuple((f"step 9, seed {k}, hearing 4" + (", shipped" if k == 0 else ""), f"{run}-k4")
-                      for k, run in enumerate(("iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed-s1",
-                                               "iql-ft1800-small6ip-w192-mixed-s2"))) + \
-    (("the mean of their Q-values", "iql-ft1800-small6ip-w192-mixed-ens3-k4"),)
+#: Step 9's seeds' weights played hearing 4 neighbours (the ``-k4`` exports).
+STEP9_SEEDS_K4 = tuple((f"step 9, seed {k}, hearing 4", f"{run}-k4") for k, run in enumerate(STEP9_SEEDS))
+#: Those, then the mean of their Q-values (``average_model.py --ensemble``).
+ENSEMBLE_ROWS = ((STEP9_SEEDS_K4[0][0] + ", shipped", STEP9_SEEDS_K4[0][1]), *STEP9_SEEDS_K4[1:],
+                 ("the mean of their Q-values", "iql-ft1800-small6ip-w192-mixed-ens3-k4"))
 #: crowd_screen.py's variants in the order RESULTS shows them.
 CROWD_SCREEN_ROWS = ["base", "max_neighbours=2", "max_neighbours=3", "max_neighbours=4", "max_neighbours=5",
                      "max_neighbours=6", "max_neighbours=16", "comm_radius=3", "comm_radius=7", "ensemble3"]
@@ -1296,23 +1306,14 @@ TABLES = {
         "per_agent_random_10x10_small6.json", "per_agent_random_10x10_small6_k4.json",
         only={"per_agent_random_10x10_small6.json": ("rule (joint)", "iql iql-ft1800-small6ip-w192-mixed"),
               "per_agent_random_10x10_small6_k4.json": ("iql iql-ft1800-small6ip-w192-mixed-k4",)})),
-    "validation-trained-neighbours:table": (RESULTS_MD, lambda: pogema_csr_table(
-        TRAINED_NEIGHBOURS_ROWS, VALIDATION_SETS, root=VALIDATION_RESULTS, base="iql-ft1800-small7-w192-mixed")),
+    "validation-trained-neighbours:table": (RESULTS_MD, lambda: validation_csr_tables(TRAINED_NEIGHBOURS_ROWS)),
     "pogema-neighbours-seeds:table": (RESULTS_MD, lambda: play_gain_table(tuple(
-        (f"step 9, seed {k} (`{run}`)", run, f"{run}-k4") for k, run in enumerate(
-            ("iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed-s1",
-             "iql-ft1800-small6ip-w192-mixed-s2"))), "hearing 4")),
-    "validation-neighbours-seeds:table": (RESULTS_MD, lambda: validation_table(SHIPPED_RUN, tuple(
-        (f"step 9, seed {k}, hearing 4", f"{run}-k4") for k, run in enumerate(
-            ("iql-ft1800-small6ip-w192-mixed", "iql-ft1800-small6ip-w192-mixed-s1",
-             "iql-ft1800-small6ip-w192-mixed-s2"))))),
-    "validation-crowd-data:table": (RESULTS_MD, lambda: "\n".join(pogema_csr_table(
-        rows, VALIDATION_SETS, root=VALIDATION_RESULTS, base=rows[0][1]) for rows in CROWD_DATA_ROWS)),
-    "validation-ensemble:table": (RESULTS_MD, lambda: pogema_csr_table(
-        ENSEMBLE_ROWS, VALIDATION_SETS, root=VALIDATION_RESULTS, base=ENSEMBLE_ROWS[0][1])),
+        (f"step 9, seed {k} (`{run}`)", run, f"{run}-k4") for k, run in enumerate(STEP9_SEEDS)), "hearing 4")),
+    "validation-neighbours-seeds:table": (RESULTS_MD, lambda: validation_table(SHIPPED_RUN, STEP9_SEEDS_K4)),
+    "validation-crowd-data:table": (RESULTS_MD, lambda: validation_csr_tables(*CROWD_DATA_ROWS)),
+    "validation-ensemble:table": (RESULTS_MD, lambda: validation_csr_tables(ENSEMBLE_ROWS)),
     "comm-cost-ensemble:table": (RESULTS_MD, lambda: comm_cost_table("comm_cost_ensemble.json")),
-    "validation-crowd-weight:table": (RESULTS_MD, lambda: "\n".join(pogema_csr_table(
-        rows, VALIDATION_SETS, root=VALIDATION_RESULTS, base=rows[0][1]) for rows in CROWD_WEIGHT_ROWS)),
+    "validation-crowd-weight:table": (RESULTS_MD, lambda: validation_csr_tables(*CROWD_WEIGHT_ROWS)),
     "pogema-lacam:table": (RESULTS_MD, lambda: pogema_csr_table((
         ("CBS, two DAgger rounds", "iql-bc7200cos-dagger2-mixed"),
         ("LaCAM", "iql-bc7200cos-lacam-mixed"),
