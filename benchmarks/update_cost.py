@@ -11,9 +11,12 @@ Each ``(algo, n)`` runs in its own process so that its peak resident memory is i
     python benchmarks/update_cost.py --model comm --algos iql vdn --agents 2 4 8 16 32 \
         --json benchmarks/results/update_cost_comm.json     # fov views + CommQNet (RESULTS.md)
     python benchmarks/update_cost.py --model comm --algos iql --agents 8 --step bc   # one behaviour-cloning step
+    python benchmarks/update_cost.py --model comm --algos iql --agents 8 --step bc --threads 2 \
+        --set "model.hidden=[192]" --set model.conv_channels=64 --precision bf16     # the shipped width, bfloat16
 
 ``--step bc`` times :func:`mapf_torchrl.pretrain.bc_step` instead (``pretrain=bc``'s Adam step), on batches of
-the same transitions with their random actions as the expert's.
+the same transitions with their random actions as the expert's, at ``--precision`` (``pretrain.precision``).
+``--set`` adds a Hydra override to every row's config.
 
 Prints a markdown table: parameters, Q-values per transition, ms per update, peak RSS; ``--json``
 also writes the rows with the command, commit, date and machine (``benchmarks/tables.py`` reads it).
@@ -41,7 +44,8 @@ DEFAULT_AGENTS = {"dqn": [2, 3, 4, 5, 6], "iql": [2, 4, 8, 16], "vdn": [2, 3, 4,
 MODELS = {"default": (), "comm": ("observation=fov", "model=comm")}
 
 
-def measure(algo: str, n: int, updates: int, threads: int, model: str = "default", step: str = "td") -> dict:
+def measure(algo: str, n: int, updates: int, threads: int, model: str = "default", step: str = "td",
+            precision: str = "fp32", overrides: tuple[str, ...] = ()) -> dict:
     """One ``(algo, n)`` in this process: build, fill the buffer, time the updates (``step``: td or bc)."""
     import torch
     from torchrl.envs.utils import step_mdp
@@ -53,7 +57,7 @@ def measure(algo: str, n: int, updates: int, threads: int, model: str = "default
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    cfg = compose_config(f"algo={algo}", "experiment=random_10x10", f"env.num_agents={n}", *MODELS[model])
+    cfg = compose_config(f"algo={algo}", "experiment=random_10x10", f"env.num_agents={n}", *MODELS[model], *overrides)
     env = B.make_env(cfg, num_envs=256)
     learner = get_algo(cfg).build(env)
     td = env.reset()
@@ -63,7 +67,7 @@ def measure(algo: str, n: int, updates: int, threads: int, model: str = "default
         td = step_mdp(td)
     if step == "bc":
         def update():
-            bc_step(learner, learner.replay.sample(cfg.replay.batch_size))
+            bc_step(learner, learner.replay.sample(cfg.replay.batch_size), precision)
     else:
         update = learner.update
     for _ in range(5):  # warm-up
@@ -75,7 +79,7 @@ def measure(algo: str, n: int, updates: int, threads: int, model: str = "default
     actor = learner.actor
     q_per_transition = n * 5 if env.factored else env.action_spec_unbatched.space.n
     return {
-        "algo": algo, "model": cfg.model.name, "step": step, "agents": n,
+        "algo": algo, "model": cfg.model.name, "step": step, "precision": precision, "agents": n,
         "parameters": sum(p.numel() for p in learner.loss.parameters()),
         "actor_parameters": sum(p.numel() for p in actor.parameters()),
         "q_values_per_transition": q_per_transition, "batch_size": cfg.replay.batch_size,
@@ -93,18 +97,24 @@ def main() -> None:
                         help="comm: observation=fov model=comm (per-agent algos only)")
     parser.add_argument("--step", choices=["td", "bc"], default="td",
                         help="td: the learner's update (loss, Adam, target); bc: one behaviour-cloning step")
+    parser.add_argument("--precision", choices=["fp32", "bf16"], default="fp32",
+                        help="--step bc: the forward pass's precision (pretrain.precision)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a Hydra override added to every row's config (repeatable)")
     parser.add_argument("--json", metavar="OUT", help="also write the rows to this JSON file (atomically)")
     parser.add_argument("--one", nargs=2, metavar=("ALGO", "N"), help=argparse.SUPPRESS)  # the child process
     args = parser.parse_args()
     if args.one:
-        print(json.dumps(measure(args.one[0], int(args.one[1]), args.updates, args.threads, args.model, args.step)))
+        print(json.dumps(measure(args.one[0], int(args.one[1]), args.updates, args.threads, args.model, args.step,
+                                 args.precision, tuple(args.set))))
         return
     load = os.getloadavg()  # other jobs on the cores slow the updates: the table says how loaded they were
     rows = []
     for algo in args.algos:
         for n in args.agents or DEFAULT_AGENTS[algo]:
             cmd = [sys.executable, __file__, "--one", algo, str(n), "--updates", str(args.updates),
-                   "--threads", str(args.threads), "--model", args.model, "--step", args.step]
+                   "--threads", str(args.threads), "--model", args.model, "--step", args.step,
+                   "--precision", args.precision, *(f"--set={o}" for o in args.set)]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode:
                 print(f"{algo} n={n} failed: {proc.stderr.strip().splitlines()[-1]}", file=sys.stderr)
@@ -121,7 +131,8 @@ def main() -> None:
               f"| {r['ms_per_update']:.1f} | {r['peak_rss_mib']:.0f} |")
     if args.json:
         write_json_atomic(args.json, {**provenance(), "load_average_at_start": load, "threads": args.threads,
-                                      "model": args.model, "step": args.step,
+                                      "model": args.model, "step": args.step, "precision": args.precision,
+                                      "overrides": args.set,
                                       "updates": args.updates, "rows": rows})
 
 

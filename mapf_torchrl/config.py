@@ -379,6 +379,8 @@ class PretrainConfig:
     #: ends first); null: take all the steps
     time_limit_s: Optional[float] = ranged(None, optional(greater_than(0), "for no time limit"))
     log_interval: int = ranged(100, COUNT)  #: steps between logged loss / accuracy
+    #: the forward pass of each step: fp32, or bf16 (autocast; weights, optimizer and loss stay float32)
+    precision: str = ranged("fp32", one_of(registry("pretrain", "PRECISIONS")))
 
 
 @dataclasses.dataclass

@@ -7,7 +7,9 @@ expert's actions (per agent in the factored layout, over the 5ⁿ joint actions 
 (:data:`LR_SCHEDULES`). ``pretrain.time_limit_s`` stops it early, when that many seconds have passed; the
 schedule then runs over whichever of the steps or the seconds runs out first, so a run on a budget still ends
 at the schedule's low rate (and how many steps it takes depends on the machine). The target network is then
-synced and the rate restored, so RL starts from the clone at ``lr``.
+synced and the rate restored, so RL starts from the clone at ``lr``. ``pretrain.precision=bf16`` runs each step's
+forward pass under ``torch.autocast`` in bfloat16 (:data:`PRECISIONS`; the weights, the optimizer and the loss stay
+float32), about 1.4 times faster on CPUs with AVX-512 BF16 (``benchmarks/update_cost.py --precision bf16``).
 """
 
 from __future__ import annotations
@@ -46,13 +48,22 @@ def bc_accuracy(actor, data: TensorDictBase | list[TensorDictBase], batch: int =
     return hits / max(total, 1)
 
 
-def bc_step(learner, batch: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+#: ``pretrain.precision`` → the dtype the forward pass is autocast to (None: float32 throughout).
+PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}
+
+
+def bc_step(learner, batch: TensorDictBase, precision: str = "fp32") -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """One Adam step of the learner's actor on the cross-entropy against ``batch``'s expert actions.
 
-    Returns ``(loss, logits, expert)`` (:func:`action_logits`), for the logs.
+    ``precision``: a key of :data:`PRECISIONS`. Returns ``(loss, logits, expert)`` (:func:`action_logits`; the logits
+    in float32), for the logs.
     """
     actor, optim = learner.actor, learner.optim
-    logits, expert = action_logits(actor, batch)
+    dtype = PRECISIONS[precision]
+    device = next(actor.parameters()).device.type
+    with torch.autocast(device, dtype=dtype, enabled=dtype is not None):
+        logits, expert = action_logits(actor, batch)
+    logits = logits.float()
     loss = F.cross_entropy(logits, expert)
     optim.zero_grad()
     loss.backward()
@@ -97,7 +108,7 @@ def bc_pretrain(cfg, learner, demos, holdout, logger) -> dict:
         for group, rate in zip(optim.param_groups, rates):
             group["lr"] = rate * factor(progress)
         step += 1
-        loss, logits, expert = bc_step(learner, demos.sample(pre.batch_size))
+        loss, logits, expert = bc_step(learner, demos.sample(pre.batch_size), pre.precision)
         if step % pre.log_interval == 0:
             log()
     if step % pre.log_interval:  # the last step, when it fell between two logs

@@ -386,8 +386,12 @@ def cfg_overrides():
             "planner=cbs")
 
 
-def test_bc_clones_the_expert_on_a_fixed_instance(tmp_path):
-    """The seed's 2-agent instance, joint dqn: behaviour cloning reaches every expert action (CBS's, optimal)."""
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_bc_clones_the_expert_on_a_fixed_instance(tmp_path, precision):
+    """The seed's 2-agent instance, joint dqn: behaviour cloning reaches every expert action (CBS's, optimal).
+
+    bf16 autocasts the forward pass only: the weights it trains stay float32.
+    """
     from mapf_torchrl import builders as B
     from mapf_torchrl.algorithms import get_algo
     from mapf_torchrl.pretrain import bc_accuracy, bc_pretrain
@@ -395,7 +399,7 @@ def test_bc_clones_the_expert_on_a_fixed_instance(tmp_path):
     out = tmp_path / "seed2"
     build(demos_cfg(out, "env=seed_2", "instances=1", "planner=cbs"), out)
     cfg = compose_train("env=seed_2", "pretrain=bc", f"demos.path={out}", "pretrain.steps=300",
-                        "pretrain.batch_size=16", "pretrain.log_interval=300")
+                        "pretrain.batch_size=16", "pretrain.log_interval=300", f"pretrain.precision={precision}")
     torch.manual_seed(0)
     learner = get_algo(cfg).build(B.make_env(cfg, num_envs=1))
     demos, held, manifest = load_demos(out, cfg)
@@ -406,6 +410,33 @@ def test_bc_clones_the_expert_on_a_fixed_instance(tmp_path):
     stats = bc_pretrain(cfg, learner, demos, None, logger)
     assert bc_accuracy(learner.actor, every) == 1.0 > before
     assert stats["accuracy"] == logger.scalars[("pretrain/accuracy", 300)] == 1.0
+    assert {p.dtype for p in learner.actor.parameters()} == {torch.float32}
+
+
+def test_bf16_step_autocasts_the_forward_pass_only(tmp_path):
+    """pretrain.precision=bf16 on a per-agent comm net: the same weights and batch give a loss within bfloat16's
+    rounding of float32's but not equal to it (the forward ran in bfloat16), and float32 gradients."""
+    from mapf_torchrl import builders as B
+    from mapf_torchrl.algorithms import get_algo
+    from mapf_torchrl.pretrain import bc_step
+
+    out = tmp_path / "fov"
+    build(demos_cfg(out, "env=tiny_4x4", "env.num_agents=2", "observation=fov", "algo=iql", "model=comm",
+                    "instances=4", "planner=cbs"), out)
+    cfg = compose_train("env=tiny_4x4", "env.num_agents=2", "observation=fov", "algo=iql", "model=comm",
+                        "pretrain=bc", f"demos.path={out}", "lr=0")
+    torch.manual_seed(0)
+    learner = get_algo(cfg).build(B.make_env(cfg, num_envs=1))
+    demos, _, _ = load_demos(out, cfg)
+    batch = demos.sample(32)
+    losses = {}
+    for precision in ("fp32", "bf16"):  # lr=0: the second step sees the first's weights
+        loss, logits, _ = bc_step(learner, batch.clone(), precision)
+        losses[precision] = float(loss.detach())
+        assert logits.dtype == torch.float32
+        assert all(p.grad is None or p.grad.dtype == torch.float32 for p in learner.actor.parameters())
+    assert losses["bf16"] != losses["fp32"]
+    assert losses["bf16"] == pytest.approx(losses["fp32"], rel=2e-2)
 
 
 def test_cosine_schedule_decays_the_rate_and_restores_it_for_rl(tmp_path):

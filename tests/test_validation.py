@@ -106,6 +106,7 @@ def test_messages_name_key_value_and_what_is_allowed():
         "heuristic.weight=nan": "heuristic.weight=nan: must be finite and >= 0",
         "time_limit_s=-1": "time_limit_s=-1.0: must be > 0, or null for no time limit",
         "pretrain.time_limit_s=0": "pretrain.time_limit_s=0.0: must be > 0, or null for no time limit",
+        "pretrain.precision=fp16": "pretrain.precision=fp16: must be one of bf16, fp32",
         "eval_interval=0": "eval_interval=0: must be >= 1, or null for no periodic evaluation",
         "collector.num_workers=0": "collector.num_workers=0: must be >= 1",
         "model.hidden=[256,0]": "model.hidden=[256, 0]: must be a list of values each >= 1",

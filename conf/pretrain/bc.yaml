@@ -7,3 +7,4 @@ batch_size: 256
 schedule: constant  # or cosine: lr decays to 0 over the steps
 time_limit_s: null  # seconds: stop early; cosine then decays over the steps or the seconds, whichever ends first
 log_interval: 100
+precision: fp32  # or bf16: the forward pass autocast to bfloat16 (weights, optimizer and loss stay float32)
