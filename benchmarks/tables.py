@@ -871,6 +871,28 @@ def projected_attention_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+#: ``update_cost.py --step bc`` at the shipped model's width: (threads, fp32 file, bf16 file).
+BF16_STEP_FILES = ((1, "bc_step_cost_w192_1t.json", "bc_step_cost_w192_1t_bf16.json"),
+                   (2, "bc_step_cost_w192_2t.json", "bc_step_cost_w192_2t_bf16.json"))
+
+
+def bf16_step_table() -> str:
+    """RESULTS.md: one behaviour-cloning step at ``pretrain.precision`` fp32 and bf16 (``update_cost.py``)."""
+    runs = [(threads, read_result(fp32), read_result(bf16)) for threads, fp32, bf16 in BF16_STEP_FILES]
+    sources = "; ".join(f"{measured(data)}" for _, *pair in runs for data in pair)
+    first = runs[0][1]
+    lines = [f"{sources}: `{first['rows'][0]['algo']}` with {first['rows'][0]['agents']} agents, "
+             f"{' '.join(first['overrides'])}, mean of {first['updates']} steps of batch "
+             f"{first['rows'][0]['batch_size']}; load average at the starts "
+             + ", ".join(f"{d['load_average_at_start'][0]:.2f}" for _, *pair in runs for d in pair) + ":", "",
+             "| threads | fp32 ms / step | bf16 ms / step | speed-up | bf16 steps a minute |",
+             "|---:|---:|---:|---:|---:|"]
+    for threads, fp32, bf16 in runs:
+        old, new = fp32["rows"][0]["ms_per_update"], bf16["rows"][0]["ms_per_update"]
+        lines.append(f"| {threads} | {old:.1f} | {new:.1f} | {old / new:.2f}× | {60e3 / new:,.0f} |")
+    return "\n".join(lines) + "\n"
+
+
 def replay_memory_table() -> str:
     """RESULTS.md: replay bytes per transition, float32 against the uint8 codec (``replay_memory.py``)."""
     data = read_result("replay_memory.json")
@@ -962,6 +984,13 @@ STEP9_SEEDS_K4 = tuple((f"step 9, seed {k}, hearing 4", f"{run}-k4") for k, run 
 #: Those, then the mean of their Q-values (``average_model.py --ensemble``).
 ENSEMBLE_ROWS = ((STEP9_SEEDS_K4[0][0] + ", shipped", STEP9_SEEDS_K4[0][1]), *STEP9_SEEDS_K4[1:],
                  ("the mean of their Q-values", "iql-ft1800-small6ip-w192-mixed-ens3-k4"))
+#: One 57-minute run from random weights on step 9's sets and the three new crowd sets (bf16), beside the chain.
+ONE_RUN = "iql-bc55min-bf16-agg23-w192-mixed"
+ONE_RUN_ROWS = ((("step 9 hearing 4, shipped", "iql-ft1800-small6ip-w192-mixed-k4"),
+                 ("one run from random weights, hearing 4", f"{ONE_RUN}-k4")),
+                (("step 9, as trained", "iql-ft1800-small6ip-w192-mixed"),
+                 ("step 9's sets from random weights (6,600 fp32 steps, 51 minutes)", "iql-bc6600cos-agg-w192-mixed"),
+                 ("one run from random weights, as trained", ONE_RUN)))
 #: crowd_screen.py's variants in the order RESULTS shows them.
 CROWD_SCREEN_ROWS = ["base", "max_neighbours=2", "max_neighbours=3", "max_neighbours=4", "max_neighbours=5",
                      "max_neighbours=6", "max_neighbours=16", "comm_radius=3", "comm_radius=7", "ensemble3"]
@@ -1081,6 +1110,7 @@ TABLES = {
     "comm-cost:table": (RESULTS_MD, comm_cost_table),
     "update-cost-comm:table": (RESULTS_MD, update_cost_comm_table),
     "projected-attention:table": (RESULTS_MD, projected_attention_table),
+    "bf16-step:table": (RESULTS_MD, bf16_step_table),
     "comm-cost-mha:table": (RESULTS_MD, lambda: comm_cost_table("comm_cost_mha.json")),
     "comm-cost-projected:table": (RESULTS_MD, lambda: comm_cost_table("comm_cost_projected.json")),
     "comm-cost-runs:table": (RESULTS_MD, lambda: comm_cost_table("comm_cost_runs.json")),
@@ -1311,6 +1341,12 @@ TABLES = {
         (f"step 9, seed {k} (`{run}`)", run, f"{run}-k4") for k, run in enumerate(STEP9_SEEDS)), "hearing 4")),
     "validation-neighbours-seeds:table": (RESULTS_MD, lambda: validation_table(SHIPPED_RUN, STEP9_SEEDS_K4)),
     "validation-crowd-data:table": (RESULTS_MD, lambda: validation_csr_tables(*CROWD_DATA_ROWS)),
+    "validation-one-run:table": (RESULTS_MD, lambda: validation_csr_tables(*ONE_RUN_ROWS)),
+    "per-agent-one-run:table": (RESULTS_MD, lambda: per_agent_table(
+        SHIPPED_HELD_OUT, "per_agent_random_10x10_one_run.json",
+        only={SHIPPED_HELD_OUT: ("rule (joint)", "iql iql-ft1800-small6ip-w192-mixed-k4"),
+              "per_agent_random_10x10_one_run.json": (f"iql {ONE_RUN}", f"iql {ONE_RUN}-k4")})),
+    "paired-one-run:table": (RESULTS_MD, lambda: paired_table(SHIPPED_HELD_OUT, "per_agent_random_10x10_one_run.json")),
     "validation-ensemble:table": (RESULTS_MD, lambda: validation_csr_tables(ENSEMBLE_ROWS)),
     "comm-cost-ensemble:table": (RESULTS_MD, lambda: comm_cost_table("comm_cost_ensemble.json")),
     "validation-crowd-weight:table": (RESULTS_MD, lambda: validation_csr_tables(*CROWD_WEIGHT_ROWS)),

@@ -9,7 +9,7 @@ schedule then runs over whichever of the steps or the seconds runs out first, so
 at the schedule's low rate (and how many steps it takes depends on the machine). The target network is then
 synced and the rate restored, so RL starts from the clone at ``lr``. ``pretrain.precision=bf16`` runs each step's
 forward pass under ``torch.autocast`` in bfloat16 (:data:`PRECISIONS`; the weights, the optimizer and the loss stay
-float32), about 1.4 times faster on CPUs with AVX-512 BF16 (``benchmarks/update_cost.py --precision bf16``).
+float32); on this project's CPU (AVX-512 BF16) a step is 1.3–1.7 times faster (``update_cost.py --precision bf16``).
 """
 
 from __future__ import annotations
