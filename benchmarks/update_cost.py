@@ -35,6 +35,7 @@ import subprocess
 import sys
 import time
 
+from mapf_torchrl.pretrain import PRECISIONS
 from mapf_torchrl.utils import provenance, write_json_atomic
 
 DEFAULT_AGENTS = {"dqn": [2, 3, 4, 5, 6], "iql": [2, 4, 8, 16], "vdn": [2, 3, 4, 5, 6, 8, 16], "qmix": [2, 4, 8, 16]}
@@ -97,7 +98,7 @@ def main() -> None:
                         help="comm: observation=fov model=comm (per-agent algos only)")
     parser.add_argument("--step", choices=["td", "bc"], default="td",
                         help="td: the learner's update (loss, Adam, target); bc: one behaviour-cloning step")
-    parser.add_argument("--precision", choices=["fp32", "bf16"], default="fp32",
+    parser.add_argument("--precision", choices=list(PRECISIONS), default="fp32",
                         help="--step bc: the forward pass's precision (pretrain.precision)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a Hydra override added to every row's config (repeatable)")
