@@ -985,12 +985,14 @@ STEP9_SEEDS_K4 = tuple((f"step 9, seed {k}, hearing 4", f"{run}-k4") for k, run 
 ENSEMBLE_ROWS = ((STEP9_SEEDS_K4[0][0] + ", shipped", STEP9_SEEDS_K4[0][1]), *STEP9_SEEDS_K4[1:],
                  ("the mean of their Q-values", "iql-ft1800-small6ip-w192-mixed-ens3-k4"))
 #: One 57-minute run from random weights on step 9's sets and the three new crowd sets (bf16), beside the chain.
-ONE_RUN = "iql-bc55min-bf16-agg23-w192-mixed"
+ONE_RUN, ONE_RUN_ON = "iql-bc55min-bf16-agg23-w192-mixed", "iql-ft23min-bf16-agg23-w192-mixed"  #: and 23 min more
 ONE_RUN_ROWS = ((("step 9 hearing 4, shipped", "iql-ft1800-small6ip-w192-mixed-k4"),
-                 ("one run from random weights, hearing 4", f"{ONE_RUN}-k4")),
+                 ("one run from random weights, hearing 4", f"{ONE_RUN}-k4"),
+                 ("the same, 23 minutes more, hearing 4", f"{ONE_RUN_ON}-k4")),
                 (("step 9, as trained", "iql-ft1800-small6ip-w192-mixed"),
                  ("step 9's sets from random weights (6,600 fp32 steps, 51 minutes)", "iql-bc6600cos-agg-w192-mixed"),
-                 ("one run from random weights, as trained", ONE_RUN)))
+                 ("one run from random weights, as trained", ONE_RUN),
+                 ("the same, 23 minutes more, as trained", ONE_RUN_ON)))
 #: crowd_screen.py's variants in the order RESULTS shows them.
 CROWD_SCREEN_ROWS = ["base", "max_neighbours=2", "max_neighbours=3", "max_neighbours=4", "max_neighbours=5",
                      "max_neighbours=6", "max_neighbours=16", "comm_radius=3", "comm_radius=7", "ensemble3"]

@@ -1,0 +1,17 @@
+suite: /work/main/benchmarks/validation/val-random.json.gz
+policy: benchmarks/results/pogema/runs/iql-ft23min-bf16-agg23-w192-mixed-k4
+agents: null
+loop_break: false
+shield: null
+loop_escape: value
+reference: none
+cbs_max_agents: 8
+exhaustive_max_configurations: 100000
+planner_time_limit: 5.0
+workers: 1
+cache_dir: null
+batch: 256
+max_steps: 128
+collisions: pogema
+device: cpu
+progress: false

@@ -1,0 +1,6 @@
+- suite=/work/main/benchmarks/validation/val-random.json.gz
+- policy=benchmarks/results/pogema/runs/iql-ft23min-bf16-agg23-w192-mixed
+- reference=none
+- planner_time_limit=5
+- workers=1
+- progress=false
