@@ -879,12 +879,12 @@ BF16_STEP_FILES = ((1, "bc_step_cost_w192_1t.json", "bc_step_cost_w192_1t_bf16.j
 def bf16_step_table() -> str:
     """RESULTS.md: one behaviour-cloning step at ``pretrain.precision`` fp32 and bf16 (``update_cost.py``)."""
     runs = [(threads, read_result(fp32), read_result(bf16)) for threads, fp32, bf16 in BF16_STEP_FILES]
-    sources = "; ".join(f"{measured(data)}" for _, *pair in runs for data in pair)
-    first = runs[0][1]
-    lines = [f"{sources}: `{first['rows'][0]['algo']}` with {first['rows'][0]['agents']} agents, "
-             f"{' '.join(first['overrides'])}, mean of {first['updates']} steps of batch "
-             f"{first['rows'][0]['batch_size']}; load average at the starts "
-             + ", ".join(f"{d['load_average_at_start'][0]:.2f}" for _, *pair in runs for d in pair) + ":", "",
+    files = [data for _, *pair in runs for data in pair]  # in the order they were measured
+    first, row = files[0], files[0]["rows"][0]
+    lines = ["; ".join(measured(data) for data in files)
+             + f": `{row['algo']}` with {row['agents']} agents, {' '.join(first['overrides'])}, mean of "
+             f"{first['updates']} steps of batch {row['batch_size']}; load average at the starts "
+             + ", ".join(f"{data['load_average_at_start'][0]:.2f}" for data in files) + ":", "",
              "| threads | fp32 ms / step | bf16 ms / step | speed-up | bf16 steps a minute |",
              "|---:|---:|---:|---:|---:|"]
     for threads, fp32, bf16 in runs:
